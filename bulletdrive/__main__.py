@@ -1,0 +1,5 @@
+import sys
+
+from bulletdrive.cli import main
+
+sys.exit(main())

@@ -1,0 +1,137 @@
+"""Configuration helpers: frozen dataclasses per component, TOML at the CLI boundary, unknown keys are errors.
+
+Each component defines its own frozen dataclass (``PerceptionConfig``, ``MPCConfig``, ...) next to its code;
+this module only converts between those dataclasses and TOML/dicts, strictly.
+"""
+from __future__ import annotations
+
+import dataclasses
+import enum
+import sys
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from bulletdrive.errors import BadInput
+
+T = TypeVar("T")
+
+
+def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
+    """Build dataclass ``cls`` from ``data``; nested dataclasses recurse; unknown keys raise :class:`BadInput`
+    naming the key and listing the valid ones."""
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls} is not a dataclass")
+    if not isinstance(data, dict):
+        raise BadInput(f"{where}: expected a table, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise BadInput(f"{where}: unknown key {unknown[0]!r} (valid keys: {', '.join(sorted(fields))})")
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        kwargs[name] = _convert(hints.get(name, Any), value, f"{where}.{name}")
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as e:
+        raise BadInput(f"{where}: {e}") from None
+
+
+def _convert(tp: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        return from_dict(tp, value, where)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        try:
+            return tp(value)
+        except ValueError:
+            raise BadInput(f"{where}: {value!r} is not one of {[m.value for m in tp]}") from None
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise BadInput(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise BadInput(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise BadInput(f"{where}: expected true/false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise BadInput(f"{where}: expected a string, got {value!r}")
+        return value
+    if origin is tuple and isinstance(value, (list, tuple)):
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, where) for v in value)
+        if len(args) != len(value):
+            raise BadInput(f"{where}: expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, where) for a, v in zip(args, value))
+    if origin is typing.Literal:
+        if value not in typing.get_args(tp):
+            raise BadInput(f"{where}: {value!r} is not one of {list(typing.get_args(tp))}")
+        return value
+    return value
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    """Plain dict (enums as values, tuples as lists) of a dataclass, suitable for JSON or TOML."""
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, enum.Enum):
+            return v.value
+        if isinstance(v, (tuple, list)):
+            return [conv(x) for x in v]
+        if isinstance(v, Path):
+            return str(v)
+        return v
+    return conv(obj)
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file; a missing or malformed file is a :class:`BadInput` naming the file."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise BadInput(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise BadInput(f"{p}: not valid TOML ({e})") from None
+
+
+def dump_toml(data: dict[str, Any]) -> str:
+    """Minimal TOML writer for flat or one-level-nested tables of scalars and lists (what configs hold)."""
+    def scalar(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(scalar(x) for x in v) + "]"
+        raise TypeError(f"cannot write {type(v).__name__} to TOML")
+    lines = [f"{k} = {scalar(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{k}]")
+            lines.extend(f"{kk} = {scalar(vv)}" for kk, vv in v.items())
+    return "\n".join(lines) + "\n"
+
+
+def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T:
+    """Load dataclass ``cls`` from a TOML file (optionally one ``[section]`` of it), strictly."""
+    data = load_toml(path)
+    if section is not None:
+        data = data.get(section, {})
+    return from_dict(cls, data, where=str(path))

@@ -1,0 +1,1 @@
+"""Controllers: the LateralController interface, CasADi MPC, pure pursuit, Stanley, longitudinal control."""

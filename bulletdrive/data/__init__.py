@@ -1,0 +1,1 @@
+"""Datasets: on-disk format, writer/reader, TuSimple import/export and collection workers."""

@@ -1,0 +1,1 @@
+"""Closed loop: the drive runner, its metrics and reports."""

@@ -1,0 +1,1 @@
+"""Lane-segmentation networks (UNet, DSUNet): registry, loss, training, metrics, checkpoints, ONNX."""

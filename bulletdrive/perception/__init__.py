@@ -1,0 +1,1 @@
+"""CNN-PP perception: segmentation -> lateral offset, clustering, IPM, parallel fit, curvature, Kalman."""

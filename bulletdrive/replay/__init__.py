@@ -1,0 +1,1 @@
+"""MCAP logs: ROS 2 / Foxglove schemas, recording sim runs, replaying real and simulated logs."""

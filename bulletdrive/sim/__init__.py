@@ -1,0 +1,1 @@
+"""Simulation: the PyBullet World, vehicle dynamics, agents, the ground-truth driver, camera and labels."""

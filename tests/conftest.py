@@ -1,0 +1,24 @@
+"""Shared fixtures. Real data lives in ../shared/data/real beside the checkout; tests that need it skip with
+a clear reason when it is absent (a user's fresh clone has no ../shared)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_REAL = Path(os.environ.get("BULLETDRIVE_SHARED", REPO.parent / "shared")) / "data" / "real"
+
+
+@pytest.fixture(scope="session")
+def real_data() -> Path:
+    """Path to ../shared/data/real (skips the test when absent)."""
+    if not SHARED_REAL.is_dir():
+        pytest.skip(f"real data not found at {SHARED_REAL} (set BULLETDRIVE_SHARED or check out ../shared)")
+    return SHARED_REAL
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO
