@@ -1,0 +1,128 @@
+"""Exact lane labels from the segmentation of the same render that produced the RGB image.
+
+Every lane line is its own PyBullet body (``World.line_bodies``: body id -> line index j), so a pixel's body
+id says which painted line it shows; paint hidden behind a car shows the car's id instead and is therefore
+never labelled. From that:
+
+- ``lanes``: per-pixel line ids relative to the host's lane k (docs/architecture.md): 1 ego-left (line k+1),
+  2 ego-right (line k), 3 next left (k+2), 4 next right (k-1), 5 (k+3), 6 (k-2), ...; 0 background.
+- ``mask``: 1 where ``lanes`` is 1 or 2 (the two lines bounding the ego lane, the paper's label).
+- TuSimple lanes: for each visible line, the x of the centroid of its pixels in each ``h_samples`` row
+  (-2 where the row shows none of it), lines ordered left to right.
+- ``gt``: the host's exact lane-relative state from the track geometry (``World.ground_truth``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bulletdrive.sim.camera import Camera
+from bulletdrive.types import LaneGroundTruth
+
+#: Label legend written into datasets (id -> meaning).
+LANE_ID_LEGEND: dict[int, str] = {0: "background", 1: "ego-left line", 2: "ego-right line",
+                                  3: "next left line", 4: "next right line", 5: "second left line",
+                                  6: "second right line", 7: "third left line", 8: "third right line"}
+
+
+@dataclass
+class FrameLabels:
+    """Labels of one rendered frame (all images (H, W) uint8)."""
+
+    mask: np.ndarray
+    """1 on the two lines bounding the ego lane, else 0."""
+    lanes: np.ndarray
+    """Per-pixel line ids (see module docstring), 0 background."""
+    tusimple_lanes: list[list[int]]
+    """Per visible line (left to right): x [px] per ``h_samples`` row, -2 where not visible."""
+    h_samples: list[int]
+    """Image rows of the TuSimple samples [px]."""
+    gt: LaneGroundTruth
+    tusimple_ids: list[int] = field(default_factory=list)
+    """``lanes`` id of each entry of ``tusimple_lanes``."""
+
+
+def line_label_id(j: int, lane: int) -> int:
+    """``lanes`` id of line ``j`` seen from lane ``lane`` (1 ego-left, 2 ego-right, 3 next left, ...)."""
+    if j > lane:
+        return 1 + 2 * (j - lane - 1)
+    return 2 + 2 * (lane - j)
+
+
+def default_h_samples(camera: Camera, step_px: int | None = None) -> list[int]:
+    """TuSimple sample rows for ``camera``: every ``step_px`` rows (default H/48, i.e. 10 at 480) from the
+    first multiple of the step at least 2 % of the height below the horizon, to the bottom row."""
+    step = int(step_px or max(1, round(camera.height / 48)))
+    horizon = camera.horizon_v()
+    if not math.isfinite(horizon):
+        horizon = -1.0
+    start = max(0.0, horizon + 0.02 * camera.height)
+    first = int(math.ceil(start / step) * step)
+    return list(range(first, camera.height, step))
+
+
+def lane_id_image(seg: np.ndarray, line_bodies: dict[int, int], lane: int) -> np.ndarray:
+    """Per-pixel line ids (uint8) from a body-id segmentation ``seg`` (H, W) int, for the host in ``lane``."""
+    seg = np.asarray(seg)
+    top = max([int(seg.max()) if seg.size else 0] + [int(b) for b in line_bodies]) + 2
+    lut = np.zeros(top, dtype=np.uint8)
+    for body, j in line_bodies.items():
+        lut[int(body) + 1] = min(255, line_label_id(int(j), lane))
+    return lut[np.clip(seg, -1, top - 2) + 1]
+
+
+def tusimple_from_lanes(lanes: np.ndarray, h_samples: list[int], line_order: list[int] | None = None,
+                        min_points: int = 2) -> tuple[list[list[int]], list[int]]:
+    """TuSimple x-per-row lists from a per-pixel id image: for each id, the rounded centroid column of its
+    pixels in each ``h_samples`` row, -2 where the row has none. Ids with fewer than ``min_points`` visible
+    samples are dropped. Returns (lanes, ids); ``line_order`` fixes the id order (default: left to right
+    by mean x)."""
+    rows = lanes[np.asarray(h_samples, dtype=int)] if h_samples else np.zeros((0, lanes.shape[1]), np.uint8)
+    cols = np.arange(lanes.shape[1], dtype=np.float64)
+    ids = [int(i) for i in np.unique(rows) if i != 0]
+    out: dict[int, list[int]] = {}
+    for i in ids:
+        hit = rows == i
+        n = hit.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cx = (hit * cols).sum(axis=1) / n
+        xs = [int(math.floor(c + 0.5)) if k > 0 else -2 for c, k in zip(cx, n)]
+        if sum(k > 0 for k in n) >= min_points:
+            out[i] = xs
+    if line_order is None:
+        order = sorted(out, key=lambda i: float(np.mean([x for x in out[i] if x >= 0])))
+    else:
+        order = [i for i in line_order if i in out]
+    return [out[i] for i in order], order
+
+
+def make_labels(world: Any, host: Any, camera: Camera, seg: np.ndarray,
+                h_samples: list[int] | None = None) -> FrameLabels:
+    """Labels for ``host`` from ``seg`` (the body-id segmentation of the render of ``camera`` on ``host``).
+
+    ``world`` provides ``line_bodies`` (body id -> line j), ``track`` and ``ground_truth(host)``."""
+    gt: LaneGroundTruth = world.ground_truth(host)
+    n_lanes = int(world.track.n_lanes)
+    lane = min(max(int(gt.lane), 0), n_lanes - 1)
+    lanes = lane_id_image(seg, world.line_bodies, lane)
+    mask = ((lanes == 1) | (lanes == 2)).astype(np.uint8)
+    hs = list(h_samples) if h_samples is not None else default_h_samples(camera)
+    # Left to right in the world: highest line index first.
+    order = [line_label_id(j, lane) for j in range(n_lanes, -1, -1)]
+    tl, ids = tusimple_from_lanes(lanes, hs, line_order=order)
+    return FrameLabels(mask=mask, lanes=lanes, tusimple_lanes=tl, h_samples=hs, gt=gt, tusimple_ids=ids)
+
+
+def ground_truth_record(gt: LaneGroundTruth, host: Any) -> dict[str, Any]:
+    """The per-frame ground-truth fields of a dataset frame (design §7) for ``host`` (a Vehicle)."""
+    st = host.state
+    T = host.pose_matrix()
+    yaw = math.atan2(T[1, 0], T[0, 0])
+    return {"s": gt.s_m, "lane": int(gt.lane), "offset_m": gt.offset_m, "heading_rad": gt.heading_rad,
+            "curvature_1pm": gt.curvature_1pm, "lane_width_m": gt.lane_width_m, "speed_mps": st.speed,
+            "steer_rad": st.steer, "t": st.t,
+            "pose": {"x": float(T[0, 3]), "y": float(T[1, 3]), "z": float(T[2, 3]), "yaw": yaw},
+            "T_world_vehicle": np.asarray(T, dtype=float).round(9).tolist()}

@@ -1,0 +1,208 @@
+"""Ego-camera rendering: RGB and the segmentation mask (PyBullet body ids) from one ``getCameraImage`` call,
+through the one camera model (:class:`bulletdrive.sim.camera.Camera` supplies the view/projection matrices).
+
+Two back ends: ``egl`` (PyBullet's EGL plugin, loaded per physics client by :func:`prepare_client` before
+any body exists; on a machine without a GPU it runs on Mesa's llvmpipe) and ``tiny`` (TinyRenderer, pure
+CPU). ``auto`` resolves to EGL when EGL is preferred (``BULLETDRIVE_RENDERER=egl``) and the plugin loads,
+falling back to TinyRenderer with a log line when it cannot; without that preference it resolves to
+``tiny``, because on the CPU-only machines this project runs on TinyRenderer is the faster of the two on a
+real track scene (measured, docs/benchmarks.md).
+Do not mix renderers inside one dataset: they differ in colour and shading.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import pkgutil
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+import numpy as np
+import pybullet as p
+
+from bulletdrive.sim.camera import Camera
+
+log = logging.getLogger(__name__)
+
+RendererKind = Literal["auto", "egl", "tiny"]
+RENDERER_KINDS: tuple[str, ...] = ("auto", "egl", "tiny")
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Scene light for one render (PyBullet's single directional light); domain randomisation draws these."""
+
+    direction: tuple[float, float, float] = (0.3, -0.4, 1.0)
+    """Direction towards the light in the world frame (not normalised; z up)."""
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Light colour RGB in [0, 1]."""
+    distance_m: float = 100.0
+    """Light distance (shadow map placement) [m]."""
+    ambient: float = 0.6
+    """Ambient coefficient."""
+    diffuse: float = 0.35
+    """Diffuse coefficient."""
+    specular: float = 0.05
+    """Specular coefficient."""
+    shadow: bool = False
+    """Cast shadows (slower)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"direction": list(self.direction), "color": list(self.color), "distance_m": self.distance_m,
+                "ambient": self.ambient, "diffuse": self.diffuse, "specular": self.specular,
+                "shadow": self.shadow}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Lighting":
+        return cls(direction=tuple(d["direction"]), color=tuple(d["color"]), distance_m=float(d["distance_m"]),
+                   ambient=float(d["ambient"]), diffuse=float(d["diffuse"]), specular=float(d["specular"]),
+                   shadow=bool(d["shadow"]))
+
+
+@dataclass
+class RenderResult:
+    """One render: ``rgb`` (H, W, 3) uint8 and ``seg`` (H, W) int32 PyBullet body unique ids (-1: nothing)."""
+
+    rgb: np.ndarray
+    seg: np.ndarray
+
+
+class RendererUnavailable(RuntimeError):
+    """The requested rendering back end cannot run in this process."""
+
+
+def _egl_plugin_path() -> str:
+    """File name of PyBullet's EGL renderer plugin (raises RendererUnavailable when not installed)."""
+    loader = pkgutil.get_loader("eglRenderer")
+    if loader is None:
+        raise RendererUnavailable("pybullet's eglRenderer plugin is not installed")
+    return loader.get_filename()  # type: ignore[union-attr]
+
+
+def _load_egl_plugin(client: int) -> int:
+    """Load the EGL plugin into ``client``; returns the plugin id (raises RendererUnavailable on failure)."""
+    plugin = p.loadPlugin(_egl_plugin_path(), "_eglRendererPlugin", physicsClientId=client)
+    if plugin < 0:
+        raise RendererUnavailable("pybullet could not load the eglRenderer plugin (no EGL display?)")
+    return plugin
+
+
+def default_auto_kind() -> str:
+    """What ``auto`` prefers before trying: ``BULLETDRIVE_RENDERER`` when set to egl/tiny, else ``tiny``
+    (measured faster than EGL-on-llvmpipe on the CPU-only machines this project targets)."""
+    env = os.environ.get("BULLETDRIVE_RENDERER", "").strip().lower()
+    return env if env in ("egl", "tiny") else "tiny"
+
+
+# EGL plugin id per prepared physics client. Keyed by client id, so worlds never share state; an entry is
+# dropped by release_client().
+_EGL_PLUGINS: dict[int, int] = {}
+
+
+def prepare_client(client: int, kind: RendererKind | str = "auto") -> str:
+    """Get ``client`` ready to render with ``kind`` and return the resolved kind ("egl" or "tiny").
+
+    Call right after ``p.connect`` and before creating any body: PyBullet's EGL plugin only sees bodies
+    created after it is loaded. ``egl`` raises RendererUnavailable when the plugin cannot load; ``auto``
+    tries EGL only when preferred (``BULLETDRIVE_RENDERER=egl``) and falls back to TinyRenderer with a log
+    line when it cannot load."""
+    if kind not in RENDERER_KINDS:
+        raise ValueError(f"renderer must be one of {', '.join(RENDERER_KINDS)}, got {kind!r}")
+    if kind == "tiny":
+        return "tiny"
+    if client in _EGL_PLUGINS:
+        return "egl"
+    if kind == "auto" and default_auto_kind() == "tiny":
+        log.info("renderer auto -> tiny (TinyRenderer is faster than EGL on a CPU-only machine; "
+                 "set BULLETDRIVE_RENDERER=egl to prefer EGL)")
+        return "tiny"
+    try:
+        _EGL_PLUGINS[client] = _load_egl_plugin(client)
+    except Exception as e:  # noqa: BLE001 - any plugin failure means: egl unavailable
+        if kind == "egl":
+            raise RendererUnavailable(f"EGL renderer unavailable: {e}") from e
+        log.warning("renderer auto: EGL unavailable (%s); falling back to TinyRenderer", e)
+        return "tiny"
+    log.info("renderer %s -> egl", kind)
+    return "egl"
+
+
+def release_client(client: int) -> None:
+    """Unload the EGL plugin of ``client`` (no-op when none is loaded or the client is gone)."""
+    plugin = _EGL_PLUGINS.pop(client, None)
+    if plugin is not None:
+        try:
+            p.unloadPlugin(plugin, physicsClientId=client)
+        except p.error:
+            pass
+
+
+class Renderer:
+    """Renders the ego camera of one PyBullet client.
+
+    ``world_or_client`` is a World (its ``client`` is used) or a raw PyBullet client id. ``kind``: ``egl``
+    (the client must have been prepared with :func:`prepare_client` before its bodies were created; raises
+    RendererUnavailable otherwise), ``tiny``, or ``auto`` (EGL when the client was prepared for it, else
+    TinyRenderer). ``.kind`` is the resolved back end.
+    """
+
+    def __init__(self, world_or_client: Any, camera: Camera, kind: RendererKind | str = "auto",
+                 lighting: Lighting | None = None) -> None:
+        if kind not in RENDERER_KINDS:
+            raise ValueError(f"renderer must be one of {', '.join(RENDERER_KINDS)}, got {kind!r}")
+        self.client: int = int(getattr(world_or_client, "client", world_or_client))
+        self.camera = camera
+        self.lighting = lighting or Lighting()
+        prepared = self.client in _EGL_PLUGINS
+        if kind == "egl" and not prepared:
+            n_bodies = p.getNumBodies(physicsClientId=self.client)
+            if n_bodies:
+                raise RendererUnavailable(
+                    f"EGL needs prepare_client() before bodies are created; client {self.client} already has "
+                    f"{n_bodies} bodies")
+            prepare_client(self.client, "egl")
+            prepared = True
+        if kind == "auto" and not prepared:
+            log.info("renderer auto -> tiny (client %d not prepared for EGL)", self.client)
+        self.kind: str = "egl" if kind != "tiny" and prepared else "tiny"
+
+    def render(self, T_world_vehicle: np.ndarray, camera: Camera | None = None,
+               lighting: Lighting | None = None) -> RenderResult:
+        """Render the view of ``camera`` (default: the renderer's) mounted on a vehicle at ``T_world_vehicle``
+        (4x4). Returns RGB and body-id segmentation from the same render."""
+        cam = camera or self.camera
+        light = lighting or self.lighting
+        w, h = cam.width, cam.height
+        # TinyRenderer samples pixel corners, not centres: measured +0.5 px in u and -0.5 px in v against the
+        # camera model (tests/sim/test_sim_camera.py); shifting the principal point cancels it.
+        proj_cam = replace(cam, cx=cam.cx - 0.5, cy=cam.cy + 0.5) if self.kind == "tiny" else cam
+        _, _, rgba, _, seg = p.getCameraImage(
+            w, h, viewMatrix=cam.view_matrix(T_world_vehicle), projectionMatrix=proj_cam.projection_matrix(),
+            renderer=p.ER_BULLET_HARDWARE_OPENGL if self.kind == "egl" else p.ER_TINY_RENDERER,
+            lightDirection=list(light.direction), lightColor=list(light.color),
+            lightDistance=light.distance_m, shadow=int(light.shadow), lightAmbientCoeff=light.ambient,
+            lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular,
+            physicsClientId=self.client)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
+        seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
+        return RenderResult(rgb=np.ascontiguousarray(rgba[:, :, :3]), seg=decode_segmentation(seg))
+
+    def close(self) -> None:
+        """Release the client's EGL plugin (a no-op for TinyRenderer)."""
+        if self.kind == "egl":
+            release_client(self.client)
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def decode_segmentation(seg: np.ndarray) -> np.ndarray:
+    """Body unique ids from a PyBullet segmentation buffer. With
+    ``ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX`` a pixel holds ``uid + ((link + 1) << 24)``; the low 24
+    bits are the body id. Background (-1) stays -1."""
+    seg = np.asarray(seg, dtype=np.int32)
+    out = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
+    return out.astype(np.int32)

@@ -1,0 +1,122 @@
+"""Renderer back ends: TinyRenderer and EGL both render RGB + segmentation, auto falls back to TinyRenderer
+when EGL cannot load, lighting changes shading, and the segmentation decoder handles link-index masks."""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from bulletdrive.sim import render
+from bulletdrive.sim.camera import Camera, vehicle_pose_matrix
+from bulletdrive.sim.render import Lighting, Renderer, RendererUnavailable, decode_segmentation
+
+CAM = Camera().scaled(160, 120)
+
+
+def _scene(client: int) -> tuple[int, int]:
+    ground = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_BOX, halfExtents=[50, 50, 0.01],
+                                                          rgbaColor=[0.3, 0.3, 0.3, 1], physicsClientId=client),
+                               basePosition=[0, 0, -0.01], physicsClientId=client)
+    box = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_BOX, halfExtents=[1, 1, 1], rgbaColor=[1, 0, 0, 1],
+                                                       physicsClientId=client),
+                            basePosition=[15, 0, 1], physicsClientId=client)
+    return ground, box
+
+
+@pytest.fixture
+def client():
+    c = p.connect(p.DIRECT)
+    yield c
+    render.release_client(c)
+    p.disconnect(c)
+
+
+@pytest.mark.parametrize("kind", ["tiny", "egl"])
+def test_both_back_ends_render_rgb_and_segmentation(client: int, kind: str) -> None:
+    assert render.prepare_client(client, kind) == kind
+    ground, box = _scene(client)
+    r = Renderer(client, CAM, kind)
+    res = r.render(np.eye(4))
+    assert res.rgb.dtype == np.uint8 and res.seg.dtype == np.int32
+    assert set(np.unique(res.seg)) == {-1, ground, box}
+    red = res.rgb[res.seg == box].astype(int)
+    assert red[:, 0].mean() > 100 and red[:, 1].mean() < 30  # the box is red
+    # The box is centred in the image (it sits on the optical axis' azimuth).
+    vv, uu = np.nonzero(res.seg == box)
+    assert abs(uu.mean() - CAM.cx) < 0.5
+
+
+def test_tiny_and_egl_segment_the_same_pixels(client: int) -> None:
+    render.prepare_client(client, "egl")
+    _scene(client)
+    T = vehicle_pose_matrix(0.0, 1.0, 0.1)
+    seg_egl = Renderer(client, CAM, "egl").render(T).seg
+    seg_tiny = Renderer(client, CAM, "tiny").render(T).seg
+    assert np.mean(seg_egl != seg_tiny) < 0.01
+
+
+def test_auto_falls_back_to_tiny_when_egl_cannot_load(client: int, monkeypatch, caplog) -> None:
+    monkeypatch.setenv("BULLETDRIVE_RENDERER", "egl")
+
+    def broken(_client: int) -> int:
+        raise RendererUnavailable("no EGL display (test)")
+
+    monkeypatch.setattr(render, "_load_egl_plugin", broken)
+    with caplog.at_level(logging.WARNING, logger="bulletdrive.sim.render"):
+        kind = render.prepare_client(client, "auto")
+    assert kind == "tiny"
+    assert any("falling back to TinyRenderer" in rec.message for rec in caplog.records)
+    _scene(client)
+    r = Renderer(client, CAM, "auto")
+    assert r.kind == "tiny" and (r.render(np.eye(4)).seg >= 0).any()
+    with pytest.raises(RendererUnavailable):
+        render.prepare_client(client, "egl")
+
+
+def test_auto_uses_egl_when_preferred_and_loadable(client: int, monkeypatch) -> None:
+    monkeypatch.setenv("BULLETDRIVE_RENDERER", "egl")
+    assert render.prepare_client(client, "auto") == "egl"
+    _scene(client)
+    assert Renderer(client, CAM, "auto").kind == "egl"
+
+
+def test_auto_default_is_tiny(client: int, monkeypatch) -> None:
+    monkeypatch.delenv("BULLETDRIVE_RENDERER", raising=False)
+    assert render.prepare_client(client, "auto") == "tiny"
+    assert Renderer(client, CAM, "auto").kind == "tiny"
+
+
+def test_egl_on_an_unprepared_populated_client_is_refused(client: int) -> None:
+    _scene(client)
+    with pytest.raises(RendererUnavailable, match="prepare_client"):
+        Renderer(client, CAM, "egl")
+
+
+def test_unknown_kind_is_rejected(client: int) -> None:
+    with pytest.raises(ValueError, match="renderer must be one of"):
+        Renderer(client, CAM, "opengl")
+
+
+def test_lighting_changes_shading_not_segmentation(client: int) -> None:
+    _scene(client)
+    r = Renderer(client, CAM, "tiny")
+    a = r.render(np.eye(4), lighting=Lighting(ambient=0.8, diffuse=0.2))
+    b = r.render(np.eye(4), lighting=Lighting(ambient=0.3, diffuse=0.3, color=(1.0, 0.8, 0.6)))
+    assert np.array_equal(a.seg, b.seg)
+    ground = a.seg == 0
+    assert a.rgb[ground].mean() > b.rgb[ground].mean() + 10
+    assert Lighting.from_dict(Lighting(direction=(1, 2, 3)).to_dict()) == Lighting(direction=(1, 2, 3))
+
+
+def test_render_is_deterministic(client: int) -> None:
+    _scene(client)
+    r = Renderer(client, CAM, "tiny")
+    a, b = r.render(np.eye(4)), r.render(np.eye(4))
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.seg, b.seg)
+
+
+def test_decode_segmentation_with_link_index() -> None:
+    raw = np.array([[-1, 5, 5 + (1 << 24)], [7 + (3 << 24), 0, 2]], dtype=np.int32)
+    assert decode_segmentation(raw).tolist() == [[-1, 5, 5], [7, 0, 2]]
