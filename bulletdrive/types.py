@@ -140,6 +140,18 @@ class PathEstimate:
     """Per-stage wall times: "cnn", "pp", "total" [ms]."""
     t: float = math.nan
     """Timestamp of the image [s]."""
+    heading_available: bool = False
+    """ψ was estimated from this frame's fit."""
+    points_left: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """Top-down points (N, 2) vehicle-frame x, y [m] of the clusters assigned to the left ego line."""
+    points_right: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """Top-down points of the clusters assigned to the right ego line [m]."""
+    points_other: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """Top-down lane points not on the ego lines (other lines, DBSCAN noise) [m]."""
+    roi_rows_px: tuple[int, int] = (-1, -1)
+    """First and last RoI row used for ``offset_roi_*`` [px]."""
+    roi_centroids_px: tuple[float, float] = (math.nan, math.nan)
+    """RoI centroid columns (x̄l, x̄r) [px]."""
 
     def center_y(self, x: np.ndarray | float) -> np.ndarray | float:
         """Lateral position of the centre path at longitudinal distance x [m]."""
