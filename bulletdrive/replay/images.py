@@ -1,0 +1,107 @@
+"""Image payloads of camera messages: compressed (JPEG/PNG) and raw (ROS / Foxglove encodings) to RGB uint8,
+and RGB to JPEG/PNG for recording. All functions return/take (H, W, 3) uint8 RGB arrays."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+class ImageDecodeError(ValueError):
+    """An image payload that cannot be turned into RGB (unsupported encoding or corrupt bytes)."""
+
+
+# raw encoding -> (channels, bytes per channel, cv2 conversion to RGB or None)
+_RAW: dict[str, tuple[int, int, int | None]] = {
+    "rgb8": (3, 1, None), "bgr8": (3, 1, cv2.COLOR_BGR2RGB), "8UC3": (3, 1, cv2.COLOR_BGR2RGB),
+    "rgba8": (4, 1, cv2.COLOR_RGBA2RGB), "bgra8": (4, 1, cv2.COLOR_BGRA2RGB),
+    "mono8": (1, 1, cv2.COLOR_GRAY2RGB), "8UC1": (1, 1, cv2.COLOR_GRAY2RGB),
+    "mono16": (1, 2, cv2.COLOR_GRAY2RGB), "16UC1": (1, 2, cv2.COLOR_GRAY2RGB),
+    # OpenCV names Bayer patterns by the second row; ROS by the first.
+    "bayer_rggb8": (1, 1, cv2.COLOR_BayerBG2RGB), "bayer_bggr8": (1, 1, cv2.COLOR_BayerRG2RGB),
+    "bayer_gbrg8": (1, 1, cv2.COLOR_BayerGR2RGB), "bayer_grbg8": (1, 1, cv2.COLOR_BayerGB2RGB),
+    "uyvy": (2, 1, cv2.COLOR_YUV2RGB_UYVY), "yuv422": (2, 1, cv2.COLOR_YUV2RGB_UYVY),
+    "yuyv": (2, 1, cv2.COLOR_YUV2RGB_YUYV), "yuv422_yuy2": (2, 1, cv2.COLOR_YUV2RGB_YUYV),
+}
+RAW_ENCODINGS = tuple(_RAW)
+COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
+
+
+def compressed_kind(fmt: str) -> str | None:
+    """``jpeg``/``png`` from a CompressedImage ``format`` (``"jpeg"``, ``"png"``, image_transport's
+    ``"bgr8; jpeg compressed bgr8"``); None when the format is not one of those."""
+    f = fmt.lower()
+    if "compresseddepth" in f:
+        return None
+    if "jpeg" in f or "jpg" in f:
+        return "jpeg"
+    if "png" in f:
+        return "png"
+    return None
+
+
+def decode_compressed(data: bytes, fmt: str = "") -> np.ndarray:
+    """JPEG/PNG bytes -> RGB. ``fmt`` is checked when given (an empty format is sniffed from the bytes)."""
+    if fmt and compressed_kind(fmt) is None:
+        raise ImageDecodeError(f"unsupported CompressedImage format {fmt!r} (supported: jpeg, png)")
+    arr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if arr is None:
+        raise ImageDecodeError(f"corrupt {fmt or 'compressed'} image ({len(data)} bytes)")
+    if arr.dtype != np.uint8:
+        arr = (arr >> 8).astype(np.uint8)
+    if arr.ndim == 2:
+        return cv2.cvtColor(arr, cv2.COLOR_GRAY2RGB)
+    if arr.shape[2] == 4:
+        return cv2.cvtColor(arr, cv2.COLOR_BGRA2RGB)
+    return cv2.cvtColor(arr, cv2.COLOR_BGR2RGB)
+
+
+def decode_raw(data: bytes, width: int, height: int, encoding: str, step: int = 0,
+               big_endian: bool = False) -> np.ndarray:
+    """Raw pixel buffer (ROS sensor_msgs/Image or foxglove.RawImage) -> RGB."""
+    if encoding not in _RAW:
+        raise ImageDecodeError(f"unsupported raw image encoding {encoding!r} (supported: {', '.join(_RAW)})")
+    ch, bpc, conv = _RAW[encoding]
+    row = width * ch * bpc
+    step = step or row
+    if width <= 0 or height <= 0 or step < row or len(data) < step * (height - 1) + row:
+        raise ImageDecodeError(f"{encoding} image {width}x{height} step {step} needs "
+                               f"{step * height} bytes, got {len(data)}")
+    buf = np.frombuffer(data, dtype=np.uint8, count=min(len(data), step * height))
+    if len(buf) < step * height:
+        buf = np.concatenate([buf, np.zeros(step * height - len(buf), np.uint8)])
+    rows = buf.reshape(height, step)[:, :row]
+    if bpc == 2:
+        px = rows.copy().view(">u2" if big_endian else "<u2").reshape(height, width)
+        img = (px >> 8).astype(np.uint8)
+    elif ch == 2:
+        img = rows.reshape(height, width, 2)
+    else:
+        img = rows.reshape(height, width, ch) if ch > 1 else rows.reshape(height, width)
+    img = np.ascontiguousarray(img)
+    return img.copy() if conv is None else cv2.cvtColor(img, conv)
+
+
+def encode_rgb(rgb: np.ndarray, fmt: str = "jpeg", quality: int = 95) -> bytes:
+    """RGB -> JPEG (``quality`` 0-100) or PNG bytes."""
+    kind = compressed_kind(fmt)
+    bgr = cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2BGR)
+    if kind == "jpeg":
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    elif kind == "png":
+        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    else:
+        raise ValueError(f"image format must be jpeg or png, got {fmt!r}")
+    if not ok:
+        raise ValueError(f"could not encode a {rgb.shape} image as {fmt}")
+    return buf.tobytes()
+
+
+def encode_raw(rgb: np.ndarray, encoding: str) -> tuple[bytes, int]:
+    """RGB -> raw buffer in ``encoding`` (rgb8, bgr8, mono8, rgba8, bgra8) and its row step [bytes]."""
+    conv = {"rgb8": None, "bgr8": cv2.COLOR_RGB2BGR, "mono8": cv2.COLOR_RGB2GRAY, "rgba8": cv2.COLOR_RGB2RGBA,
+            "bgra8": cv2.COLOR_RGB2BGRA}
+    if encoding not in conv:
+        raise ValueError(f"cannot write raw encoding {encoding!r} (one of {list(conv)})")
+    img = rgb if conv[encoding] is None else cv2.cvtColor(rgb, conv[encoding])
+    img = np.ascontiguousarray(img, dtype=np.uint8)
+    return img.tobytes(), img.shape[1] * (img.shape[2] if img.ndim == 3 else 1)
