@@ -8,6 +8,7 @@ Problems that leave nothing usable (empty file, not an MCAP) raise :class:`~bull
 """
 from __future__ import annotations
 
+import io
 import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -16,7 +17,7 @@ from typing import Any, Callable
 
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from bulletdrive.errors import BadInput
@@ -94,14 +95,7 @@ class McapLog:
                     self.channels[cid] = ChannelInfo(
                         cid, ch.topic, ch.message_encoding, sc.name if sc else "", sc.encoding if sc else "",
                         sc.data if sc else b"", counts.get(cid, 0))
-                for ci in summary.chunk_indexes:  # per-channel time range from the message indexes
-                    for cid in ci.message_index_offsets:
-                        c = self.channels.get(cid)
-                        if c is not None:
-                            c.start_ns = ci.message_start_time if c.start_ns is None else min(
-                                c.start_ns, ci.message_start_time)
-                            c.end_ns = ci.message_end_time if c.end_ns is None else max(
-                                c.end_ns, ci.message_end_time)
+                self._channel_times(f, summary.chunk_indexes)
                 for mi in reader.iter_metadata():
                     self.metadata[mi.name] = dict(mi.metadata)
             self.indexed = True
@@ -111,6 +105,30 @@ class McapLog:
             self.channels.clear()
             self.metadata.clear()
             return False
+
+    def _channel_times(self, f: Any, chunk_indexes: list[Any]) -> None:
+        """Exact first/last log time per channel from the chunks' message indexes (chunk bounds if absent)."""
+        for ci in chunk_indexes:
+            exact: set[int] = set()
+            if ci.message_index_offsets and ci.message_index_length:
+                f.seek(min(ci.message_index_offsets.values()))
+                blob = f.read(ci.message_index_length)
+                try:
+                    for rec in StreamReader(io.BytesIO(blob), skip_magic=True).records:
+                        if isinstance(rec, MessageIndex) and rec.records and rec.channel_id in self.channels:
+                            c = self.channels[rec.channel_id]
+                            times = [t for t, _ in rec.records]
+                            c.start_ns = min(times) if c.start_ns is None else min(c.start_ns, min(times))
+                            c.end_ns = max(times) if c.end_ns is None else max(c.end_ns, max(times))
+                            exact.add(rec.channel_id)
+                except Exception:  # noqa: BLE001 - the stream ends at the last index record (EndOfFile)
+                    pass
+            for cid in ci.message_index_offsets:
+                c = self.channels.get(cid)
+                if c is not None and cid not in exact:
+                    c.start_ns = ci.message_start_time if c.start_ns is None else min(c.start_ns,
+                                                                                      ci.message_start_time)
+                    c.end_ns = ci.message_end_time if c.end_ns is None else max(c.end_ns, ci.message_end_time)
 
     def _scan_stream(self) -> None:
         """Read every record up to the end or the first fault, buffering the messages in memory."""

@@ -179,6 +179,9 @@ class McapRecorder:
             self.closed = True
             self._writer.finish()
             self._file.close()
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self._tmp, 0o666 & ~umask)  # mkstemp creates 0600; a log is an ordinary file
             os.replace(self._tmp, self.path)
         return self.path
 
