@@ -93,3 +93,96 @@ def sequence(n: int = 12) -> list[LaneGroundTruth]:
 @pytest.fixture
 def gt_sequence():
     return sequence
+
+
+# ---------------------------------------------------------------------------------------------- log writers
+ENCODINGS = ("ros2-jpeg", "ros2-png", "ros2-rgb8", "ros2-bgr8", "ros2-mono8", "foxglove-compressed-protobuf",
+             "foxglove-compressed-json", "foxglove-raw-protobuf", "foxglove-raw-json")
+
+
+def write_image_log(path, frames: list[np.ndarray], kind: str, topic: str = "/cam/image",
+                    times_s: list[float] | None = None, extra: bool = True) -> None:
+    """An MCAP with ``frames`` on ``topic`` in one of :data:`ENCODINGS` (plus, if ``extra``, an unrelated
+    Float64 topic, so camera detection must go by schema)."""
+    from mcap.writer import Writer
+
+    from bulletdrive.replay import foxglove as fx
+    from bulletdrive.replay import ros2_schemas as rs
+    from bulletdrive.replay.images import encode_raw, encode_rgb
+
+    times_s = times_s or [0.05 * i for i in range(len(frames))]
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2" if kind.startswith("ros2") else "", library="bulletdrive tests")
+        if kind.startswith("ros2"):
+            name = rs.COMPRESSED_IMAGE if kind in ("ros2-jpeg", "ros2-png") else rs.IMAGE
+            sid = w.register_schema(name, "ros2msg", rs.schema_text(name).encode())
+            cid = w.register_channel(topic, "cdr", sid)
+        else:
+            name = fx.COMPRESSED_IMAGE if "compressed" in kind else fx.RAW_IMAGE
+            if kind.endswith("protobuf"):
+                sid = w.register_schema(name, "protobuf", fx.protobuf_schema(name))
+                cid = w.register_channel(topic, "protobuf", sid)
+            else:
+                sid = w.register_schema(name, "jsonschema", fx.json_schema(name))
+                cid = w.register_channel(topic, "json", sid)
+        if extra:
+            fid = w.register_channel("/other/value", "cdr",
+                                     w.register_schema(rs.FLOAT64, "ros2msg", rs.schema_text(rs.FLOAT64).encode()))
+        for i, (img, t) in enumerate(zip(frames, times_s)):
+            ns = int(round(t * 1e9))
+            h, wd = img.shape[:2]
+            if kind in ("ros2-jpeg", "ros2-png"):
+                fmt = kind.split("-")[1]
+                data = rs.codec(name).encode({"header": rs.header(t, "cam"), "format": fmt,
+                                              "data": encode_rgb(img, fmt)})
+            elif kind.startswith("ros2"):
+                enc = kind.split("-")[1]
+                raw, step = encode_raw(img, enc)
+                data = rs.codec(name).encode({"header": rs.header(t, "cam"), "height": h, "width": wd,
+                                              "encoding": enc, "is_bigendian": 0, "step": step, "data": raw})
+            else:
+                ts = {"sec": ns // 10**9, "nsec": ns % 10**9}
+                if "compressed" in kind:
+                    msg = {"timestamp": ts, "frame_id": "cam", "data": encode_rgb(img, "png"), "format": "png"}
+                else:
+                    raw, step = encode_raw(img, "rgb8")
+                    msg = {"timestamp": ts, "frame_id": "cam", "width": wd, "height": h, "encoding": "rgb8",
+                           "step": step, "data": raw}
+                data = fx.encode_protobuf(name, msg) if kind.endswith("protobuf") else fx.encode_json(msg)
+            w.add_message(cid, log_time=ns, data=data, publish_time=ns, sequence=i)
+            if extra:
+                w.add_message(fid, log_time=ns + 1, data=rs.codec(rs.FLOAT64).encode({"data": float(i)}),
+                              publish_time=ns + 1)
+        w.finish()
+
+
+class RecordingPerception(FakePerception):
+    """FakePerception that also keeps the frames it saw."""
+
+    def __init__(self, camera: Camera) -> None:
+        super().__init__(camera)
+        self.seen: list[np.ndarray] = []
+        self.times: list[float] = []
+
+    def process(self, rgb: np.ndarray, t: float = math.nan) -> PathEstimate:
+        self.seen.append(rgb)
+        self.times.append(t)
+        return super().process(rgb, t)
+
+
+@pytest.fixture
+def write_log():
+    return write_image_log
+
+
+@pytest.fixture
+def recording_perception():
+    """A factory for run_replay(perception_factory=...) that remembers the instances it made."""
+    made: list[RecordingPerception] = []
+
+    def factory(camera: Camera) -> RecordingPerception:
+        made.append(RecordingPerception(camera))
+        return made[-1]
+    factory.made = made
+    return factory
