@@ -1,0 +1,148 @@
+"""The ground-truth host driver used for data collection: lane keeping on the true lane centre (pure pursuit
+with understeer compensation, on the exact track geometry), an optional commanded lateral offset, smooth
+commanded lane changes, a curve speed limit and IDM gap keeping behind any car ahead in its lane(s)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from bulletdrive.sim.agents import (SpeedProfile, idm_accel, lane_occupancy, nearest_in_lanes, pursuit_steer,
+                                    quintic, signed_gap_s)
+from bulletdrive.sim.vehicle import VX, ParamArrays, understeer_gradient
+from bulletdrive.types import VehicleParams
+
+if TYPE_CHECKING:  # pragma: no cover
+    from bulletdrive.sim.world import Vehicle, World
+    from bulletdrive.track import Track
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Tuning of :class:`GroundTruthDriver` (SI units)."""
+
+    lat_accel_max_mps2: float = 3.0
+    """Lateral acceleration of the curve speed limit [m/s^2]."""
+    accel_mps2: float = 1.5
+    """IDM maximum acceleration [m/s^2]."""
+    comfort_decel_mps2: float = 2.5
+    """IDM comfortable deceleration (also the approach deceleration before corners) [m/s^2]."""
+    min_gap_m: float = 4.0
+    """IDM jam distance [m]."""
+    headway_s: float = 1.4
+    """IDM time headway [s]."""
+    lookahead_min_m: float = 6.0
+    """Pure-pursuit lookahead at standstill [m]."""
+    lookahead_time_s: float = 0.6
+    """Pure-pursuit lookahead per unit speed [s]."""
+    lane_change_duration_s: float = 4.0
+    """Duration of a commanded lane change [s]."""
+    offset_change_duration_s: float = 2.0
+    """Duration of the smooth transition to a new commanded lateral offset [s]."""
+    lane_margin_m: float = 0.3
+    """Margin per side when deciding which lanes a body occupies [m]."""
+
+
+class _Blend:
+    """A quintic transition of a scalar from ``a`` to ``b`` starting at ``t0`` over ``T`` seconds."""
+
+    def __init__(self, value: float) -> None:
+        self.a = self.b = value
+        self.t0 = -math.inf
+        self.T = 1.0
+
+    def start(self, now: float, current: float, target: float, duration: float) -> None:
+        self.a, self.b, self.t0, self.T = current, target, now, max(duration, 1e-6)
+
+    def __call__(self, t: float) -> float:
+        return self.a + (self.b - self.a) * float(quintic(np.asarray((t - self.t0) / self.T)))
+
+
+class GroundTruthDriver:
+    """Drives one vehicle of a :class:`~bulletdrive.sim.world.World` on the true lane geometry."""
+
+    def __init__(self, track: "Track", params: VehicleParams = VehicleParams(),
+                 target_speed_mps: float = 70.0 / 3.6, config: DriverConfig = DriverConfig(),
+                 lane: int | None = None, offset_m: float = 0.0) -> None:
+        self.track = track
+        self.params = params
+        self.target_speed_mps = target_speed_mps
+        self.cfg = config
+        self._P = ParamArrays.stack([params])
+        self._k_us = np.array([understeer_gradient(params)])
+        self.profile = SpeedProfile(track, config.lat_accel_max_mps2, config.comfort_decel_mps2,
+                                    v_max_mps=max(target_speed_mps, 1.0))
+        self.lane: int | None = lane
+        """Lane the driver keeps (None: the lane the car is in at the first update)."""
+        self._lane_d: _Blend | None = None if lane is None else _Blend(track.lane_center_d(lane))
+        self._offset = _Blend(offset_m)
+        self._t = 0.0
+        self.last_gap_m = math.inf
+        """Bumper-to-bumper gap to the car ahead at the last update [m] (inf: none)."""
+
+    # ------------------------------------------------------------------ commands
+    def set_lane(self, target_lane: int, duration_s: float | None = None) -> None:
+        """Change smoothly to ``target_lane`` (0 = rightmost) over ``duration_s`` (default from the config)."""
+        if not 0 <= target_lane < self.track.n_lanes:
+            raise ValueError(f"lane {target_lane} out of range 0..{self.track.n_lanes - 1}")
+        target = self.track.lane_center_d(target_lane)
+        if self._lane_d is None:
+            self._lane_d = _Blend(target)
+        else:
+            T = self.cfg.lane_change_duration_s if duration_s is None else duration_s
+            self._lane_d.start(self._t, self._lane_d(self._t), target, T)
+        self.lane = target_lane
+
+    def set_offset(self, offset_m: float, duration_s: float | None = None) -> None:
+        """Hold a lateral offset ``offset_m`` from the lane centre (left positive) [m], reached smoothly."""
+        T = self.cfg.offset_change_duration_s if duration_s is None else duration_s
+        self._offset.start(self._t, self._offset(self._t), float(offset_m), T)
+
+    def reference_offset(self, t: float) -> float:
+        """Lateral reference d (from the centerline) at time t [m]."""
+        base = self._lane_d(t) if self._lane_d is not None else 0.0
+        return base + self._offset(t)
+
+    # ------------------------------------------------------------------ control
+    def update(self, world: "World", vehicle: "Vehicle", dt: float) -> tuple[float, float]:
+        """(steer_rad, accel_mps2) for ``vehicle`` now; ``dt`` is the time until the next update [s]."""
+        cfg = self.cfg
+        track = self.track
+        self._t = t = world.t
+        s_all, d_all = world.lane_coordinates()
+        i = vehicle.index
+        s, d = float(s_all[i]), float(d_all[i])
+        if self._lane_d is None:
+            lane = int(track.lane_at(s, d))
+            self.set_lane(lane if lane >= 0 else int(np.argmin([abs(track.lane_center_d(k) - d)
+                                                                 for k in range(track.n_lanes)])))
+        X = world._X
+        v = max(float(X[i, VX]), 0.0)
+        ld = cfg.lookahead_min_m + cfg.lookahead_time_s * v
+        d_t = self.reference_offset(t + ld / max(v, 1.0))
+        target = np.asarray(track.pose(s + ld, d_t), dtype=float)[None, :2]
+        steer = float(pursuit_steer(X[i:i + 1], target, self._P, self._k_us)[0])
+
+        # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
+        half_w = np.array([0.5 * q.width_m for q in (veh.params for veh in world.vehicles)])
+        occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m)
+        uses = occ[i].copy()
+        uses[self.lane] = True
+        mask = (occ[:, uses].any(axis=1))
+        mask[i] = False
+        ds = signed_gap_s(s_all, track.length_m, track.closed)[i:i + 1]
+        lead, dist = nearest_in_lanes(ds, mask[None, :], ahead=True)
+        j = int(lead[0])
+        v0 = min(self.target_speed_mps, float(self.profile(np.array([s]))[0]))
+        if j >= 0:
+            k = float(track.curvature(s))
+            gap = float(dist[0]) * (1.0 - k * d) - 0.5 * (self.params.length_m + world.vehicles[j].params.length_m)
+            dv = v - float(X[j, VX])
+        else:
+            gap, dv = math.inf, 0.0
+        self.last_gap_m = gap
+        accel = float(idm_accel(np.array([v]), np.array([v0]), np.array([gap]), np.array([dv]), cfg.accel_mps2,
+                                cfg.comfort_decel_mps2, cfg.min_gap_m, cfg.headway_s)[0])
+        return steer, accel

@@ -1,0 +1,433 @@
+"""The simulated world: one PyBullet DIRECT client holding the track scenery and the car bodies, the vehicle
+states of the host and the agents, fixed-step stepping, contacts and lane ground truth.
+
+Vehicle motion comes from the single-track model (:mod:`bulletdrive.sim.vehicle`), stepped for all cars at
+once; car bodies are static PyBullet bodies placed kinematically. Poses are pushed to PyBullet at the end of
+every :meth:`World.step` call (so a render after a step always sees the current scene) and, for the cars
+involved, whenever two cars come close enough to touch during the sub-steps (so contacts are never missed).
+Every PyBullet call passes ``physicsClientId``; worlds share no state.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pybullet as p
+
+from bulletdrive.sim import render as _render
+from bulletdrive.sim.agents import AgentConfig, AgentTraffic, TrafficSnapshot
+from bulletdrive.sim.cars import CAR_COLORS, HOST_COLOR, CarFactory, Color, body_center_x
+from bulletdrive.sim.scenery import load_scenery
+from bulletdrive.sim.vehicle import STEER, VX, X, Y, YAW, ParamArrays, array_to_state, step_dynamics, \
+    understeer_gradient, wrap_angle
+from bulletdrive.types import LaneGroundTruth, VehicleParams, VehicleState
+
+if TYPE_CHECKING:  # pragma: no cover
+    from bulletdrive.track import Track
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """World settings (SI units)."""
+
+    dt_s: float = 0.01
+    """Fixed integration step [s] (100 Hz)."""
+    n_agents: int = 6
+    """Agents spawned by :meth:`World.spawn_agents` when ``n`` is not given."""
+    agent_max_speed_mps: float = 67.0 / 3.6
+    """Agent maximum speed [m/s]; desired speeds are drawn below it."""
+    host_max_speed_mps: float = 70.0 / 3.6
+    """Host maximum speed [m/s] (the host's desired speed as seen by agents' MOBIL)."""
+    seed: int = 0
+    """Seed of the world's random stream (agent placement, desired speeds, decisions)."""
+    host_visible: bool = False
+    """Give the host a visual shape. Off by default: the ego camera must never see its own body (the host
+    keeps its collision shape for contacts)."""
+    renderer: str = "auto"
+    """Rendering back end the client is prepared for ("auto", "egl", "tiny"); see sim.render.prepare_client."""
+    scenery: bool = True
+    """Load the road, ground and lane-line meshes (off only for dynamics-only tools)."""
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    """Parameters of every car (host and agents)."""
+    agents: AgentConfig = field(default_factory=AgentConfig)
+    """Agent behaviour."""
+    spawn_spacing_m: float = 30.0
+    """Longitudinal spacing of the spawn slots and the minimum gap to a car in the same lane [m]."""
+
+    def __post_init__(self) -> None:
+        if not (self.dt_s > 0 and math.isfinite(self.dt_s)):
+            raise ValueError(f"dt_s must be > 0, got {self.dt_s}")
+        if self.n_agents < 0:
+            raise ValueError(f"n_agents must be >= 0, got {self.n_agents}")
+
+
+class Vehicle:
+    """A car of a world. ``state`` reads/writes the world's state arrays; ``command`` sets the inputs that the
+    following steps apply (host); agents are commanded by the world itself."""
+
+    def __init__(self, world: "World", index: int, body_id: int, params: VehicleParams, color: Color,
+                 is_host: bool) -> None:
+        self._world = world
+        self.index = index
+        """Position of this car in the world's arrays (also its stable ``id``)."""
+        self.id = index
+        self.body_id = body_id
+        self.params = params
+        self.color = color
+        self.is_host = is_host
+
+    @property
+    def state(self) -> VehicleState:
+        """Current state (a copy; assign a VehicleState to teleport the car)."""
+        return array_to_state(self._world._X[self.index], self._world.t)
+
+    @state.setter
+    def state(self, st: VehicleState) -> None:
+        self._world._X[self.index] = (st.x, st.y, st.yaw, st.vx, st.vy, st.yaw_rate, st.steer)
+        self._world._s_valid[self.index] = False
+        self._world._push_poses()
+
+    def command(self, steer_rad: float, accel_mps2: float) -> None:
+        """Road-wheel steering angle [rad] and longitudinal acceleration [m/s^2] demanded from the next step on
+        (the actuator lag, rate and angle limits and the acceleration limits are applied by the model)."""
+        self._world._steer_cmd[self.index] = steer_rad
+        self._world._accel_cmd[self.index] = accel_mps2
+
+    def pose_matrix(self) -> np.ndarray:
+        """T_world_vehicle (4x4): CG on the road surface, yaw from the state, pitch/roll from the road."""
+        return self._world._pose_matrix(self.index)
+
+    def __repr__(self) -> str:
+        kind = "host" if self.is_host else "agent"
+        return f"Vehicle({kind} id={self.id} body={self.body_id})"
+
+
+class World:
+    """One simulated world (see the module docstring). Use as a context manager or call :meth:`close`."""
+
+    def __init__(self, track: "Track", config: WorldConfig = WorldConfig()) -> None:
+        self.track = track
+        self.config = config
+        self.client = p.connect(p.DIRECT)
+        self.render_kind = _render.prepare_client(self.client, config.renderer)
+        self.t = 0.0
+        self._k = 0
+        self.rng = np.random.default_rng(config.seed)
+        self.host: Vehicle | None = None
+        self.agents: list[Vehicle] = []
+        self.vehicles: list[Vehicle] = []
+        self.line_bodies: dict[int, int] = {}
+        self.scenery_bodies: dict[str, int] = {}
+        if config.scenery:
+            self.scenery_bodies, self.line_bodies = load_scenery(self.client, track)
+        self._cars = CarFactory(self.client)
+        self._X = np.zeros((0, 7))
+        self._steer_cmd = np.zeros(0)
+        self._accel_cmd = np.zeros(0)
+        self._params: list[VehicleParams] = []
+        self._P = ParamArrays.stack([])
+        self._k_us = np.zeros(0)
+        self._s = np.zeros(0)
+        self._d = np.zeros(0)
+        self._s_t = np.zeros(0)
+        self._s_valid = np.zeros(0, dtype=bool)
+        self._bodies: list[int] = []
+        self._length = np.zeros(0)
+        self._half_width = np.zeros(0)
+        self._reach = np.zeros(0)
+        self._traffic = AgentTraffic(track, config.agents, config.agent_max_speed_mps)
+        self._control_every = max(1, int(round(config.agents.control_period_s / config.dt_s)))
+        self._touching: set[tuple[int, int]] = set()
+        self.contact_events: list[tuple[float, int, int]] = []
+        """(t [s], vehicle id a, vehicle id b) each time two cars start touching (a < b)."""
+        self._has_relief = bool(getattr(track.spec, "elevation_m", 0.0) or getattr(track.spec, "banking_rad", 0.0))
+
+    # ------------------------------------------------------------------ life cycle
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if self.client is not None and self.client >= 0:
+            _render.release_client(self.client)
+            try:
+                p.disconnect(physicsClientId=self.client)
+            except p.error:
+                pass
+            self.client = -1
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ spawning
+    def _add_vehicle(self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool,
+                     visible: bool) -> Vehicle:
+        params = self.config.vehicle
+        pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
+        body = self._cars.create(params, color, visible=visible)
+        index = len(self.vehicles)
+        vehicle = Vehicle(self, index, body, params, color, is_host)
+        self.vehicles.append(vehicle)
+        self._bodies.append(body)
+        self._params.append(params)
+        self._P = ParamArrays.stack(self._params)
+        self._k_us = np.array([understeer_gradient(q) for q in self._params])
+        row = np.array([[pose[0], pose[1], pose[3], speed_mps, 0.0, 0.0, 0.0]])
+        self._X = np.vstack([self._X, row])
+        self._steer_cmd = np.append(self._steer_cmd, 0.0)
+        self._accel_cmd = np.append(self._accel_cmd, 0.0)
+        s_w = float(np.mod(s_m, self.track.length_m)) if self.track.closed else float(s_m)
+        self._s = np.append(self._s, s_w)
+        self._d = np.append(self._d, d_m)
+        self._s_t = np.append(self._s_t, self.t)
+        self._s_valid = np.append(self._s_valid, True)
+        self._length = np.append(self._length, params.length_m)
+        self._half_width = np.append(self._half_width, 0.5 * params.width_m)
+        # Radius of the circle around the CG that contains the body (contact pre-filter).
+        self._reach = np.append(self._reach, math.hypot(0.5 * params.length_m + abs(body_center_x(params)),
+                                                        0.5 * params.width_m))
+        self._push_poses([index])
+        return vehicle
+
+    def spawn_host(self, s_m: float, lane: int, offset_m: float = 0.0, speed_mps: float = 15.0) -> Vehicle:
+        """Place the host at arc length s_m [m] in ``lane`` (0 = rightmost) at lateral offset ``offset_m`` from
+        the lane centre [m], aligned with the lane, at ``speed_mps``."""
+        if self.host is not None:
+            raise RuntimeError("this world already has a host")
+        d = self.track.lane_center_d(lane) + offset_m
+        self.host = self._add_vehicle(s_m, d, speed_mps, HOST_COLOR, True, self.config.host_visible)
+        return self.host
+
+    def spawn_agents(self, n: int | None = None, rng: np.random.Generator | None = None) -> list[Vehicle]:
+        """Spawn ``n`` agents (default ``config.n_agents``) on free slots ahead of and behind the host (or
+        around s = 0 without a host): slots every ``spawn_spacing_m`` in every lane, drawn without replacement
+        from ``rng`` (default: the world's seeded generator), skipping slots closer than the spacing to a car
+        in the same lane. Returns the new agents."""
+        n = self.config.n_agents if n is None else int(n)
+        rng = self.rng if rng is None else rng
+        track = self.track
+        spacing = self.config.spawn_spacing_m
+        s_ref = self._s[self.host.index] if self.host is not None else 0.0
+        reach = min(0.45 * track.length_m, spacing * max(4, n + 2)) if track.closed else spacing * max(4, n + 2)
+        offsets = np.arange(spacing, reach + 1e-9, spacing)
+        offsets = np.concatenate([offsets, -offsets])
+        slots = [(float(o), k) for o in offsets for k in range(track.n_lanes)]
+        order = rng.permutation(len(slots))
+        new: list[Vehicle] = []
+        for idx in order:
+            if len(new) == n:
+                break
+            off, lane = slots[idx]
+            s = s_ref + off
+            if not track.closed and not (10.0 <= s <= track.length_m - 10.0):
+                continue
+            d = track.lane_center_d(lane)
+            if self._slot_taken(s, d, spacing):
+                continue
+            v0_frac = rng.uniform(0.6, 0.9)
+            color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
+            speed = v0_frac * self.config.agent_max_speed_mps
+            vehicle = self._add_vehicle(s, d, speed, color, False, True)
+            self._traffic.add(vehicle.index, lane, rng, self.t)
+            # Start below the desired speed so that IDM accelerates smoothly.
+            self._X[vehicle.index, VX] = min(speed, float(self._traffic.v0[-1]))
+            self.agents.append(vehicle)
+            new.append(vehicle)
+        if len(new) < n:
+            raise ValueError(f"only {len(new)} of {n} agents fit on {track.name} with spacing {spacing} m")
+        return new
+
+    def _slot_taken(self, s: float, d: float, spacing: float) -> bool:
+        if not self.vehicles:
+            return False
+        ds = self._s - s
+        if self.track.closed:
+            L = self.track.length_m
+            ds = np.mod(ds + 0.5 * L, L) - 0.5 * L
+        same_lane = np.abs(self._d - d) < 0.5 * self.track.lane_width_m
+        return bool(np.any(same_lane & (np.abs(ds) < spacing - 1e-6)))
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` fixed steps of ``config.dt_s``: agents update their commands every
+        ``agents.control_period_s``, the host keeps its last command, all cars move by the single-track
+        model; contacts between cars are detected at every step."""
+        dt = self.config.dt_s
+        n_agents = len(self._traffic)
+        for _ in range(int(n)):
+            if n_agents and self._k % self._control_every == 0:
+                self._control_agents()
+            self._X = step_dynamics(self._X, self._steer_cmd, self._accel_cmd, self._P, dt)
+            self._k += 1
+            self.t = self._k * dt
+            self._s_valid[:] = False
+            self._detect_contacts()
+        self._push_poses()
+
+    def _control_agents(self) -> None:
+        snap = self.snapshot()
+        steer, accel = self._traffic.control(self._X, self._P, self._k_us, snap, self.t, self.rng)
+        ai = self._traffic.vehicle_index
+        self._steer_cmd[ai] = steer
+        self._accel_cmd[ai] = accel
+
+    def snapshot(self) -> TrafficSnapshot:
+        """Lane coordinates, speeds and sizes of all cars now (index = vehicle id)."""
+        s, d = self.lane_coordinates()
+        v0 = np.full(len(self.vehicles), self.config.host_max_speed_mps)
+        headway = np.full(len(self.vehicles), 1.2)
+        ai = self._traffic.vehicle_index
+        v0[ai] = self._traffic.v0
+        headway[ai] = self._traffic.headway
+        return TrafficSnapshot(s=s, d=d, v=self._X[:, VX].copy(), length=self._length,
+                               half_width=self._half_width, v0=v0, headway=headway)
+
+    def lane_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centerline arc length s [m] and lateral offset d [m] of every car's CG now (index = vehicle id).
+
+        Tracked incrementally: the previous projection is advanced by the distance driven and refined with
+        two Newton steps on the track geometry (sub-millimetre for the distances driven between calls)."""
+        stale = ~self._s_valid
+        if stale.any():
+            idx = np.flatnonzero(stale)
+            xy = self._X[idx][:, [X, Y]]
+            s = self._s[idx]
+            track = self.track
+            for _ in range(2):
+                pose = track.pose(s)
+                rx, ry = xy[:, 0] - pose[:, 0], xy[:, 1] - pose[:, 1]
+                c, sn = np.cos(pose[:, 3]), np.sin(pose[:, 3])
+                along, d = rx * c + ry * sn, -rx * sn + ry * c
+                k = np.asarray(track.curvature(s))
+                s = s + along / np.maximum(1.0 - k * d, 0.05)
+                s = np.mod(s, track.length_m) if track.closed else np.clip(s, 0.0, track.length_m)
+            pose = track.pose(s)
+            d = -(xy[:, 0] - pose[:, 0]) * np.sin(pose[:, 3]) + (xy[:, 1] - pose[:, 1]) * np.cos(pose[:, 3])
+            self._s[idx] = s
+            self._d[idx] = d
+            self._s_valid[idx] = True
+        return self._s.copy(), self._d.copy()
+
+    # ------------------------------------------------------------------ poses and contacts
+    def _orientation_and_z(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Quaternions (M, 4) xyzw and z (M,) of cars ``idx`` (road-following pitch/roll when not flat)."""
+        yaw = self._X[idx, YAW]
+        if self._has_relief:
+            s, d = self.lane_coordinates()
+            s, d = s[idx], d[idx]
+            z = self.track.pose(s, d)[:, 2]
+            h = 0.5
+            dz_ds = (self.track.pose(s + h, d)[:, 2] - self.track.pose(s - h, d)[:, 2]) / (2 * h)
+            # Road slope along the car's heading; rolls with the bank.
+            head = np.asarray(self.track.heading(s))
+            psi = wrap_angle(yaw - head)
+            pitch = -np.arctan(dz_ds * np.cos(psi))
+            roll = np.asarray(self.track.bank(s)) * np.cos(psi)
+        else:
+            z = np.zeros(len(idx))
+            pitch = np.zeros(len(idx))
+            roll = np.zeros(len(idx))
+        cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+        cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+        cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+        q = np.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                      cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], axis=1)
+        return q, z
+
+    def _push_poses(self, idx: list[int] | np.ndarray | None = None) -> None:
+        """Move the PyBullet bodies of cars ``idx`` (default: all) to their current states."""
+        if not self.vehicles or self.client < 0:
+            return
+        idx = np.arange(len(self.vehicles)) if idx is None else np.asarray(idx, dtype=int)
+        q, z = self._orientation_and_z(idx)
+        for m, i in enumerate(idx):
+            p.resetBasePositionAndOrientation(self._bodies[i], (self._X[i, X], self._X[i, Y], z[m]), q[m],
+                                              physicsClientId=self.client)
+
+    def _near_pairs(self) -> list[tuple[int, int]]:
+        """Car pairs whose bounding circles overlap (candidates for a contact)."""
+        n = len(self.vehicles)
+        if n < 2:
+            return []
+        dx = self._X[:, X][:, None] - self._X[:, X][None, :]
+        dy = self._X[:, Y][:, None] - self._X[:, Y][None, :]
+        lim = self._reach[:, None] + self._reach[None, :]
+        near = np.triu(dx * dx + dy * dy < lim * lim, 1)
+        if not near.any():
+            return []
+        a, b = np.nonzero(near)
+        return list(zip(a.tolist(), b.tolist()))
+
+    def _query(self, pairs: list[tuple[int, int]]) -> set[tuple[int, int]]:
+        out = set()
+        for a, b in pairs:
+            if p.getClosestPoints(self._bodies[a], self._bodies[b], 0.0, physicsClientId=self.client):
+                out.add((a, b))
+        return out
+
+    def _detect_contacts(self) -> None:
+        pairs = self._near_pairs()
+        if not pairs and not self._touching:
+            return
+        touching = set()
+        if pairs:
+            self._push_poses(sorted({i for pr in pairs for i in pr}))
+            touching = self._query(pairs)
+        for pr in touching - self._touching:
+            self.contact_events.append((self.t, pr[0], pr[1]))
+        self._touching = touching
+
+    def contacts(self) -> list[tuple[int, int]]:
+        """Vehicle id pairs (a < b) whose bodies touch now (PyBullet ``getClosestPoints`` at distance 0)."""
+        pairs = self._near_pairs()
+        if pairs:
+            self._push_poses(sorted({i for pr in pairs for i in pr}))
+        return sorted(self._query(pairs))
+
+    @property
+    def lane_changes(self) -> int:
+        """Lane changes the agents have started so far."""
+        return self._traffic.lane_changes
+
+    @property
+    def traffic(self) -> AgentTraffic:
+        """The agents' decision state (desired speeds, lanes, lane-change log)."""
+        return self._traffic
+
+    # ------------------------------------------------------------------ ground truth
+    def _pose_matrix(self, i: int) -> np.ndarray:
+        q, z = self._orientation_and_z(np.array([i]))
+        R = np.array(p.getMatrixFromQuaternion(q[0].tolist())).reshape(3, 3)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = (self._X[i, X], self._X[i, Y], z[0])
+        return T
+
+    def ground_truth(self, vehicle: Vehicle) -> LaneGroundTruth:
+        """Exact lane-relative state of ``vehicle`` from the track geometry (``Track.frenet``): its lane is the
+        one containing its CG (the nearest lane when off the road)."""
+        track = self.track
+        row = self._X[vehicle.index]
+        s_arr, d_arr = track.frenet(np.array([[row[X], row[Y]]]))
+        s, d = float(s_arr[0]), float(d_arr[0])
+        lane = int(track.lane_at(s, d))
+        if lane < 0:
+            lane = int(np.clip(math.floor((d + track.road_half_width_m) / track.lane_width_m), 0,
+                               track.n_lanes - 1))
+        dc = track.lane_center_d(lane)
+        return LaneGroundTruth(s_m=s, lane=lane, offset_m=d - dc,
+                               heading_rad=float(wrap_angle(row[YAW] - float(track.heading(s)))),
+                               curvature_1pm=float(track.curvature_at(s, dc)), lane_width_m=track.lane_width_m)
+
+    def speeds(self) -> np.ndarray:
+        """Longitudinal speed of every car [m/s] (index = vehicle id)."""
+        return self._X[:, VX].copy()
+
+    def steering(self) -> np.ndarray:
+        """Actual road-wheel angle of every car [rad]."""
+        return self._X[:, STEER].copy()
