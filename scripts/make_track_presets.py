@@ -18,20 +18,20 @@ ROOT = Path(__file__).resolve().parents[1] / "assets" / "tracks"
 PRESETS: dict[str, TrackSpec] = {
     # training tracks: varied curvature, lane counts and widths (like TORCS tracks 1-6 in the paper)
     "train-1": TrackSpec(seed=101, length_m=2100.0, lanes=3, lane_width_m=3.6, min_radius_m=90.0,
-                         max_radius_m=400.0, curviness=0.55),
+                         max_radius_m=200.0, curviness=0.75),
     "train-2": TrackSpec(seed=102, length_m=1600.0, lanes=2, lane_width_m=3.4, min_radius_m=60.0,
                          max_radius_m=200.0, curviness=0.7),
     "train-3": TrackSpec(seed=103, length_m=2800.0, lanes=4, lane_width_m=3.75, min_radius_m=150.0,
-                         max_radius_m=600.0, curviness=0.5),
+                         max_radius_m=600.0, curviness=0.6),
     "train-4": TrackSpec(seed=104, length_m=2400.0, lanes=3, lane_width_m=3.3, min_radius_m=70.0,
                          max_radius_m=250.0, curviness=0.75),
     "train-5": TrackSpec(seed=105, length_m=3000.0, lanes=2, lane_width_m=3.9, min_radius_m=120.0,
-                         max_radius_m=500.0, curviness=0.45),
+                         max_radius_m=250.0, curviness=0.75),
     "train-6": TrackSpec(seed=106, length_m=1900.0, lanes=4, lane_width_m=3.5, min_radius_m=80.0,
                          max_radius_m=300.0, curviness=0.65),
     # the test track: 3 lanes, 3919 m like the paper's Track 7, curvature up to 1/60 m
-    "track7": TrackSpec(seed=7, length_m=3919.0, lanes=3, lane_width_m=3.6, min_radius_m=60.0,
-                        max_radius_m=220.0, curviness=0.75),
+    "track7": TrackSpec(seed=3, length_m=3919.0, lanes=3, lane_width_m=3.6, min_radius_m=60.0,
+                        max_radius_m=150.0, curviness=0.8),
     # gentle: 4 lanes, radii >= 600 m
     "highway": TrackSpec(seed=8, length_m=7000.0, lanes=4, lane_width_m=3.75, min_radius_m=600.0,
                          max_radius_m=1000.0, curviness=0.8),
