@@ -94,7 +94,7 @@ class McapRecorder:
     """
 
     def __init__(self, path: str | Path, camera: Camera, image_format: str = "jpeg", jpeg_quality: int = 95,
-                 topics: Topics = Topics(), compression: str = "zstd") -> None:
+                 topics: Topics = Topics(), compression: str = "zstd", chunk_size: int = 1 << 20) -> None:
         if image_format not in ("jpeg", "png"):
             raise ValueError(f"image_format must be 'jpeg' or 'png', got {image_format!r}")
         self.path = Path(path)
@@ -107,7 +107,7 @@ class McapRecorder:
         self._tmp = Path(tmp)
         self._file: BinaryIO = os.fdopen(fd, "wb")
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
-        self._writer = Writer(self._file, compression=comp)
+        self._writer = Writer(self._file, compression=comp, chunk_size=chunk_size)
         self._writer.start(profile="ros2", library=f"bulletdrive {__version__}")
         self._writer.add_metadata(CAMERA_METADATA, {"camera": json.dumps(camera.to_dict())})
         self._schemas: dict[str, int] = {}

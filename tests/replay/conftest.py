@@ -186,3 +186,20 @@ def recording_perception():
         return made[-1]
     factory.made = made
     return factory
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory):
+    """A randomly initialised DSUNet checkpoint with a 32x64 network input (plumbing only: CLI semantics
+    with a real model file, cheap on CPU)."""
+    import torch
+
+    from bulletdrive.models.checkpoint import save_checkpoint
+    from bulletdrive.models.registry import create_model
+    from bulletdrive.models.transform import InputTransform
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny-dsunet.safetensors"
+    save_checkpoint(path, create_model("dsunet"), {"architecture": "dsunet",
+                                                   "transform": InputTransform(height=32, width=64)})
+    return path

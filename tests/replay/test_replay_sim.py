@@ -1,0 +1,85 @@
+"""A recorded sim run replays to the same per-frame estimates as the live run (JPEG included), and replay's
+error against the recorded ground truth matches the live run's own figure.
+
+The frames are drawn through the camera model (a flat road with the ground-truth lane lines), the
+perception is the real CNN-PP pipeline (:class:`bulletdrive.perception.pipeline.Perception`) with a cheap
+brightness segmenter in place of the CNN: live on the raw frames, in replay on the decoded JPEGs."""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from bulletdrive.perception.pipeline import Perception
+from bulletdrive.replay.replay import run_replay
+from bulletdrive.replay.record import McapRecorder
+from bulletdrive.sim.camera import Camera
+from bulletdrive.types import VehicleState
+
+from .conftest import ThresholdSegmenter
+
+
+def _mae(est, gt) -> float:
+    e, g = np.asarray(est, float), np.asarray(gt, float)
+    ok = np.isfinite(e) & np.isfinite(g)
+    return float(np.mean(np.abs(e[ok] - g[ok])))
+
+
+@pytest.mark.parametrize("image_format", ["jpeg", "png"])
+def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence, image_format) -> None:
+    cam = Camera()
+    live = Perception(cam, ThresholdSegmenter())
+    gts = gt_sequence(16)
+    live_off, live_k = [], []
+    log = tmp_path / "run.mcap"
+    with McapRecorder(log, cam, image_format=image_format, jpeg_quality=95) as rec:
+        rec.write_camera_info(0.0)
+        for i, g in enumerate(gts):
+            t = 0.1 * i
+            rgb = make_road(cam, g.offset_m, g.heading_rad, g.curvature_1pm, seed=i)
+            est = live.process(rgb, t=t)
+            live_off.append(est.offset_m if est.offset_available else math.nan)
+            live_k.append(est.curvature_1pm if est.curvature_available else math.nan)
+            rec.write_image(t, rgb)
+            rec.write_ground_truth(t, g)
+            rec.write_vehicle(t, 20.0, 0.0)
+            rec.write_odometry(t, VehicleState(x=2.0 * i, vx=20.0, t=t))
+            rec.write_estimate(t, est)
+    assert np.isfinite(live_off).sum() >= 12  # the pipeline really measured something
+
+    out = tmp_path / "replay"
+    m = run_replay(log, out=out, controller=None, progress=False,
+                   perception_factory=lambda c: Perception(c, ThresholdSegmenter()))
+    assert m["profile"] == "bulletdrive" and m["camera_source"] == "log metadata bulletdrive.camera"
+    assert m["frames"] == 16 and m["ground_truth"] and m["complete"]
+    with open(out / "frames.csv") as f:
+        rows = list(csv.DictReader(f))
+    rep_off = [float(r["offset_m"]) if r["offset_available"] == "True" else math.nan for r in rows]
+    rep_k = [float(r["curvature_1pm"]) if r["curvature_available"] == "True" else math.nan for r in rows]
+    assert [float(r["gt_offset_m"]) for r in rows] == [g.offset_m for g in gts]
+    assert np.array_equal(np.isfinite(rep_off), np.isfinite(live_off))
+    assert _mae(rep_off, live_off) <= 0.01
+    assert _mae(rep_k, live_k) <= 5e-4
+    # replay's figure against the recorded ground truth = the live run's own dMAE-style figure
+    assert m["mae_offset_m"] == pytest.approx(_mae(live_off, [g.offset_m for g in gts]), abs=0.01)
+    assert m["mae_curvature_1pm"] == pytest.approx(_mae(live_k, [g.curvature_1pm for g in gts]), abs=5e-4)
+    if image_format == "png":  # lossless: identical frames, identical estimates
+        np.testing.assert_allclose(rep_off, live_off, atol=1e-9)
+
+    # the annotated log carries one overlay and one estimate per frame, equal to the CSV
+    with open(out / "annotated.mcap", "rb") as f:
+        counts: dict[str, int] = {}
+        from bulletdrive.replay.ros2_schemas import codec
+        est_off = []
+        for schema, ch, msg in make_reader(f).iter_messages(log_time_order=True):
+            counts[ch.topic] = counts.get(ch.topic, 0) + 1
+            if ch.topic == "/replay/estimate":
+                d = codec(schema.name).decode(msg.data)
+                est_off.append(d["offset_m"])
+    assert counts == {"/replay/camera_info": 1, "/replay/overlay/compressed": 16, "/replay/estimate": 16,
+                      "/replay/ground_truth": 16}
+    np.testing.assert_allclose(est_off, [float(r["offset_m"]) if r["offset_m"] else math.nan for r in rows],
+                               equal_nan=True)
