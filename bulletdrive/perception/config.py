@@ -1,0 +1,181 @@
+"""Every parameter of the CNN-PP perception pipeline in one frozen, TOML-loadable dataclass.
+
+Pixel quantities are given for a reference image height of 480 rows and scaled with the camera's actual
+height, and image rows are fractions of the height, so the same config works at 640x480 and at 1280x720.
+Clustering and fitting happen in the metric top-down (bird's-eye) view, so their parameters are metres.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from bulletdrive.config import from_dict, load_toml
+
+REFERENCE_HEIGHT_PX = 480
+"""Image height the pixel-valued parameters refer to [px]."""
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """CNN-PP parameters (paper §III, design §9). Defaults reproduce the paper where it gives a value."""
+
+    # --- segmentation output
+    threshold: float = 0.5
+    """Probability at or above which a pixel is a lane pixel [-]."""
+    max_lane_fraction: float = 0.25
+    """A frame whose share of lane pixels below the horizon exceeds this is rejected as not a lane image [-]."""
+
+    # --- lateral offset from the RoI (paper §III-A)
+    roi_rows: tuple[float, float] = (336 / 480, 344 / 480)
+    """First and last RoI row as fractions of the image height (inclusive; paper: rows 336-344 of 480) [-]."""
+    roi_map: Literal["current", "history"] = "current"
+    """Probability map the RoI centroids are taken from: this frame's, or the history average."""
+    roi_select: Literal["halves", "ego_lines"] = "ego_lines"
+    """"halves": the paper's centroids of all lane pixels left/right of cx. "ego_lines": only RoI pixels near
+    the two fitted ego lines (robust to masks that show more lanes); falls back to "halves" without a fit."""
+    roi_ego_band_m: float = 0.6
+    """Half-width of the band around a projected ego line that "ego_lines" keeps, on the ground [m]."""
+    roi_to_metres: Literal["ipm", "lane_width"] = "ipm"
+    """Pixels to metres: "ipm" maps the two centroids to the ground through the camera model; "lane_width"
+    scales Δ0 by ``lane_width_m`` over the centroid distance (needs no camera calibration)."""
+    lane_width_m: float = 3.5
+    """Nominal lane width for ``roi_to_metres = "lane_width"`` [m]."""
+    alpha: float = 0.6
+    """Paper's correction Δ = α·Δ_metric of the RoI estimate (the paper's 0.6; ``bulletdrive calibrate`` fits
+    it; with the metric "ipm" conversion the fitted value is close to 1) [-]."""
+
+    # --- probability history (paper: average of the last 5 maps)
+    history: int = 5
+    """Number of probability maps averaged for path prediction [frames]."""
+    history_reduce: Literal["mean", "max"] = "mean"
+    """How the history maps are combined: the paper's mean, or the per-pixel max (keeps moving dashes)."""
+
+    # --- pixel sampling for path prediction
+    row_stride_px: float = 2.0
+    """Every this many rows (at 480 rows, scaled with the height) the lane pixels' runs give one point each, at
+    the run's centre column (sub-pixel) [px]."""
+    max_row_gap_m: float = 0.75
+    """Where ``row_stride_px`` rows would skip more ground than this (the far field), every row is used [m]."""
+    max_run_m: float = 1.0
+    """Runs of lane pixels wider than this on the ground are not line paint and are ignored [m]."""
+    horizon_margin_px: float = 4.0
+    """Rows within this distance below the horizon are ignored (at 480 rows, scaled) [px]."""
+
+    # --- inverse perspective mapping / top-down view
+    x_min_m: float = 0.0
+    """Nearest longitudinal distance (vehicle frame, from the CG) used for path prediction [m]."""
+    x_max_m: float = 30.0
+    """Farthest longitudinal distance used for path prediction [m]."""
+    y_max_m: float = 12.0
+    """Largest lateral distance used for path prediction [m]."""
+    bin_x_m: float = 0.5
+    """For DBSCAN, top-down points are merged into bins of this length (equalises the near/far density and
+    bounds the cost); every point then takes its bin's cluster [m]."""
+    bin_y_m: float = 0.1
+    """Lateral bin size for DBSCAN [m]."""
+
+    # --- DBSCAN (scikit-learn) in the top-down view
+    dbscan_eps_m: float = 0.5
+    """DBSCAN neighbourhood radius in the scaled top-down view [m]."""
+    dbscan_min_samples: int = 3
+    """DBSCAN core-point neighbour count; a bin counts as many points as it holds [points]."""
+    dbscan_x_scale: float = 0.25
+    """Longitudinal distances are multiplied by this before DBSCAN, so a cluster reaches eps/scale along a line
+    but only eps across it [-]."""
+    min_cluster_points: int = 3
+    """Clusters with fewer binned points are ignored [points]."""
+
+    # --- choosing and growing the ego pair
+    seed_reach_m: float = 15.0
+    """Seed clusters for the ego pair must start within this distance of the nearest visible ground [m]."""
+    assoc_tol_m: float = 0.35
+    """Other clusters join an ego line when their median distance to its seed fit is below this [m]."""
+    min_lane_width_m: float = 2.2
+    """Smallest plausible ego-lane width [m]."""
+    max_lane_width_m: float = 5.5
+    """Largest plausible ego-lane width [m]."""
+    min_line_points: int = 6
+    """Fewest binned points an ego line needs [points]."""
+    min_line_span_m: float = 3.0
+    """Shortest longitudinal extent the two ego lines together must cover [m]."""
+
+    # --- parallel quadratic fit (recursive least squares)
+    rls_forgetting: float = 0.3
+    """RLS forgetting factor λ per frame (0: this frame only; 1: never forget) [-]."""
+    huber_m: float = 0.03
+    """Scale of one Huber reweighting of the fit residuals (points further off count less); 0 disables [m]."""
+    weight_far_m: float = 15.0
+    """Point weight = ground length per sampled row / (1 + (x / weight_far_m)²): equal weight per metre of line
+    near the car, less where a pixel covers more ground [m]."""
+    rls_ridge: float = 1e-6
+    """Tikhonov regularisation of the RLS information matrix (keeps short or straight lines well posed) [-]."""
+
+    near_fit_m: float = 12.0
+    """Δ_fit and ψ come from a second parallel fit of the points with x <= this (a quadratic is exact enough
+    there even on tight curves, where the full-range fit bends its ends); 0 uses the full-range fit [m]."""
+
+    # --- curvature
+    curvature_point: Literal["start", "mean"] = "mean"
+    """Where κ0 = f''/(1+f'²)^{3/2} is evaluated: the paper's x_s, or the weighted mean x of the fitted points.
+    A quadratic fitted to a circle seen at a heading has |f''| of the whole range, so at x_s it overestimates
+    |κ| by up to 5-7% on R = 100 m; at the mean x the error is below 0.5%."""
+    beta: float = 1.0
+    """κ = β·κ0 (1 for the metric top-down view; the paper used 12 for a pixel top-down view) [-]."""
+    kalman_r: float = 0.01
+    """Kalman measurement noise variance of κ (paper) [(1/m)^2]."""
+    kalman_q: float = 0.0001
+    """Kalman process noise variance of κ per frame (paper) [(1/m)^2]."""
+
+    # --- output
+    offset_default: Literal["fit", "roi"] = "fit"
+    """Which lateral estimate is ``PathEstimate.offset_m`` (design §9 item 4)."""
+    offset_fallback: bool = True
+    """Use the other lateral estimate when the default one is unavailable in a frame."""
+    line_samples: int = 20
+    """Points per sampled line in the output [points]."""
+
+    def __post_init__(self) -> None:
+        r0, r1 = self.roi_rows
+        checks = [
+            (0.0 < self.threshold < 1.0, "threshold must be in (0, 1)"),
+            (0.0 < self.max_lane_fraction <= 1.0, "max_lane_fraction must be in (0, 1]"),
+            (0.0 <= r0 <= r1 < 1.0, "roi_rows must be fractions 0 <= first <= last < 1"),
+            (self.history >= 1, "history must be >= 1"),
+            (self.row_stride_px >= 1.0, "row_stride_px must be >= 1"),
+            (self.x_max_m > self.x_min_m, "x_max_m must exceed x_min_m"),
+            (self.bin_x_m > 0 and self.bin_y_m > 0, "bin sizes must be positive"),
+            (self.dbscan_eps_m > 0 and self.dbscan_x_scale > 0, "DBSCAN eps and x scale must be positive"),
+            (self.dbscan_min_samples >= 1, "dbscan_min_samples must be >= 1"),
+            (0.0 <= self.rls_forgetting <= 1.0, "rls_forgetting must be in [0, 1]"),
+            (self.kalman_r > 0 and self.kalman_q >= 0, "kalman_r must be > 0 and kalman_q >= 0"),
+            (self.min_lane_width_m < self.max_lane_width_m, "min_lane_width_m must be below max_lane_width_m"),
+            (self.line_samples >= 2, "line_samples must be >= 2"),
+            (all(math.isfinite(v) for v in (self.alpha, self.beta, self.lane_width_m)),
+             "alpha, beta and lane_width_m must be finite"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(msg)
+
+    def scale_px(self, height: int) -> float:
+        """Factor from reference pixels (480 rows) to pixels of an image ``height`` rows tall [-]."""
+        return height / REFERENCE_HEIGHT_PX
+
+    def roi_row_range(self, height: int) -> tuple[int, int]:
+        """Inclusive RoI rows (r0, r1) for an image ``height`` rows tall [px]."""
+        r0 = int(round(self.roi_rows[0] * height))
+        r1 = int(round(self.roi_rows[1] * height))
+        return min(r0, height - 1), min(max(r1, r0), height - 1)
+
+
+def load_perception_config(path: str | Path | None) -> PerceptionConfig:
+    """The config in TOML file ``path`` (a top-level table, or a ``[perception]`` section); defaults for None.
+    Unknown keys are a :class:`~bulletdrive.errors.BadInput`."""
+    if path is None:
+        return PerceptionConfig()
+    data = load_toml(path)
+    if "perception" in data and isinstance(data["perception"], dict) and len(data) == 1:
+        data = data["perception"]
+    return from_dict(PerceptionConfig, data, where=str(path))

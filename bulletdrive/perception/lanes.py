@@ -1,0 +1,235 @@
+"""Lane pixels to metric top-down points, DBSCAN clusters and the ego-lane pair (paper §III-B, step 1).
+
+Speed: the probability map is max-pooled into small cells whose ground positions (inverse perspective mapping
+through :meth:`Camera.pixel_to_ground`) are computed once per camera; a frame then only gathers the lane cells,
+merges them into metric bins (so the near field, which covers many pixels per metre, does not outweigh the far
+field) and runs DBSCAN on a few hundred points.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.cluster import DBSCAN
+
+from bulletdrive.perception.config import PerceptionConfig
+from bulletdrive.perception.fitting import ParallelQuadraticRLS
+from bulletdrive.sim.camera import Camera
+
+
+class RowGrid:
+    """The sampled image rows of one camera, their ground geometry and the flat-ground homography."""
+
+    def __init__(self, camera: Camera, config: PerceptionConfig) -> None:
+        H, W = camera.height, camera.width
+        scale = config.scale_px(H)
+        self.stride = stride = max(1, int(round(config.row_stride_px * scale)))
+        horizon = camera.horizon_v()
+        v0 = int(math.ceil(horizon + config.horizon_margin_px * scale)) if math.isfinite(horizon) else 0
+        v0 = min(max(v0, 0), H - 1)
+        # Rows from the bottom up, every ``stride`` rows, but every row where that would skip more than
+        # ``max_row_gap_m`` of ground (the far field, where one row covers metres).
+        all_rows = np.arange(v0, H, dtype=float)
+        gx_all = camera.pixel_to_ground(np.column_stack([np.full(len(all_rows), camera.cx), all_rows]))[:, 0]
+        x_at = dict(zip(range(v0, H), gx_all))
+        rows, v = [], H - 1
+        while v >= v0:
+            x = x_at[v]
+            if not math.isfinite(x) or x > config.x_max_m * 1.2:
+                break
+            rows.append(v)
+            step = stride
+            nxt = x_at.get(v - stride, math.nan)
+            if stride > 1 and (not math.isfinite(nxt) or nxt - x > config.max_row_gap_m):
+                step = 1
+            v -= step
+        self.rows = np.array(rows[::-1], dtype=int)
+        self.width = W
+        Hg = camera.ground_homography()
+        self.H_inv = np.linalg.inv(Hg)
+        ref = self.H_inv @ np.array([camera.cx, H - 1.0, 1.0])
+        self._sign = 1.0 if ref[2] >= 0 else -1.0  # homogeneous sign of points in front of the camera
+        # Ground spacing between sampled rows at the centre column: the weight of a point (equal weight per
+        # metre of line, so the pixel-dense near field does not swamp the far field).
+        g = camera.pixel_to_ground(np.column_stack([np.full(len(self.rows), camera.cx), self.rows.astype(float)]))
+        gx = g[:, 0]
+        spacing = np.abs(np.gradient(gx)) if len(gx) > 1 else np.ones(len(gx))
+        self.row_weight = np.clip(np.nan_to_num(spacing, nan=1.0), 0.02, 1.0)
+        self.px_per_m_row = np.where(np.isfinite(gx) & (gx > 0), camera.fx / np.maximum(gx - camera.mount.x_m, 0.1),
+                                     camera.fx)
+        bottom = camera.pixel_to_ground(np.array([[camera.cx, H - 1.0]]))[0]
+        if not np.isfinite(bottom).all():
+            bottom = np.array([config.x_min_m, camera.mount.y_m])
+        self.x_near = float(max(bottom[0], config.x_min_m))
+        """Nearest visible ground distance straight ahead (bottom row, centre column) [m]."""
+        self.y_ref = float(bottom[1])
+        """Lateral position of the image centre at the bottom row: left/right of it = left/right line [m]."""
+
+    def sample(self, prob: np.ndarray) -> np.ndarray:
+        """The sampled rows of ``prob``: (n_rows, W)."""
+        return prob[self.rows]
+
+    def to_ground(self, uv: np.ndarray) -> np.ndarray:
+        """Flat-ground vehicle-frame points (N, 2) of pixels (N, 2) (NaN at or above the horizon)."""
+        h = np.column_stack([uv, np.ones(len(uv))]) @ self.H_inv.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = h[:, :2] / h[:, 2:3]
+        xy[~(np.isfinite(xy).all(axis=1) & (h[:, 2] * self._sign > 0))] = np.nan
+        return xy
+
+
+def line_points(grid: RowGrid, lane: np.ndarray, config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Runs of lane pixels in the sampled rows ``lane`` (n_rows, W) bool -> top-down points (N, 3): x, y [m]
+    and weight, plus their pixels (N, 2). Each run gives one point at its sub-pixel centre column."""
+    n, W = lane.shape
+    padded = np.zeros((n, W + 2), np.int8)
+    padded[:, 1:-1] = lane
+    d = np.diff(padded, axis=1)
+    rs, cs = np.nonzero(d == 1)
+    re, ce = np.nonzero(d == -1)
+    if rs.size == 0:
+        return np.zeros((0, 3)), np.zeros((0, 2))
+    u = 0.5 * (cs + ce - 1)
+    width_px = ce - cs
+    v = grid.rows[rs].astype(float)
+    uv = np.column_stack([u, v])
+    xy = grid.to_ground(uv)
+    with np.errstate(invalid="ignore"):
+        ok = (np.isfinite(xy).all(axis=1) & (xy[:, 0] >= config.x_min_m) & (xy[:, 0] <= config.x_max_m)
+              & (np.abs(xy[:, 1]) <= config.y_max_m)
+              & (width_px <= config.max_run_m * grid.px_per_m_row[rs] + 2)
+              & (cs > 0) & (ce < W))  # a run cut by the image border has a biased centre
+    xy = xy[ok]
+    w = grid.row_weight[rs[ok]] / (1.0 + (xy[:, 0] / config.weight_far_m) ** 2)
+    pts = np.column_stack([xy, w])
+    return pts, uv[ok]
+
+
+def cluster_points(pts: np.ndarray, config: PerceptionConfig) -> np.ndarray:
+    """DBSCAN labels (N,) of top-down points, -1 = noise. Points are merged into metric bins first (the bins are
+    clustered, x scaled by ``dbscan_x_scale``), then every point takes its bin's label."""
+    if len(pts) == 0:
+        return np.zeros(0, dtype=int)
+    kx = np.floor(pts[:, 0] / config.bin_x_m).astype(np.int64)
+    ky = np.floor(pts[:, 1] / config.bin_y_m).astype(np.int64)
+    _, inv, counts = np.unique(kx * 1_000_003 + ky, return_inverse=True, return_counts=True)
+    bx = np.bincount(inv, weights=pts[:, 0]) / counts
+    by = np.bincount(inv, weights=pts[:, 1]) / counts
+    scaled = np.column_stack([bx * config.dbscan_x_scale, by])
+    # A bin weighs as many points as it holds, so one dense near-field bin is not mistaken for noise.
+    labels = DBSCAN(eps=config.dbscan_eps_m, min_samples=config.dbscan_min_samples).fit_predict(
+        scaled, sample_weight=counts)
+    return labels[inv]
+
+
+@dataclass
+class EgoPair:
+    """The two cluster sets that bound the ego lane: points (N, 3) = vehicle-frame x, y [m] and weight."""
+
+    ok: bool
+    reason: str
+    left: np.ndarray
+    right: np.ndarray
+    other: np.ndarray
+    theta: np.ndarray
+    """One-frame parallel fit (a, b, c_l, c_r) of ``left``/``right``."""
+
+
+def _intercept(p: np.ndarray, x_eval: float) -> float:
+    """Lateral position of a cluster (N, 3) extrapolated to ``x_eval`` (straight-line fit; mean when short) [m]."""
+    x, y, w = p[:, 0], p[:, 1], p[:, 2]
+    if np.ptp(x) < 2.0:
+        return float(np.average(y, weights=w))
+    b, c = np.polyfit(x, y, 1, w=np.sqrt(w))
+    return float(b * x_eval + c)
+
+
+def _predict(theta: np.ndarray, x: np.ndarray, left: bool) -> np.ndarray:
+    a, b, cl, cr = theta
+    return a * x * x + b * x + (cl if left else cr)
+
+
+def _fit(left: np.ndarray, right: np.ndarray, ridge: float) -> np.ndarray:
+    """One-frame parallel fit of (N, 3) point sets; linear (a = 0) while the lines cover less than 8 m, where a
+    is unreliable for extrapolation."""
+    x = np.concatenate([left[:, 0], right[:, 0]])
+    y = np.concatenate([left[:, 1], right[:, 1]])
+    w = np.sqrt(np.concatenate([left[:, 2], right[:, 2]]))
+    is_left = np.concatenate([np.ones(len(left), bool), np.zeros(len(right), bool)])
+    if np.ptp(x) >= 8.0:
+        return ParallelQuadraticRLS.solve(x, y, is_left, ridge, w * w)
+    H = ParallelQuadraticRLS.design(x, is_left)[:, 1:]
+    sol, *_ = np.linalg.lstsq(H * w[:, None], y * w, rcond=None)
+    return np.array([0.0, *sol])
+
+
+def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: PerceptionConfig) -> EgoPair:
+    """Pick the clusters nearest left/right of the image centre at the bottom, then grow each line with the
+    other clusters (dashes further ahead) that lie on the pair's parallel fit."""
+    empty = np.zeros((0, 3))
+    clusters = []
+    for k in np.unique(labels):
+        if k < 0:
+            continue
+        p = pts[labels == k]
+        if len(p) < config.min_cluster_points:
+            continue
+        clusters.append((p, float(p[:, 0].min()), _intercept(p, grid.x_near)))
+    if not clusters:
+        return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
+
+    def candidates(side: int) -> list[int]:
+        near = [i for i, (_, xmin, y0) in enumerate(clusters)
+                if side * (y0 - grid.y_ref) > 0 and xmin <= grid.x_near + config.seed_reach_m]
+        if not near:
+            near = [i for i, (_, _, y0) in enumerate(clusters) if side * (y0 - grid.y_ref) > 0]
+        return sorted(near, key=lambda i: abs(clusters[i][2] - grid.y_ref))
+
+    lefts, rights = candidates(+1), candidates(-1)
+    if not lefts or not rights:
+        side = "left" if lefts else "right"
+        return EgoPair(False, f"only {side} lane line(s) found", empty, empty, pts, np.full(4, np.nan))
+    pair = None
+    for rank in range(len(lefts) + len(rights)):
+        for i in range(min(rank + 1, len(lefts))):
+            j = rank - i
+            if j >= len(rights):
+                continue
+            width = clusters[lefts[i]][2] - clusters[rights[j]][2]
+            if config.min_lane_width_m <= width <= config.max_lane_width_m:
+                pair = (lefts[i], rights[j])
+                break
+        if pair:
+            break
+    if pair is None:
+        w = clusters[lefts[0]][2] - clusters[rights[0]][2]
+        return EgoPair(False, f"no line pair with a plausible lane width (nearest pair {w:.2f} m)", empty, empty,
+                       pts, np.full(4, np.nan))
+
+    left, right = [clusters[pair[0]][0]], [clusters[pair[1]][0]]
+    theta = _fit(left[0], right[0], config.rls_ridge)
+    rest = sorted((i for i in range(len(clusters)) if i not in pair), key=lambda i: clusters[i][1])
+    other = [pts[labels < 0]]
+    for i in rest:
+        p = clusters[i][0]
+        xs_fit = np.concatenate([np.concatenate(left)[:, 0], np.concatenate(right)[:, 0]])
+        # The fit is trusted less the further it is extrapolated (before or beyond the points it has seen).
+        gap = max(0.0, float(p[:, 0].min()) - float(xs_fit.max()), float(xs_fit.min()) - float(p[:, 0].max()))
+        tol = config.assoc_tol_m + 0.1 * gap
+        tol = min(tol, 0.3 * config.min_lane_width_m + config.assoc_tol_m)
+        res_l = float(np.median(np.abs(p[:, 1] - _predict(theta, p[:, 0], True))))
+        res_r = float(np.median(np.abs(p[:, 1] - _predict(theta, p[:, 0], False))))
+        if min(res_l, res_r) < tol:
+            (left if res_l <= res_r else right).append(p)
+            theta = _fit(np.concatenate(left), np.concatenate(right), config.rls_ridge)
+        else:
+            other.append(p)
+    left_p, right_p = np.concatenate(left), np.concatenate(right)
+    other_p = np.concatenate(other) if other else empty
+    if len(left_p) < config.min_line_points or len(right_p) < config.min_line_points:
+        return EgoPair(False, "too few points on an ego line", left_p, right_p, other_p, theta)
+    span = np.ptp(np.concatenate([left_p[:, 0], right_p[:, 0]]))
+    if span < config.min_line_span_m:
+        return EgoPair(False, f"ego lines cover only {span:.1f} m", left_p, right_p, other_p, theta)
+    return EgoPair(True, "", left_p, right_p, other_p, theta)

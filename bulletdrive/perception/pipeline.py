@@ -1,0 +1,255 @@
+"""The CNN-PP pipeline: image (+ camera model) -> :class:`~bulletdrive.types.PathEstimate`.
+
+One instance per image stream (it keeps the probability history, the RLS fit and the Kalman filter); ``eval``,
+``drive`` and ``replay`` all use it. Steps (design §9):
+1. lane probability at camera resolution (a CNN segmenter, or the ground-truth mask for the oracle);
+2. the paper's RoI lateral offset (:mod:`bulletdrive.perception.roi`);
+3. path prediction: history of probability maps, DBSCAN in the metric top-down view, ego-lane pair, parallel
+   quadratics by RLS, centre path, κ0 = f''/(1+f'²)^{3/2}, κ = β·κ0, Kalman filter; ψ and a second Δ from the fit;
+4. lines and path in the vehicle frame, ready to be mapped back to the camera view (:mod:`.render`).
+Degenerate input never raises: it yields an invalid estimate whose ``reason`` says what was wrong.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from bulletdrive.errors import BadInput
+from bulletdrive.perception.config import PerceptionConfig
+from bulletdrive.perception.fitting import (ParallelQuadraticRLS, center_path, curvature_at, fit_fixed_shape,
+                                            heading_from_path, offset_from_path)
+from bulletdrive.perception.kalman import CurvatureKalman
+from bulletdrive.perception.lanes import RowGrid, cluster_points, line_points, select_ego_pair
+from bulletdrive.perception.roi import roi_offset
+from bulletdrive.sim.camera import Camera
+from bulletdrive.types import PathEstimate
+
+
+class Segmenter(Protocol):
+    """Anything with ``predict(rgb (H, W, 3) uint8) -> prob (H, W) float32`` at the image's resolution."""
+
+    def predict(self, rgb: np.ndarray) -> np.ndarray: ...
+
+
+class OracleSegmenter:
+    """Ground-truth masks through the same steps: the "probability" is the label mask (0/1)."""
+
+    name = "oracle"
+
+    def predict(self, rgb: np.ndarray, gt_mask: np.ndarray | None = None) -> np.ndarray:
+        if gt_mask is None:
+            raise BadInput("oracle perception needs the ground-truth mask of every frame (gt_mask)")
+        return (np.asarray(gt_mask) > 0).astype(np.float32)
+
+
+class Perception:
+    """CNN-PP for one camera. ``segmenter`` may be an :class:`OracleSegmenter`."""
+
+    def __init__(self, camera: Camera, segmenter: Segmenter | None = None,
+                 config: PerceptionConfig | None = None) -> None:
+        self.camera = camera
+        self.segmenter = segmenter if segmenter is not None else OracleSegmenter()
+        self.config = config or PerceptionConfig()
+        self.grid = RowGrid(camera, self.config)
+        self.roi_rows = self.config.roi_row_range(camera.height)
+        self.last_prob: np.ndarray | None = None
+        """The probability map of the last frame (camera resolution), for display."""
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history, the RLS fit and the Kalman state (start of a new sequence)."""
+        self._history: deque[np.ndarray] = deque(maxlen=self.config.history)
+        self._roi_history: deque[np.ndarray] = deque(maxlen=self.config.history)
+        self.rls = ParallelQuadraticRLS(self.config.rls_forgetting, self.config.rls_ridge)
+        self.kalman = CurvatureKalman(self.config.kalman_r, self.config.kalman_q)
+
+    # ------------------------------------------------------------------ entry points
+    def process(self, rgb: np.ndarray, t: float = math.nan, gt_mask: np.ndarray | None = None) -> PathEstimate:
+        """Segment ``rgb`` (H, W, 3) uint8 and run the PP steps. ``gt_mask`` is required by the oracle."""
+        t0 = time.perf_counter()
+        try:
+            if isinstance(self.segmenter, OracleSegmenter):
+                prob = self.segmenter.predict(rgb, gt_mask)
+            else:
+                prob = self.segmenter.predict(rgb)
+        except BadInput:
+            raise
+        except Exception as e:  # a segmenter failure on one frame must not end a drive
+            est = self._invalid(f"segmentation failed: {type(e).__name__}: {e}", t)
+            self.kalman.step(None)
+            est.timings_ms = {"cnn": 1e3 * (time.perf_counter() - t0), "pp": 0.0}
+            est.timings_ms["total"] = est.timings_ms["cnn"]
+            return est
+        cnn_ms = 1e3 * (time.perf_counter() - t0)
+        est = self.process_probability(prob, t)
+        est.timings_ms["cnn"] = cnn_ms
+        est.timings_ms["total"] = cnn_ms + est.timings_ms["pp"]
+        return est
+
+    def process_probability(self, prob: np.ndarray, t: float = math.nan) -> PathEstimate:
+        """The PP steps on a lane probability map (H, W) in [0, 1] (resized to the camera if needed)."""
+        t0 = time.perf_counter()
+        est = self._process(prob, t)
+        est.timings_ms = {"pp": 1e3 * (time.perf_counter() - t0)}
+        return est
+
+    # ------------------------------------------------------------------ implementation
+    def _invalid(self, reason: str, t: float) -> PathEstimate:
+        return PathEstimate(valid=False, reason=reason, t=t, roi_rows_px=self.roi_rows)
+
+    def _prepare(self, prob: np.ndarray) -> tuple[np.ndarray | None, str]:
+        cam = self.camera
+        prob = np.asarray(prob)
+        if prob.ndim == 3 and prob.shape[2] == 1:
+            prob = prob[:, :, 0]
+        if prob.ndim != 2 or prob.size == 0:
+            return None, f"probability map has shape {prob.shape}, expected (H, W)"
+        if not np.issubdtype(prob.dtype, np.number) and prob.dtype != bool:
+            return None, f"probability map has dtype {prob.dtype}"
+        prob = prob.astype(np.float32, copy=False)
+        if not np.isfinite(prob).all():
+            return None, "probability map has NaN or infinite values"
+        if prob.shape != (cam.height, cam.width):
+            prob = cv2.resize(prob, (cam.width, cam.height), interpolation=cv2.INTER_LINEAR)
+        return prob, ""
+
+    def _process(self, prob: np.ndarray, t: float) -> PathEstimate:
+        cfg = self.config
+        prob, why = self._prepare(prob)
+        if prob is None:
+            self.kalman.step(None)
+            return self._invalid(why, t)
+        self.last_prob = prob
+        rows = self.grid.sample(prob)
+        share = float((rows >= cfg.threshold).mean()) if rows.size else 0.0
+        if share > cfg.max_lane_fraction:
+            self.kalman.step(None)
+            return self._invalid(f"{share:.0%} of the road area is lane: not a lane image", t)
+        r0, r1 = self.roi_rows
+        self._history.append(rows)
+        self._roi_history.append(prob[r0:r1 + 1])
+        hist = self._reduce(self._history)
+        strip = prob[r0:r1 + 1] if cfg.roi_map == "current" else self._reduce(self._roi_history)
+
+        # Step 1: clusters in the top-down view, ego pair.
+        pts, _ = line_points(self.grid, hist >= cfg.threshold, cfg)
+        if len(pts) == 0:
+            pair = None
+            reason = "no lane pixels"
+        else:
+            labels = cluster_points(pts, cfg)
+            pair = select_ego_pair(pts, labels, self.grid, cfg)
+            reason = pair.reason
+        est = PathEstimate(valid=False, reason=reason, t=t, roi_rows_px=self.roi_rows)
+        if pair is not None:
+            est.points_left, est.points_right = pair.left[:, :2], pair.right[:, :2]
+            est.points_other = pair.other[:, :2]
+
+        # Step 2-3: parallel quadratics by RLS, centre path, curvature, heading, Δ_fit.
+        theta = None
+        if pair is not None and pair.ok:
+            theta = self._fit(self.rls, pair.left, pair.right)
+            if not np.isfinite(theta).all():
+                theta = None
+                est.reason = "parallel fit is ill posed"
+        kappa_raw = math.nan
+        if theta is not None:
+            xs_all = np.concatenate([pair.left[:, 0], pair.right[:, 0]])
+            ws_all = np.concatenate([pair.left[:, 2], pair.right[:, 2]])
+            x_s, x_f = float(xs_all.min()), float(xs_all.max())
+            center = center_path(theta, x_s, x_f)
+            x_k = x_s if cfg.curvature_point == "start" else float(np.average(xs_all, weights=ws_all))
+            kappa_raw = cfg.beta * curvature_at(center, x_k)
+            a, b, cl, cr = (float(v) for v in theta)
+            est.valid, est.reason = True, ""
+            est.coeffs = (a, b, cl, cr)
+            est.center = tuple(float(v) for v in center)
+            est.x_range_m = (x_s, x_f)
+            est.curvature_raw_1pm = kappa_raw
+            near = center
+            if cfg.near_fit_m > 0:
+                nl, nr = pair.left[pair.left[:, 0] <= cfg.near_fit_m], pair.right[pair.right[:, 0] <= cfg.near_fit_m]
+                if len(nl) >= 3 and len(nr) >= 3 and np.ptp(np.r_[nl[:, 0], nr[:, 0]]) >= cfg.min_line_span_m:
+                    # Hold the curvature measured over the full range (unbiased at x_k), not the full-range a.
+                    x_m = float(np.average(np.r_[nl[:, 0], nr[:, 0]], weights=np.r_[nl[:, 2], nr[:, 2]]))
+                    slope = 2 * center[0] * x_m + center[1]
+                    a_near = 0.5 * curvature_at(center, x_k) * (1 + slope * slope) ** 1.5
+                    th_near = fit_fixed_shape(a_near, np.r_[nl[:, 0], nr[:, 0]], np.r_[nl[:, 1], nr[:, 1]],
+                                              np.r_[np.ones(len(nl), bool), np.zeros(len(nr), bool)],
+                                              np.r_[nl[:, 2], nr[:, 2]])
+                    if np.isfinite(th_near).all():
+                        near = center_path(th_near, x_s, min(x_f, cfg.near_fit_m))
+            est.heading_rad = heading_from_path(near)
+            est.heading_available = True
+            est.offset_fit_m = offset_from_path(near)
+            est.lane_width_m = (cl - cr) / math.sqrt(1 + b * b)
+            xs = np.linspace(x_s, x_f, cfg.line_samples)
+            base = a * xs * xs + b * xs
+            est.left_line = np.column_stack([xs, base + cl])
+            est.right_line = np.column_stack([xs, base + cr])
+            est.center_line = np.column_stack([xs, center[0] * xs * xs + center[1] * xs + center[2]])
+        kappa = self.kalman.step(kappa_raw if theta is not None else None)
+        if theta is not None and math.isfinite(kappa):
+            est.curvature_1pm = kappa
+            est.curvature_available = True
+
+        # RoI lateral offset (the paper's baseline, always reported).
+        roi = roi_offset(strip, self.roi_rows, self.camera, cfg, theta)
+        est.offset_roi_px = roi.delta0_px
+        est.roi_centroids_px = (roi.x_left_px, roi.x_right_px)
+        if roi.available:
+            est.offset_roi_m = roi.offset_m
+
+        # Default lateral estimate (design §9 item 4).
+        choices = {"fit": est.offset_fit_m, "roi": est.offset_roi_m}
+        order = [cfg.offset_default] + ([k for k in choices if k != cfg.offset_default] if cfg.offset_fallback
+                                        else [])
+        for name in order:
+            if math.isfinite(choices[name]):
+                est.offset_m, est.offset_source, est.offset_available = choices[name], name, True
+                break
+        return est
+
+    def _reduce(self, maps: deque[np.ndarray]) -> np.ndarray:
+        if len(maps) == 1:
+            return maps[0]
+        stack = np.stack(maps)
+        return stack.max(axis=0) if self.config.history_reduce == "max" else stack.mean(axis=0)
+
+    def _fit(self, rls: ParallelQuadraticRLS, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        x = np.concatenate([left[:, 0], right[:, 0]])
+        y = np.concatenate([left[:, 1], right[:, 1]])
+        w = np.concatenate([left[:, 2], right[:, 2]])
+        is_left = np.concatenate([np.ones(len(left), bool), np.zeros(len(right), bool)])
+        now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w)
+        if self.config.huber_m > 0 and np.isfinite(now).all():
+            # One Huber reweighting: dash ends and blurred edges give a few points centimetres off the line.
+            r = np.abs(y - ParallelQuadraticRLS.design(x, is_left) @ now)
+            w = w * np.minimum(1.0, self.config.huber_m / np.maximum(r, 1e-9))
+            now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w)
+        prev = rls.theta
+        if rls.frames and np.isfinite(prev).all():
+            # A lane change or a re-picked pair moves c_l/c_r by about a lane width: start the fit afresh.
+            if not np.isfinite(now).all() or max(abs(now[2] - prev[2]), abs(now[3] - prev[3])) > 1.0:
+                rls.reset()
+        return rls.update(x, y, is_left, w)
+
+
+def make_perception(model: str, camera: Camera, config: PerceptionConfig | None = None,
+                    runtime: str = "torch") -> Perception:
+    """A pipeline for ``model``: "oracle", a registered model name ("dsunet", "unet") or a checkpoint path.
+    CNN segmenters come from :func:`bulletdrive.models.load_segmenter`."""
+    if model == "oracle":
+        return Perception(camera, OracleSegmenter(), config)
+    if not model:
+        raise BadInput("--model: expected dsunet, unet, oracle or a checkpoint path")
+    from bulletdrive.models import load_segmenter  # lazy: torch is heavy and perception works without it
+
+    segmenter = load_segmenter(str(model) if not isinstance(model, Path) else str(model), runtime)
+    return Perception(camera, segmenter, config)
