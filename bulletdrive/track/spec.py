@@ -111,8 +111,8 @@ class TrackSpec:
 
     @classmethod
     def from_dict(cls, data: Any, where: str = "spec") -> TrackSpec:
-        """Build from a dict, strictly: unknown keys are errors, missing keys take their defaults only if
-        ``where`` is not a track file (a track.json must list every field, see :mod:`geometry`)."""
+        """Build from a dict, strictly: unknown keys and wrong types raise BadInput naming ``where`` and the key;
+        missing keys take their defaults (Track.from_json requires every key in a track.json)."""
         from bulletdrive.config import from_dict
 
         return from_dict(cls, data, where=where)
