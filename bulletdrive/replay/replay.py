@@ -429,14 +429,14 @@ def _metrics(mlog: McapLog, prof: ReplayProfile, model: str, cam_ch, cam_src: st
         "avail_offset_roi_pct": _pct([math.isfinite(r["offset_roi_m"]) for r in rows]),
         "offset_source": next((r["offset_source"] for r in rows if r["offset_source"]), None),
         "offset_m_mean": _nanmean(est_off), "curvature_1pm_mean": _nanmean(est_k),
-        "speed": aux.series["speed"].stats() if "speed" in aux.series else None,
-        "steering": aux.series["steering"].stats() if "steering" in aux.series else None,
+        "speed": {**aux.series["speed"].stats(), "unit": "m/s"} if "speed" in aux.series else None,
+        "steering": {**aux.series["steering"].stats(), "unit": "rad (road wheel, positive left)"}
+        if "steering" in aux.series else None,
         "vehicle_topics_missing": aux.missing,
         "controller": controller if controller else None,
         "steer_cmd_frames": int(np.isfinite(col("steer_cmd_rad")).sum()) if rows else 0,
         "steer_cmd_mae_rad": _mae(col("steer_cmd_rad"), col("steer_rad")),
-        "controller_note": ctrl_note if ctrl_note else (None if "steering" in aux.series else
-                                                         "no logged steering to compare with"),
+        "controller_note": _controller_note(ctrl_note, controller, aux, rows),
         "replay_fps": len(rows) / wall if wall > 0 and rows else None, "wall_s": wall,
         "decode_ms_median": _median(col("decode_ms")), "cnn_ms_median": _median(col("cnn_ms")),
         "pp_ms_median": _median(col("pp_ms")), "perception_ms_median": _median(col("perception_ms")),
@@ -446,6 +446,20 @@ def _metrics(mlog: McapLog, prof: ReplayProfile, model: str, cam_ch, cam_src: st
     if label_summary is not None:
         m.update(label_summary)
     return m
+
+
+def _controller_note(note: str | None, controller: str | None, aux: _Aux, rows: list[dict[str, Any]]) -> str | None:
+    if note:
+        return note
+    if not controller:
+        return "controller comparison off"
+    if "steering" not in aux.series:
+        return "no logged steering to compare with"
+    if "speed" not in aux.series:
+        return "no logged speed: the controller needs it"
+    if not any(math.isfinite(r["steer_cmd_rad"]) for r in rows):
+        return "no frame had a valid estimate and a logged speed to run the controller on"
+    return None
 
 
 def _nanmean(v: list[float]) -> float | None:
