@@ -179,3 +179,33 @@ def load_perception_config(path: str | Path | None) -> PerceptionConfig:
     if "perception" in data and isinstance(data["perception"], dict) and len(data) == 1:
         data = data["perception"]
     return from_dict(PerceptionConfig, data, where=str(path))
+
+
+def _attribute_docs() -> dict[str, str]:
+    """First line of each field's attribute docstring (parsed from this module's source)."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(PerceptionConfig))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, nxt in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr)
+                and isinstance(getattr(nxt, "value", None), ast.Constant) and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def config_to_toml(config: PerceptionConfig, header: str = "") -> str:
+    """TOML text of ``config``, every key preceded by its documentation as a comment (loads back equal)."""
+    import textwrap
+
+    from bulletdrive.config import dump_toml, to_dict
+
+    docs = _attribute_docs()
+    lines = [f"# {h}" if h else "#" for h in header.splitlines()] if header else []
+    for key, value in to_dict(config).items():
+        if docs.get(key):
+            lines.extend("# " + part for part in textwrap.wrap(docs[key], 106))
+        lines.append(dump_toml({key: value}).strip())
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,234 @@
+"""Unit tests: RLS, centre path and curvature formulas, Kalman filter, config loading, degenerate input."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bulletdrive.config import dump_toml, to_dict
+from bulletdrive.errors import BadInput
+from bulletdrive.perception import OracleSegmenter, Perception, PerceptionConfig, load_perception_config
+from bulletdrive.perception.fitting import (ParallelQuadraticRLS, center_path, curvature_at, fit_fixed_shape,
+                                            heading_from_path, offset_from_path)
+from bulletdrive.perception.kalman import CurvatureKalman
+from bulletdrive.sim.camera import Camera
+
+from .lane_raster import render_lane_mask
+
+CAM = Camera()
+
+
+# ----------------------------------------------------------------------------- RLS / fitting
+def _lines(theta: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    a, b, cl, cr = theta
+    xs = np.concatenate([x, x])
+    left = np.concatenate([np.ones(len(x), bool), np.zeros(len(x), bool)])
+    ys = a * xs**2 + b * xs + np.where(left, cl, cr)
+    return xs, ys, left
+
+
+def test_rls_recovers_exact_parallel_quadratics() -> None:
+    theta = np.array([0.004, -0.03, 1.6, -1.9])
+    xs, ys, left = _lines(theta, np.linspace(3, 30, 40))
+    rls = ParallelQuadraticRLS(forgetting=0.5, ridge=0.0)
+    np.testing.assert_allclose(rls.update(xs, ys, left), theta, atol=1e-9)
+    np.testing.assert_allclose(ParallelQuadraticRLS.solve(xs, ys, left, 0.0), theta, atol=1e-9)
+
+
+def test_rls_forgetting_weights_frames_exponentially() -> None:
+    """Two frames with different lines: the estimate is the λ-weighted least squares of both."""
+    x = np.linspace(3, 30, 30)
+    t1, t2 = np.array([0.0, 0.0, 2.0, -1.5]), np.array([0.0, 0.0, 1.0, -2.5])
+    for lam in (0.0, 0.3, 1.0):
+        rls = ParallelQuadraticRLS(forgetting=lam, ridge=0.0)
+        rls.update(*_lines(t1, x))
+        got = rls.update(*_lines(t2, x))
+        expect = (lam * t1 + t2) / (lam + 1.0)
+        np.testing.assert_allclose(got, expect, atol=1e-9)
+        assert rls.frames == 2
+    rls.reset()
+    assert rls.frames == 0 and np.isnan(rls.theta).all()
+
+
+def test_rls_weights_and_noise() -> None:
+    rng = np.random.default_rng(0)
+    theta = np.array([-0.002, 0.05, 1.75, -1.75])
+    xs, ys, left = _lines(theta, np.linspace(3, 30, 200))
+    w = rng.uniform(0.5, 2.0, len(xs))
+    est = ParallelQuadraticRLS.solve(xs, ys + rng.normal(0, 0.02, len(xs)), left, 1e-9, w)
+    assert np.all(np.abs(est - theta) <= [2e-4, 5e-3, 0.02, 0.02])
+    fixed = fit_fixed_shape(-0.002, xs, ys, left)
+    np.testing.assert_allclose(fixed, theta, atol=1e-9)
+
+
+def test_center_path_is_the_middle_line_and_formulas() -> None:
+    theta = np.array([0.003, -0.05, 1.7, -1.8])
+    f = center_path(theta, 3.0, 25.0)
+    np.testing.assert_allclose(f, [0.003, -0.05, -0.05], atol=1e-12)
+    # κ0 = f''/(1+f'^2)^{3/2}: a circle of radius 50 has y'' = 1/50 at its apex.
+    assert curvature_at(np.array([0.01, 0.0, 0.0]), 0.0) == pytest.approx(0.02)
+    slope = 2 * 0.01 * 10 + 0.1
+    assert curvature_at(np.array([0.01, 0.1, 0.0]), 10.0) == pytest.approx(0.02 / (1 + slope**2) ** 1.5)
+    # Δ > 0 when the path passes right of the CG; ψ = -atan(f'(0)).
+    assert offset_from_path(np.array([0.0, 0.0, -0.4])) == pytest.approx(0.4)
+    assert offset_from_path(np.array([0.0, math.tan(0.1), -0.4])) == pytest.approx(0.4 * math.cos(0.1))
+    assert heading_from_path(np.array([0.0, -math.tan(0.05), 0.0])) == pytest.approx(0.05)
+
+
+# ----------------------------------------------------------------------------- Kalman
+def test_kalman_matches_the_scalar_recursion() -> None:
+    """filterpy's filter equals the textbook scalar recursion with R = 0.01, Q = 0.0001."""
+    rng = np.random.default_rng(3)
+    z = 0.01 + rng.normal(0, 0.002, 60)
+    kf = CurvatureKalman(r=0.01, q=0.0001)
+    x, P = z[0], 0.01
+    assert kf.step(z[0]) == pytest.approx(x)
+    for zk in z[1:]:
+        P += 0.0001
+        K = P / (P + 0.01)
+        x += K * (zk - x)
+        P *= 1 - K
+        assert kf.step(float(zk)) == pytest.approx(x, rel=1e-12)
+    assert kf.variance == pytest.approx(P)
+    assert abs(kf.value - 0.01) < 0.002 / 2  # smoother than one measurement
+
+
+def test_kalman_missing_measurements_and_reset() -> None:
+    kf = CurvatureKalman()
+    assert math.isnan(kf.step(None)) and math.isnan(kf.step(math.nan))
+    kf.step(0.02)
+    v0 = kf.variance
+    assert kf.step(None) == pytest.approx(0.02)
+    assert kf.variance == pytest.approx(v0 + kf.q)
+    kf.reset()
+    assert math.isnan(kf.value)
+
+
+# ----------------------------------------------------------------------------- config
+def test_config_toml_roundtrip_and_unknown_keys(tmp_path) -> None:
+    cfg = PerceptionConfig(alpha=0.93, beta=1.02, roi_select="halves", offset_default="roi")
+    path = tmp_path / "perception.toml"
+    path.write_text(dump_toml(to_dict(cfg)))
+    assert load_perception_config(path) == cfg
+    path.write_text("[perception]\nalpha = 0.7\n")
+    assert load_perception_config(path).alpha == 0.7
+    path.write_text("alpha = 0.7\nbogus = 1\n")
+    with pytest.raises(BadInput, match="bogus"):
+        load_perception_config(path)
+    path.write_text('roi_map = "sometimes"\n')
+    with pytest.raises(BadInput, match="roi_map"):
+        load_perception_config(path)
+    path.write_text("threshold = 1.5\n")
+    with pytest.raises(BadInput, match="threshold"):
+        load_perception_config(path)
+    assert load_perception_config(None) == PerceptionConfig()
+
+
+def test_shipped_config_loads() -> None:
+    from importlib import resources
+    shipped = resources.files("bulletdrive.perception") / "perception.toml"
+    cfg = load_perception_config(str(shipped))
+    assert isinstance(cfg, PerceptionConfig)
+
+
+def test_roi_rows_scale_with_height() -> None:
+    cfg = PerceptionConfig()
+    assert cfg.roi_row_range(480) == (336, 344)
+    assert cfg.roi_row_range(720) == (504, 516)
+    assert cfg.roi_row_range(240) == (168, 172)
+
+
+# ----------------------------------------------------------------------------- degenerate input
+@pytest.mark.parametrize("name,prob,reason", [
+    ("empty", np.zeros((480, 640), np.float32), "no lane pixels"),
+    ("all lane", np.ones((480, 640), np.float32), "not a lane image"),
+    ("nan", np.full((480, 640), np.nan, np.float32), "NaN"),
+    ("some nan", np.where(np.arange(640) % 7 == 0, np.nan, 0.2).astype(np.float32)[None].repeat(480, 0), "NaN"),
+    ("inf", np.full((480, 640), np.inf), "NaN"),
+    ("1-D", np.zeros(640), "shape"),
+    ("empty array", np.zeros((0, 0)), "shape"),
+    ("strings", np.full((480, 640), "x"), "dtype"),
+])
+def test_degenerate_probability_gives_invalid_estimate(name: str, prob: np.ndarray, reason: str) -> None:
+    p = Perception(CAM)
+    est = p.process_probability(prob, t=2.0)
+    assert not est.valid and reason in est.reason
+    assert not est.offset_available and not est.curvature_available
+    assert math.isnan(est.offset_m) and math.isnan(est.curvature_1pm) and est.t == 2.0
+
+
+def test_one_line_only_is_invalid_with_reason() -> None:
+    mask = render_lane_mask(CAM, 0.0, 0.0, 0.0)
+    left_only = mask.copy()
+    left_only[:, int(CAM.cx):] = 0
+    est = Perception(CAM).process_probability(left_only)
+    assert not est.valid and "only left" in est.reason
+    assert not est.offset_available  # the RoI has no right pixels either
+    assert len(est.points_other) > 0
+    right_only = mask.copy()
+    right_only[:, : int(CAM.cx)] = 0
+    est = Perception(CAM).process_probability(right_only)
+    assert not est.valid and "only right" in est.reason
+
+
+def test_degenerate_frames_do_not_poison_the_stream() -> None:
+    """Bad frames in between leave the history untouched: the next good frame is as good as ever."""
+    p = Perception(CAM)
+    good = render_lane_mask(CAM, 0.0, 0.4, 0.0)
+    first = p.process_probability(good)
+    for bad in (np.full((480, 640), np.nan), np.ones((480, 640)), np.zeros((3, 3, 3))):
+        assert not p.process_probability(bad).valid
+    assert len(p._history) == 1  # rejected maps never enter the history
+    again = p.process_probability(good)
+    assert again.valid and again.offset_m == pytest.approx(first.offset_m, abs=0.01)
+
+
+def test_probability_at_other_resolution_is_resized() -> None:
+    mask = render_lane_mask(CAM, 0.0, -0.5, 0.0).astype(np.float32)
+    small = mask[::2, ::2]
+    est = Perception(CAM).process_probability(small)
+    assert est.valid and est.offset_m == pytest.approx(-0.5, abs=0.05)
+
+
+def test_oracle_needs_a_mask_and_segmenter_failures_are_caught() -> None:
+    p = Perception(CAM, OracleSegmenter())
+    with pytest.raises(BadInput):
+        p.process(np.zeros((480, 640, 3), np.uint8))
+
+    class Broken:
+        def predict(self, rgb: np.ndarray) -> np.ndarray:
+            raise RuntimeError("out of memory")
+
+    est = Perception(CAM, Broken()).process(np.zeros((480, 640, 3), np.uint8))
+    assert not est.valid and "out of memory" in est.reason and "cnn" in est.timings_ms
+
+
+def test_history_mean_bridges_a_missing_frame() -> None:
+    """The average of the last maps keeps the lines when one frame's map is empty (occlusion)."""
+    cfg = PerceptionConfig(history=5, threshold=0.5)
+    p = Perception(CAM, config=cfg)
+    good = render_lane_mask(CAM, 0.0, 0.3, 0.0).astype(np.float32)
+    for _ in range(3):
+        p.process_probability(good)
+    est = p.process_probability(np.zeros_like(good))
+    assert est.valid and est.offset_fit_m == pytest.approx(0.3, abs=0.03)
+    assert not math.isfinite(est.offset_roi_m)  # the RoI reads the current frame (roi_map = "current")
+    assert est.offset_source == "fit"
+    p1 = Perception(CAM, config=PerceptionConfig(history=1))
+    p1.process_probability(good)
+    assert not p1.process_probability(np.zeros_like(good)).valid
+
+
+def test_offset_default_and_fallback() -> None:
+    mask = render_lane_mask(CAM, 0.0, 0.5, 0.0)
+    roi = Perception(CAM, config=PerceptionConfig(offset_default="roi", alpha=1.0)).process_probability(mask)
+    assert roi.offset_source == "roi" and roi.offset_m == roi.offset_roi_m
+    # Blank the RoI rows: the RoI estimate is gone, the fit remains and is used as the fallback.
+    blanked = mask.copy()
+    blanked[330:350] = 0
+    fb = Perception(CAM, config=PerceptionConfig(offset_default="roi")).process_probability(blanked)
+    assert fb.offset_source == "fit" and fb.offset_available and math.isnan(fb.offset_roi_m)
+    nofb = Perception(CAM, config=PerceptionConfig(offset_default="roi", offset_fallback=False))
+    est = nofb.process_probability(blanked)
+    assert not est.offset_available and est.valid
