@@ -1,0 +1,212 @@
+"""The path every lateral controller tracks: the latest valid :class:`~bulletdrive.types.PathEstimate`,
+moved into the current vehicle frame by odometry, and held when perception drops out.
+
+Latency compensation: an estimate describes the road as seen at its image time ``path.t``; the tracker keeps a
+short history of the vehicle's own poses (odometry), interpolates the pose at ``path.t`` and expresses the
+path in the current vehicle frame, so e_y and e_ψ are those of *now*, not of the image.
+
+Lost perception (design §10): when the estimate is invalid the last valid path is held for at most
+``hold_s`` seconds (status ``held``); its curvature beyond the range the camera saw decays to zero with
+distance (``decay_m``), since the road there was never observed. After ``hold_s`` the status is ``lost``:
+lateral controllers relax the steering to zero and the longitudinal controller brakes.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from bulletdrive.types import PathEstimate, VehicleState
+
+PathStatus = Literal["fresh", "held", "lost", "none"]
+
+
+@dataclass(frozen=True)
+class PathHoldConfig:
+    """How the controllers use, compensate and hold the perceived path."""
+
+    hold_s: float = 1.5
+    """Longest time the last valid path is used after perception drops out [s]."""
+    decay_m: float = 15.0
+    """Beyond the fitted range, the held curvature decays to zero with this distance constant [m]."""
+    fresh_s: float = 0.5
+    """A valid path older than this (image time to now) counts as ``held`` even if the input is valid [s]."""
+    curvature_source: Literal["filtered", "quadratic"] = "filtered"
+    """``filtered``: the Kalman-filtered κ of the estimate, constant over the seen range (the centre line's
+    offset and heading with it); ``quadratic``: the raw centre quadratic (a, b, c) and its curvature."""
+    preview_m: float = 60.0
+    """Length of the sampled path ahead of the vehicle [m]."""
+    step_m: float = 1.0
+    """Spacing of the sampled path [m]."""
+    history_s: float = 4.0
+    """Odometry history kept for latency compensation [s]."""
+    lost_steer_tau_s: float = 1.0
+    """Once the path is lost, the steering command relaxes to zero with this time constant [s]."""
+
+
+@dataclass(frozen=True)
+class LocalPath:
+    """The tracked path in the current vehicle frame (ISO 8855, origin at the CG)."""
+
+    status: PathStatus
+    e_y: float
+    """Lateral error of the CG to the path, positive when the vehicle is left of it [m]."""
+    e_psi: float
+    """Heading error: vehicle yaw minus path tangent [rad]."""
+    kappa0: float
+    """Path curvature at the vehicle [1/m]."""
+    s: np.ndarray
+    """Arc length of the samples ahead, starting at 0 at the vehicle's projection [m]."""
+    xy: np.ndarray
+    """(M, 2) path points in the current vehicle frame [m]."""
+    kappa: np.ndarray
+    """(M,) curvature at the samples [1/m]."""
+    age_s: float
+    """Time since the image the path came from [s]."""
+
+    def curvature_at(self, s: np.ndarray | float) -> np.ndarray:
+        """Curvature at arc length ``s`` ahead [1/m] (held constant past the last sample)."""
+        return np.interp(s, self.s, self.kappa)
+
+
+def _finite(*xs: float) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
+def path_quadratic(path: PathEstimate,
+                   curvature_source: str = "filtered") -> tuple[float, float, float] | None:
+    """(a, b, c) of the centre path y = a x² + b x + c in the estimate's vehicle frame, using the estimate's
+    default lateral offset and heading at x = 0; None if the estimate is unusable."""
+    if not path.valid:
+        return None
+    a, b, c = (float(v) for v in path.center)
+    if math.isfinite(path.offset_m):
+        c = -float(path.offset_m)
+    if math.isfinite(path.heading_rad):
+        b = -math.tan(float(path.heading_rad))
+    if curvature_source == "filtered" and math.isfinite(path.curvature_1pm) and math.isfinite(b):
+        a = 0.5 * float(path.curvature_1pm) * (1.0 + b * b) ** 1.5
+    if not _finite(a, b, c):
+        return None
+    return a, b, c
+
+
+class PathTracker:
+    """Holds the latest valid path with the vehicle pose it refers to and produces a :class:`LocalPath`."""
+
+    def __init__(self, config: PathHoldConfig = PathHoldConfig()) -> None:
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        self._history: deque[tuple[float, float, float, float]] = deque()
+        self._quad: tuple[float, float, float] | None = None
+        self._kappa = math.nan
+        self._x_end = math.nan
+        self._pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._path_t = math.nan
+        self._last_input: PathEstimate | None = None
+        self._input_ok = False
+        self.rejected = 0
+        """Number of distinct estimates that were invalid or non-finite."""
+
+    def _pose_at(self, t: float) -> tuple[float, float, float]:
+        h = self._history
+        if not math.isfinite(t) or t >= h[-1][0]:
+            return h[-1][1:]
+        if t <= h[0][0]:
+            return h[0][1:]
+        ts = np.fromiter((e[0] for e in h), float, len(h))
+        i = int(np.searchsorted(ts, t))
+        t0, x0, y0, a0 = h[i - 1]
+        t1, x1, y1, a1 = h[i]
+        w = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        da = math.atan2(math.sin(a1 - a0), math.cos(a1 - a0))
+        return x0 + w * (x1 - x0), y0 + w * (y1 - y0), a0 + w * da
+
+    def update(self, state: VehicleState, path: PathEstimate | None) -> LocalPath:
+        """Record odometry, accept ``path`` if it is a new valid estimate, and return the path as seen now."""
+        cfg = self.config
+        h = self._history
+        if h and state.t < h[-1][0]:
+            h.clear()  # time went backwards: a new run
+        h.append((state.t, state.x, state.y, state.yaw))
+        while len(h) > 2 and h[0][0] < state.t - cfg.history_s:
+            h.popleft()
+        if path is not None and path is not self._last_input:
+            self._last_input = path
+            quad = path_quadratic(path, cfg.curvature_source)
+            self._input_ok = quad is not None
+            if quad is None:
+                self.rejected += 1
+            else:
+                self._quad = quad
+                k = float(path.curvature_1pm)
+                self._kappa = k if cfg.curvature_source == "filtered" and math.isfinite(k) else math.nan
+                x_end = float(path.x_range_m[1])
+                self._x_end = x_end if math.isfinite(x_end) else 30.0
+                t_img = float(path.t) if math.isfinite(path.t) else state.t
+                self._path_t = min(t_img, state.t)
+                self._pose = self._pose_at(self._path_t)
+        if self._quad is None:
+            return LocalPath("none", math.nan, math.nan, math.nan, np.zeros(1), np.zeros((1, 2)), np.zeros(1),
+                             math.inf)
+        age = state.t - self._path_t
+        if age > cfg.hold_s:
+            status: PathStatus = "lost"
+        elif path is not None and path is self._last_input and self._input_ok and age <= cfg.fresh_s:
+            status = "fresh"
+        else:
+            status = "held"
+        return self._local(state, status, age)
+
+    def _local(self, state: VehicleState, status: PathStatus, age: float) -> LocalPath:
+        cfg = self.config
+        a, b, c = self._quad  # type: ignore[misc]
+        px, py, pyaw = self._pose
+        # Current vehicle pose in the frame of the path's image.
+        cp, sp = math.cos(pyaw), math.sin(pyaw)
+        dxw, dyw = state.x - px, state.y - py
+        dx = cp * dxw + sp * dyw
+        dy = -sp * dxw + cp * dyw
+        dyaw = math.atan2(math.sin(state.yaw - pyaw), math.cos(state.yaw - pyaw))
+        # Samples of the centre path in the image frame, from the vehicle's projection forward.
+        n = max(2, int(cfg.preview_m / cfg.step_m) + 1)
+        xs = dx + np.arange(n) * cfg.step_m
+        in_range = xs <= self._x_end
+        ys = a * xs**2 + b * xs + c
+        slope = 2.0 * a * xs + b
+        if math.isfinite(self._kappa):
+            kap = np.full(n, self._kappa)  # the estimate's (filtered) road curvature, over the seen range
+        else:
+            kap = 2.0 * a / (1.0 + slope**2) ** 1.5
+        if not in_range.all():
+            # Beyond the seen range: integrate the curvature decaying with distance from the end point.
+            x_e = max(self._x_end, dx)
+            y_e = a * x_e**2 + b * x_e + c
+            th_e = math.atan(2.0 * a * x_e + b)
+            k_e = self._kappa if math.isfinite(self._kappa) \
+                else 2.0 * a / (1.0 + (2.0 * a * x_e + b) ** 2) ** 1.5
+            s_out = (xs[~in_range] - x_e)
+            ks = k_e * np.exp(-s_out / cfg.decay_m)
+            th = th_e + k_e * cfg.decay_m * (1.0 - np.exp(-s_out / cfg.decay_m))
+            ds = np.diff(np.concatenate([[0.0], s_out]))
+            thm = np.concatenate([[th_e], th[:-1]]) * 0.5 + th * 0.5
+            xs = xs.copy()
+            xs[~in_range] = x_e + np.cumsum(ds * np.cos(thm))
+            ys[~in_range] = y_e + np.cumsum(ds * np.sin(thm))
+            kap[~in_range] = ks
+        # Into the current vehicle frame.
+        cy, sy = math.cos(dyaw), math.sin(dyaw)
+        rx, ry = xs - dx, ys - dy
+        xy = np.stack([cy * rx + sy * ry, -sy * rx + cy * ry], axis=1)
+        seg = np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1]))
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        y0 = a * dx**2 + b * dx + c
+        t0 = math.atan(2.0 * a * dx + b)
+        e_y = (dy - y0) * math.cos(t0)
+        e_psi = math.atan2(math.sin(dyaw - t0), math.cos(dyaw - t0))
+        return LocalPath(status, float(e_y), float(e_psi), float(kap[0]), s, xy, kap, float(age))

@@ -1,0 +1,104 @@
+"""Latency compensation by odometry and the hold of the last path during perception dropouts."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bulletdrive.control import PathHoldConfig, PathTracker, make_controller
+from bulletdrive.types import PathEstimate, VehicleParams, VehicleState
+from tests.control.helpers import circle_errors, drive
+
+
+def _moving_states(yaw=0.0, v=20.0, vy=1.0, dt=0.02, n=11):
+    """Straight motion at heading ``yaw`` with a sideways drift ``vy`` (world frame) from y = 0.3."""
+    return [VehicleState(x=v * math.cos(yaw) * dt * i, y=0.3 + (v * math.sin(yaw) + vy) * dt * i, yaw=yaw,
+                         vx=v, t=dt * i) for i in range(n)]
+
+
+@pytest.mark.parametrize("yaw,tol", [(0.0, 1e-12), (0.05, 1e-3)])
+def test_control_path_latency_compensated_by_odometry(yaw, tol):
+    """A path from an image 0.2 s old gives the errors of now (lane centre y = 0). With a heading error the
+    2nd-order path of ``from_ground_truth`` (c = -Δ along the vehicle's y axis) is off by Δ(1 - cos ψ)."""
+    states = _moving_states(yaw)
+    tr = PathTracker()
+    img = states[0]
+    path = PathEstimate.from_ground_truth(img.y, img.yaw, 0.0, t=img.t)  # seen at t = 0
+    for st in states[:-1]:
+        tr.update(st, None)
+    now = states[-1]                     # 0.2 s later, 4 m further, further left
+    local = tr.update(now, path)
+    assert local.e_y == pytest.approx(now.y, abs=tol)
+    assert local.e_psi == pytest.approx(yaw, abs=1e-12)
+    assert local.status == "fresh"
+    # Without latency compensation (image time unknown = now) the error would be the stale one.
+    local2 = PathTracker().update(now, PathEstimate.from_ground_truth(img.y, img.yaw, 0.0, t=math.nan))
+    assert local2.e_y == pytest.approx(img.y, abs=tol)
+
+
+def test_control_path_on_circle_matches_ground_truth_after_motion():
+    """Along a 60 m circle the compensated path gives the true errors 0.3 s after the image (mm level)."""
+    R = 60.0
+    tr = PathTracker()
+    st0 = VehicleState(x=0.0, y=0.2, yaw=0.03, vx=15.0, t=0.0)
+    d, psi, k = circle_errors(st0, R)
+    path = PathEstimate.from_ground_truth(d, psi, k, t=0.0)
+    tr.update(st0, path)
+    # Move the vehicle rigidly by 4.5 m along its heading (no turning): errors are known exactly.
+    st1 = VehicleState(x=4.5 * math.cos(0.03), y=0.2 + 4.5 * math.sin(0.03), yaw=0.03, vx=15.0, t=0.3)
+    local = tr.update(st1, path)
+    d1, psi1, _ = circle_errors(st1, R)
+    assert local.e_y == pytest.approx(d1, abs=2e-3)   # 2nd-order path approximation of from_ground_truth
+    assert local.e_psi == pytest.approx(psi1, abs=1e-3)
+    assert local.kappa0 == pytest.approx(1 / R, rel=5e-3)  # a parabola, not a circle, away from its vertex
+
+
+def test_control_path_hold_then_lost():
+    cfg = PathHoldConfig(hold_s=1.0)
+    tr = PathTracker(cfg)
+    st = VehicleState(vx=10.0)
+    first = PathEstimate.from_ground_truth(0.1, 0.0, 0.01, x_range_m=(0.0, 20.0), t=0.0)
+    assert tr.update(st, first).status == "fresh"
+    blank = PathEstimate(valid=False, reason="no lane pixels")
+    local = tr.update(VehicleState(x=5.0, vx=10.0, t=0.5), blank)
+    assert local.status == "held" and local.age_s == pytest.approx(0.5)
+    assert local.e_y == pytest.approx(0.1 - 0.01 * 25 / 2, abs=0.01)    # still the held (curving) path
+    assert tr.update(VehicleState(x=11.0, vx=10.0, t=1.1), blank).status == "lost"
+    assert tr.rejected == 1
+
+
+def test_control_path_curvature_decays_beyond_seen_range():
+    cfg = PathHoldConfig(decay_m=10.0)
+    tr = PathTracker(cfg)
+    local = tr.update(VehicleState(vx=10.0), PathEstimate.from_ground_truth(0.0, 0.0, 0.02,
+                                                                             x_range_m=(0.0, 20.0)))
+    k_seen = local.curvature_at(10.0)
+    assert k_seen == pytest.approx(0.02, rel=0.02)
+    assert local.curvature_at(30.0) == pytest.approx(k_seen * math.exp(-1.0), rel=0.1)
+    assert local.curvature_at(59.0) < 0.05 * k_seen
+
+
+@pytest.mark.parametrize("name", ["mpc", "pure_pursuit", "stanley"])
+def test_control_blanked_camera_holds_lane_on_curve(name):
+    """1 s without any path in a 100 m radius curve at 70 km/h: the held path keeps the car in its lane."""
+    c = make_controller(name, VehicleParams())
+    tr = drive(c, VehicleState(vx=19.4), lambda s: circle_errors(s, 100.0), 9.0, camera_dt=0.1,
+               blank=lambda t: 5.0 <= t < 6.0)
+    e, t = tr.arr("offset"), tr.arr("t")
+    status = [r["path_status"] for r in tr.records]
+    assert "held" in status and "lost" not in status
+    assert np.abs(e[t > 4.0]).max() < 0.12
+    steady = np.abs(e[(t > 4.0) & (t < 5.0)]).max()
+    assert np.abs(e[(t > 5.0) & (t < 6.5)]).max() < steady + 0.08
+
+
+def test_control_lost_path_relaxes_steering_to_zero():
+    c = make_controller("mpc", VehicleParams())
+    tr = drive(c, VehicleState(vx=15.0), lambda s: circle_errors(s, 80.0), 8.0, camera_dt=0.1,
+               blank=lambda t: t >= 3.0)
+    u, t = tr.arr("steer_cmd"), tr.arr("t")
+    assert abs(u[(t > 2.5) & (t < 3.0)].mean()) > 0.02
+    assert [r["path_status"] for r in tr.records][-1] == "lost"
+    assert abs(u[-1]) < 0.2 * abs(u[(t > 2.5) & (t < 3.0)].mean())
+    assert np.all(np.isfinite(u))
