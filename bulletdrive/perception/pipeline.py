@@ -62,6 +62,18 @@ class Perception:
         """The probability map of the last frame (camera resolution), for display."""
         self.reset()
 
+    def set_camera(self, camera: Camera) -> None:
+        """Use another camera model from the next frame on (e.g. a recorded per-frame mount); the state is kept
+        when the resolution is unchanged."""
+        if camera == self.camera:
+            return
+        resized = (camera.width, camera.height) != (self.camera.width, self.camera.height)
+        self.camera = camera
+        self.grid = RowGrid(camera, self.config)
+        self.roi_rows = self.config.roi_row_range(camera.height)
+        if resized:
+            self.reset()
+
     def reset(self) -> None:
         """Forget the history, the RLS fit and the Kalman state (start of a new sequence)."""
         self._history: deque[np.ndarray] = deque(maxlen=self.config.history)

@@ -50,9 +50,9 @@ def roi_offset(strip: np.ndarray, rows: tuple[int, int], camera: Camera, config:
         g = camera.pixel_to_ground(np.column_stack([us, vs]))
         a, b, cl, cr = theta
         base = a * g[:, 0] ** 2 + b * g[:, 0]
-        with np.errstate(invalid="ignore"):
-            is_left = np.abs(g[:, 1] - (base + cl)) <= config.roi_ego_band_m
-            is_right = np.abs(g[:, 1] - (base + cr)) <= config.roi_ego_band_m
+        half = 0.45 * abs(cl - cr)
+        is_left = _near_line(g[:, 1], base + cl, half, config.roi_ego_band_m)
+        is_right = _near_line(g[:, 1], base + cr, half, config.roi_ego_band_m)
     else:
         is_left, is_right = us < cx, us > cx
     if not is_left.any() or not is_right.any():
@@ -73,3 +73,17 @@ def roi_offset(strip: np.ndarray, rows: tuple[int, int], camera: Camera, config:
                              reason="RoI above the horizon")
         metric = -0.5 * float(gl[1] + gr[1])
     return RoiOffset(True, config.alpha * metric, metric, delta0, xl, xr)
+
+
+def _near_line(y: np.ndarray, y_line: np.ndarray, reach: float, band: float) -> np.ndarray:
+    """Pixels of the paint nearest to a fitted line: the pixel closest to it (within ``reach``) anchors a band
+    of ±``band`` on the ground. Anchoring on the paint, not on the fit, tolerates a fit that is off by tens of
+    centimetres at the RoI (an uncalibrated camera makes real parallel lines look non-parallel)."""
+    with np.errstate(invalid="ignore"):
+        d = np.abs(y - y_line)
+    d = np.where(np.isfinite(d), d, np.inf)
+    k = int(np.argmin(d)) if len(d) else -1
+    if k < 0 or not d[k] <= reach:
+        return np.zeros(len(y), bool)
+    with np.errstate(invalid="ignore"):
+        return np.abs(y - y[k]) <= band
