@@ -74,6 +74,8 @@ class CollectConfig:
     """Simulated time driven before a unit's first frame [s]."""
     split: str = "train"
     """Split name written into every frame."""
+    control_period_s: float = 0.05
+    """Period of the host's ground-truth driver (and manoeuvre/steering-pulse updates) [s]."""
     randomization: DomainRandomization = DomainRandomization()
 
     def to_dict(self) -> dict[str, Any]:
@@ -273,12 +275,18 @@ def run_unit(cfg: CollectConfig, unit: WorkUnit, out: Path, renderer: str,
         steps_per_frame = max(1, int(round(cfg.frame_interval_s / dt)))
         warmup_steps = int(round(cfg.warmup_s / dt))
 
+        control_every = max(1, int(round(cfg.control_period_s / dt)))
+
         def advance(n: int) -> None:
             for _ in range(n):
-                plan.apply(world.t, driver)
-                steer, accel = driver.update(world, host, dt)
-                host.command(steer + plan.steer_bias(world.t), accel)
+                if world_step[0] % control_every == 0:
+                    plan.apply(world.t, driver)
+                    steer, accel = driver.update(world, host, dt * control_every)
+                    host.command(steer + plan.steer_bias(world.t), accel)
                 world.step(1)
+                world_step[0] += 1
+
+        world_step = [0]
 
         advance(warmup_steps)
         for k in range(unit.n_frames):
