@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bulletdrive.sim.vehicle import VX, VY, X, Y, YAW, R, ParamArrays
+from bulletdrive.sim.vehicle import VX, VY, YAW, ParamArrays, R, X, Y
 
 if TYPE_CHECKING:  # pragma: no cover
     from bulletdrive.track import Track
@@ -33,6 +33,9 @@ class AgentConfig:
     """Lowest desired speed as a fraction of the agent maximum speed."""
     desired_speed_max_frac: float = 0.97
     """Highest desired speed as a fraction of the agent maximum speed (desired speeds are uniform between)."""
+    speed_change_period_s: float = 60.0
+    """Mean time between two re-draws of an agent's desired speed (exponentially distributed) [s]; drivers
+    do not hold one speed for ever, which keeps the traffic mixing on a loop. 0 disables."""
     accel_mps2: float = 1.5
     """IDM maximum acceleration a [m/s^2]."""
     comfort_decel_mps2: float = 2.0
@@ -114,9 +117,9 @@ class SpeedProfile:
     approach needs at most ``decel`` [m/s^2]; sampled every ``step_m`` on the centerline (both passes wrap on
     closed tracks)."""
 
-    def __init__(self, track: "Track", lat_accel_mps2: float, decel_mps2: float = 1.5, v_max_mps: float = 60.0,
+    def __init__(self, track: Track, lat_accel_mps2: float, decel_mps2: float = 1.5, v_max_mps: float = 60.0,
                  step_m: float = 1.0) -> None:
-        n = max(int(math.ceil(track.length_m / step_m)), 2)
+        n = max(math.ceil(track.length_m / step_m), 2)
         self.step_m = track.length_m / n
         self.length_m = track.length_m
         self.closed = bool(track.closed)
@@ -144,7 +147,7 @@ class SpeedProfile:
         return self.v[i]
 
 
-def lane_occupancy(d: np.ndarray, half_width: np.ndarray, track: "Track", margin: float) -> np.ndarray:
+def lane_occupancy(d: np.ndarray, half_width: np.ndarray, track: Track, margin: float) -> np.ndarray:
     """(N, n_lanes) bool: which lanes each body (centre offset d, half width) overlaps, margin included."""
     k = np.arange(track.n_lanes)
     right = k * track.lane_width_m - track.road_half_width_m
@@ -197,7 +200,7 @@ class TrafficSnapshot:
 class AgentTraffic:
     """Decision and control state of the agents of one world (arrays over the agents, in spawn order)."""
 
-    def __init__(self, track: "Track", config: AgentConfig, max_speed_mps: float) -> None:
+    def __init__(self, track: Track, config: AgentConfig, max_speed_mps: float) -> None:
         self.track = track
         self.cfg = config
         self.max_speed_mps = max_speed_mps
@@ -212,6 +215,7 @@ class AgentTraffic:
         self.lc_from_d = np.zeros(0)
         self.lc_t0 = np.full(0, -np.inf)
         self.next_decision_t = np.zeros(0)
+        self.next_speed_t = np.zeros(0)
         self.lane_changes = 0
         """Number of lane changes started so far."""
         self.lane_change_log: list[tuple[float, int, int, int]] = []
@@ -220,7 +224,7 @@ class AgentTraffic:
     def add(self, vehicle_index: int, lane: int, rng: np.random.Generator, t: float) -> None:
         """Register a new agent driving in ``lane``; draws its desired speed and headway from ``rng``."""
         c = self.cfg
-        v0 = self.max_speed_mps * rng.uniform(c.desired_speed_min_frac, c.desired_speed_max_frac)
+        v0 = self._draw_speed(rng)
         T = rng.uniform(c.headway_min_s, c.headway_max_s)
         self.vehicle_index = np.append(self.vehicle_index, vehicle_index)
         self.v0 = np.append(self.v0, v0)
@@ -229,6 +233,17 @@ class AgentTraffic:
         self.lc_from_d = np.append(self.lc_from_d, self.track.lane_center_d(lane))
         self.lc_t0 = np.append(self.lc_t0, -np.inf)
         self.next_decision_t = np.append(self.next_decision_t, t + rng.uniform(0.0, c.decision_period_s))
+        self.next_speed_t = np.append(self.next_speed_t, t + self._speed_hold(rng))
+
+    def _speed_hold(self, rng: np.random.Generator, size: int | None = None) -> float | np.ndarray:
+        p = self.cfg.speed_change_period_s
+        if p <= 0:
+            return math.inf if size is None else np.full(size, math.inf)
+        return rng.exponential(p, size=size)
+
+    def _draw_speed(self, rng: np.random.Generator, size: int | None = None) -> float | np.ndarray:
+        c = self.cfg
+        return self.max_speed_mps * rng.uniform(c.desired_speed_min_frac, c.desired_speed_max_frac, size=size)
 
     def __len__(self) -> int:
         return len(self.vehicle_index)
@@ -265,6 +280,11 @@ class AgentTraffic:
         lead, dist = nearest_in_lanes(ds[ai], rel, ahead=True)
         accel = self._idm_to(ai, lead, dist, snap)
 
+        redraw = np.flatnonzero(t >= self.next_speed_t)
+        if redraw.size:
+            self.v0[redraw] = self._draw_speed(rng, redraw.size)
+            snap.v0[ai[redraw]] = self.v0[redraw]
+            self.next_speed_t[redraw] = t + self._speed_hold(rng, redraw.size)
         due = np.flatnonzero((t >= self.next_decision_t) & ~self.changing(t))
         if due.size:
             self.next_decision_t[due] = t + c.decision_period_s * rng.uniform(0.5, 1.5, size=due.size)

@@ -47,7 +47,7 @@ class Mesh:
     indices: list[int]
 
     @classmethod
-    def empty(cls) -> "Mesh":
+    def empty(cls) -> Mesh:
         return cls([], [], [])
 
     def add_hexahedron(self, corners: np.ndarray) -> None:

@@ -9,9 +9,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bulletdrive.sim.agents import (SpeedProfile, idm_accel, lane_occupancy, nearest_in_lanes, pursuit_steer,
-                                    quintic, signed_gap_s)
-from bulletdrive.sim.vehicle import VX, ParamArrays, understeer_gradient
+from bulletdrive.sim.agents import (
+    SpeedProfile,
+    idm_accel,
+    lane_occupancy,
+    nearest_in_lanes,
+    quintic,
+    signed_gap_s,
+)
+from bulletdrive.sim.vehicle import VX, VY, YAW, ParamArrays, understeer_gradient, wrap_angle
 from bulletdrive.types import VehicleParams
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -33,10 +39,12 @@ class DriverConfig:
     """IDM jam distance [m]."""
     headway_s: float = 1.4
     """IDM time headway [s]."""
-    lookahead_min_m: float = 6.0
-    """Pure-pursuit lookahead at standstill [m]."""
-    lookahead_time_s: float = 0.6
-    """Pure-pursuit lookahead per unit speed [s]."""
+    lateral_bandwidth_radps: float = 2.0
+    """Natural frequency ω of the lateral error dynamics [rad/s]."""
+    lateral_damping: float = 1.0
+    """Damping ratio ζ of the lateral error dynamics."""
+    preview_s: float = 0.2
+    """Curvature feedforward preview (compensates the steering lag and yaw response) [s]."""
     lane_change_duration_s: float = 4.0
     """Duration of a commanded lane change [s]."""
     offset_change_duration_s: float = 2.0
@@ -63,9 +71,10 @@ class _Blend:
 class GroundTruthDriver:
     """Drives one vehicle of a :class:`~bulletdrive.sim.world.World` on the true lane geometry."""
 
-    def __init__(self, track: "Track", params: VehicleParams = VehicleParams(),
+    def __init__(self, track: Track, params: VehicleParams | None = None,
                  target_speed_mps: float = 70.0 / 3.6, config: DriverConfig = DriverConfig(),
                  lane: int | None = None, offset_m: float = 0.0) -> None:
+        params = VehicleParams() if params is None else params
         self.track = track
         self.params = params
         self.target_speed_mps = target_speed_mps
@@ -106,7 +115,29 @@ class GroundTruthDriver:
         return base + self._offset(t)
 
     # ------------------------------------------------------------------ control
-    def update(self, world: "World", vehicle: "Vehicle", dt: float) -> tuple[float, float]:
+    def _lateral(self, x: np.ndarray, s: float, d: float, t: float) -> float:
+        """Steering [rad]: curvature feedforward of the lane (previewed by the steering/yaw lag) plus a
+        critically damped second-order law on the lateral error to the reference, e'' + 2ζω e' + ω² e = 0,
+        in the Frenet frame; the curvature demand is turned into a road-wheel angle with the understeer
+        gradient, δ = atan((L + K v²) κ)."""
+        cfg = self.cfg
+        track = self.track
+        vx = max(float(x[VX]), 0.5)
+        h = 0.05
+        ref = self.reference_offset(t)
+        ref_d1 = (self.reference_offset(t + h) - self.reference_offset(t - h)) / (2 * h)
+        ref_d2 = (self.reference_offset(t + h) - 2 * ref + self.reference_offset(t - h)) / (h * h)
+        course = float(x[YAW]) + math.atan2(float(x[VY]), vx)
+        psi = float(wrap_angle(course - float(track.heading(s))))
+        e = d - ref
+        e_dot = vx * math.sin(psi) - ref_d1
+        s_pre = s + vx * cfg.preview_s
+        k_lane = float(track.curvature_at(s_pre, ref))
+        w, z = cfg.lateral_bandwidth_radps, cfg.lateral_damping
+        kappa = k_lane + (ref_d2 - 2.0 * z * w * e_dot - w * w * e) / (vx * vx * max(math.cos(psi), 0.3))
+        return math.atan(kappa * (self.params.wheelbase_m + float(self._k_us[0]) * vx * vx))
+
+    def update(self, world: World, vehicle: Vehicle, dt: float) -> tuple[float, float]:
         """(steer_rad, accel_mps2) for ``vehicle`` now; ``dt`` is the time until the next update [s]."""
         cfg = self.cfg
         track = self.track
@@ -120,10 +151,7 @@ class GroundTruthDriver:
                                                                  for k in range(track.n_lanes)])))
         X = world._X
         v = max(float(X[i, VX]), 0.0)
-        ld = cfg.lookahead_min_m + cfg.lookahead_time_s * v
-        d_t = self.reference_offset(t + ld / max(v, 1.0))
-        target = np.asarray(track.pose(s + ld, d_t), dtype=float)[None, :2]
-        steer = float(pursuit_steer(X[i:i + 1], target, self._P, self._k_us)[0])
+        steer = self._lateral(X[i], s, d, t)
 
         # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
         half_w = np.array([0.5 * q.width_m for q in (veh.params for veh in world.vehicles)])

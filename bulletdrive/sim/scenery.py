@@ -28,7 +28,7 @@ def _visual_body(client: int, obj: Path, texture: Path | None, textures: dict[Pa
     return body
 
 
-def load_scenery(client: int, track: "Track") -> tuple[dict[str, int], dict[int, int]]:
+def load_scenery(client: int, track: Track) -> tuple[dict[str, int], dict[int, int]]:
     """Create the scenery bodies of ``track`` in ``client``.
 
     Returns (bodies by name: "road", "ground", "line_<j>"; line_bodies: body id -> lane line index j)."""

@@ -44,7 +44,7 @@ class ParamArrays:
     decel_max: np.ndarray
 
     @classmethod
-    def stack(cls, params: list[VehicleParams]) -> "ParamArrays":
+    def stack(cls, params: list[VehicleParams]) -> ParamArrays:
         def col(name: str) -> np.ndarray:
             return np.array([getattr(p, name) for p in params], dtype=float)
 
@@ -71,11 +71,12 @@ def actuate_steering(steer: np.ndarray, steer_cmd: np.ndarray, p: ParamArrays, d
     """New road-wheel angle after one step of the actuator: the command is clipped to the angle limit, followed
     by a first-order lag (exact discretisation, time constant ``steer_tau``) whose increment is clipped to the
     rate limit [rad]."""
-    cmd = np.clip(steer_cmd, -p.steer_max, p.steer_max)
-    tau = np.maximum(p.steer_tau, 1e-9)
-    d = (cmd - steer) * -np.expm1(-dt / tau)
+    lim_a = p.steer_max
+    cmd = np.minimum(np.maximum(steer_cmd, -lim_a), lim_a)
+    d = (cmd - steer) * -np.expm1(-dt / np.maximum(p.steer_tau, 1e-9))
     lim = p.steer_rate_max * dt
-    return np.clip(steer + np.clip(d, -lim, lim), -p.steer_max, p.steer_max)
+    out = steer + np.minimum(np.maximum(d, -lim), lim)
+    return np.minimum(np.maximum(out, -lim_a), lim_a)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -93,7 +94,7 @@ def step_dynamics(state: np.ndarray, steer_cmd: np.ndarray, accel_cmd: np.ndarra
     s = state
     vx0 = s[:, VX]
     delta = actuate_steering(s[:, STEER], steer_cmd, p, dt)
-    accel = np.clip(accel_cmd, -p.decel_max, p.accel_max)
+    accel = np.minimum(np.maximum(accel_cmd, -p.decel_max), p.accel_max)
     vx1 = np.maximum(vx0 + accel * dt, 0.0)
     vxm = 0.5 * (vx0 + vx1)
 
@@ -109,14 +110,16 @@ def step_dynamics(state: np.ndarray, steer_cmd: np.ndarray, accel_cmd: np.ndarra
     b2 = p.lf * cfc * delta / p.iz
     vy_dyn, r_dyn = _exact_linear_step(a11, a12, a21, a22, b1, b2, s[:, VY], s[:, R], dt)
 
-    # Kinematic lateral states and the blend.
-    tand = np.tan(delta)
-    L = p.wheelbase
-    vy_kin = vx1 * p.lr * tand / L
-    r_kin = vx1 * tand / L
-    w = _smoothstep((vxm - cfg.v_kin_low_mps) / (cfg.v_kin_high_mps - cfg.v_kin_low_mps))
-    vy1 = w * vy_dyn + (1.0 - w) * vy_kin
-    r1 = w * r_dyn + (1.0 - w) * r_kin
+    if vxm.min() >= cfg.v_kin_high_mps:  # every car is in the dynamic regime (the common case)
+        vy1, r1 = vy_dyn, r_dyn
+    else:  # kinematic lateral states and the smoothstep blend
+        tand = np.tan(delta)
+        L = p.wheelbase
+        vy_kin = vx1 * p.lr * tand / L
+        r_kin = vx1 * tand / L
+        w = _smoothstep((vxm - cfg.v_kin_low_mps) / (cfg.v_kin_high_mps - cfg.v_kin_low_mps))
+        vy1 = w * vy_dyn + (1.0 - w) * vy_kin
+        r1 = w * r_dyn + (1.0 - w) * r_kin
 
     out = np.empty_like(s)
     yaw_m = s[:, YAW] + 0.5 * dt * (s[:, R] + r1)

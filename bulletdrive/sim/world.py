@@ -21,8 +21,18 @@ from bulletdrive.sim import render as _render
 from bulletdrive.sim.agents import AgentConfig, AgentTraffic, TrafficSnapshot
 from bulletdrive.sim.cars import CAR_COLORS, HOST_COLOR, CarFactory, Color, body_center_x
 from bulletdrive.sim.scenery import load_scenery
-from bulletdrive.sim.vehicle import STEER, VX, X, Y, YAW, ParamArrays, array_to_state, step_dynamics, \
-    understeer_gradient, wrap_angle
+from bulletdrive.sim.vehicle import (
+    STEER,
+    VX,
+    YAW,
+    ParamArrays,
+    X,
+    Y,
+    array_to_state,
+    step_dynamics,
+    understeer_gradient,
+    wrap_angle,
+)
 from bulletdrive.types import LaneGroundTruth, VehicleParams, VehicleState
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -70,7 +80,7 @@ class Vehicle:
     """A car of a world. ``state`` reads/writes the world's state arrays; ``command`` sets the inputs that the
     following steps apply (host); agents are commanded by the world itself."""
 
-    def __init__(self, world: "World", index: int, body_id: int, params: VehicleParams, color: Color,
+    def __init__(self, world: World, index: int, body_id: int, params: VehicleParams, color: Color,
                  is_host: bool) -> None:
         self._world = world
         self.index = index
@@ -89,7 +99,7 @@ class Vehicle:
     @state.setter
     def state(self, st: VehicleState) -> None:
         self._world._X[self.index] = (st.x, st.y, st.yaw, st.vx, st.vy, st.yaw_rate, st.steer)
-        self._world._s_valid[self.index] = False
+        self._world._relocate(self.index)
         self._world._push_poses()
 
     def command(self, steer_rad: float, accel_mps2: float) -> None:
@@ -110,7 +120,7 @@ class Vehicle:
 class World:
     """One simulated world (see the module docstring). Use as a context manager or call :meth:`close`."""
 
-    def __init__(self, track: "Track", config: WorldConfig = WorldConfig()) -> None:
+    def __init__(self, track: Track, config: WorldConfig = WorldConfig()) -> None:
         self.track = track
         self.config = config
         self.client = p.connect(p.DIRECT)
@@ -141,8 +151,9 @@ class World:
         self._half_width = np.zeros(0)
         self._reach = np.zeros(0)
         self._traffic = AgentTraffic(track, config.agents, config.agent_max_speed_mps)
-        self._control_every = max(1, int(round(config.agents.control_period_s / config.dt_s)))
+        self._control_every = max(1, round(config.agents.control_period_s / config.dt_s))
         self._touching: set[tuple[int, int]] = set()
+        self._contact_free_steps = 0
         self.contact_events: list[tuple[float, int, int]] = []
         """(t [s], vehicle id a, vehicle id b) each time two cars start touching (a < b)."""
         self._has_relief = bool(getattr(track.spec, "elevation_m", 0.0) or getattr(track.spec, "banking_rad", 0.0))
@@ -158,7 +169,7 @@ class World:
                 pass
             self.client = -1
 
-    def __enter__(self) -> "World":
+    def __enter__(self) -> World:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -192,7 +203,15 @@ class World:
         self._reach = np.append(self._reach, math.hypot(0.5 * params.length_m + abs(body_center_x(params)),
                                                         0.5 * params.width_m))
         self._push_poses([index])
+        self._contact_free_steps = 0
         return vehicle
+
+    def _relocate(self, i: int) -> None:
+        """After a teleport: project car i afresh (Track.frenet) and re-enable contact checks."""
+        s, d = self.track.frenet(self._X[i:i + 1, [X, Y]])
+        self._s[i], self._d[i], self._s_t[i] = float(s[0]), float(d[0]), self.t
+        self._s_valid[i] = True
+        self._contact_free_steps = 0
 
     def spawn_host(self, s_m: float, lane: int, offset_m: float = 0.0, speed_mps: float = 15.0) -> Vehicle:
         """Place the host at arc length s_m [m] in ``lane`` (0 = rightmost) at lateral offset ``offset_m`` from
@@ -229,18 +248,27 @@ class World:
             d = track.lane_center_d(lane)
             if self._slot_taken(s, d, spacing):
                 continue
-            v0_frac = rng.uniform(0.6, 0.9)
-            color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
-            speed = v0_frac * self.config.agent_max_speed_mps
-            vehicle = self._add_vehicle(s, d, speed, color, False, True)
-            self._traffic.add(vehicle.index, lane, rng, self.t)
-            # Start below the desired speed so that IDM accelerates smoothly.
-            self._X[vehicle.index, VX] = min(speed, float(self._traffic.v0[-1]))
-            self.agents.append(vehicle)
-            new.append(vehicle)
+            speed = rng.uniform(0.6, 0.9) * self.config.agent_max_speed_mps
+            new.append(self.spawn_agent(s, lane, speed, rng=rng))
         if len(new) < n:
             raise ValueError(f"only {len(new)} of {n} agents fit on {track.name} with spacing {spacing} m")
         return new
+
+    def spawn_agent(self, s_m: float, lane: int, speed_mps: float, desired_speed_mps: float | None = None,
+                    rng: np.random.Generator | None = None) -> Vehicle:
+        """Place one agent at arc length s_m [m] on the centre of ``lane``; it starts at
+        min(speed_mps, desired speed). The desired speed is drawn from ``rng`` (and re-drawn now and then, see
+        ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
+        rng = self.rng if rng is None else rng
+        color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
+        vehicle = self._add_vehicle(s_m, self.track.lane_center_d(lane), speed_mps, color, False, True)
+        self._traffic.add(vehicle.index, lane, rng, self.t)
+        if desired_speed_mps is not None:  # a fixed desired speed (never re-drawn)
+            self._traffic.v0[-1] = desired_speed_mps
+            self._traffic.next_speed_t[-1] = math.inf
+        self._X[vehicle.index, VX] = min(speed_mps, float(self._traffic.v0[-1]))
+        self.agents.append(vehicle)
+        return vehicle
 
     def _slot_taken(self, s: float, d: float, spacing: float) -> bool:
         if not self.vehicles:
@@ -290,15 +318,15 @@ class World:
     def lane_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
         """Centerline arc length s [m] and lateral offset d [m] of every car's CG now (index = vehicle id).
 
-        Tracked incrementally: the previous projection is advanced by the distance driven and refined with
-        two Newton steps on the track geometry (sub-millimetre for the distances driven between calls)."""
+        Tracked incrementally: the last projection is advanced by the distance driven since, then refined by
+        a Newton step on the track geometry (sub-millimetre; ``ground_truth`` uses ``Track.frenet``)."""
         stale = ~self._s_valid
         if stale.any():
             idx = np.flatnonzero(stale)
             xy = self._X[idx][:, [X, Y]]
-            s = self._s[idx]
             track = self.track
-            for _ in range(2):
+            s = self._s[idx] + self._X[idx, VX] * (self.t - self._s_t[idx])
+            for _ in range(2 if self._k == 0 else 1):
                 pose = track.pose(s)
                 rx, ry = xy[:, 0] - pose[:, 0], xy[:, 1] - pose[:, 1]
                 c, sn = np.cos(pose[:, 3]), np.sin(pose[:, 3])
@@ -310,6 +338,7 @@ class World:
             d = -(xy[:, 0] - pose[:, 0]) * np.sin(pose[:, 3]) + (xy[:, 1] - pose[:, 1]) * np.cos(pose[:, 3])
             self._s[idx] = s
             self._d[idx] = d
+            self._s_t[idx] = self.t
             self._s_valid[idx] = True
         return self._s.copy(), self._d.copy()
 
@@ -350,18 +379,26 @@ class World:
                                               physicsClientId=self.client)
 
     def _near_pairs(self) -> list[tuple[int, int]]:
-        """Car pairs whose bounding circles overlap (candidates for a contact)."""
+        """Car pairs whose bounding circles overlap (candidates for a contact). Also sets how many steps
+        no pair can close the smallest remaining clearance, so the next checks can be skipped."""
         n = len(self.vehicles)
         if n < 2:
             return []
         dx = self._X[:, X][:, None] - self._X[:, X][None, :]
         dy = self._X[:, Y][:, None] - self._X[:, Y][None, :]
         lim = self._reach[:, None] + self._reach[None, :]
-        near = np.triu(dx * dx + dy * dy < lim * lim, 1)
-        if not near.any():
+        dist = np.sqrt(dx * dx + dy * dy) - lim
+        iu = np.triu_indices(n, 1)
+        clearance = dist[iu]
+        gap = float(clearance.min())
+        if gap > 0.0:
+            # Two cars close at most 2 v_max + Δv per second; 2 m/s margin for the speed gained meanwhile.
+            v_close = 2.0 * float(np.abs(self._X[:, VX]).max()) + 2.0
+            self._contact_free_steps = int(gap / (v_close * self.config.dt_s))
             return []
-        a, b = np.nonzero(near)
-        return list(zip(a.tolist(), b.tolist()))
+        self._contact_free_steps = 0
+        hit = clearance <= 0.0
+        return list(zip(iu[0][hit].tolist(), iu[1][hit].tolist()))
 
     def _query(self, pairs: list[tuple[int, int]]) -> set[tuple[int, int]]:
         out = set()
@@ -371,6 +408,9 @@ class World:
         return out
 
     def _detect_contacts(self) -> None:
+        if self._contact_free_steps > 0:
+            self._contact_free_steps -= 1
+            return
         pairs = self._near_pairs()
         if not pairs and not self._touching:
             return

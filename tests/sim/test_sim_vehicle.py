@@ -6,8 +6,15 @@ import math
 import numpy as np
 import pytest
 
-from bulletdrive.sim.vehicle import (STEER, VX, ParamArrays, actuate_steering, step_dynamics, step_state,
-                                     understeer_gradient)
+from bulletdrive.sim.vehicle import (
+    STEER,
+    VX,
+    ParamArrays,
+    actuate_steering,
+    step_dynamics,
+    step_state,
+    understeer_gradient,
+)
 from bulletdrive.types import VehicleParams, VehicleState
 
 P = VehicleParams()
@@ -17,7 +24,7 @@ DT = 0.01
 
 def _hold(vx: float, steer: float, seconds: float, accel: float = 0.0) -> np.ndarray:
     s = np.array([[0.0, 0.0, 0.0, vx, 0.0, 0.0, steer]])
-    for _ in range(int(round(seconds / DT))):
+    for _ in range(round(seconds / DT)):
         s = step_dynamics(s, np.array([steer]), np.array([accel]), PA, DT)
     return s[0]
 
@@ -78,11 +85,14 @@ def test_low_speed_is_kinematic() -> None:
     kin = math.hypot(P.lr_m, P.wheelbase_m / math.tan(delta))  # CG radius of the kinematic bicycle
     assert radius == pytest.approx(kin, rel=1e-9)
     # The blend region is continuous: radius varies smoothly from the kinematic to the dynamic value.
-    radii = []
-    for v in np.linspace(1.5, 4.5, 31):
-        st = _hold(float(v), 0.05, 15.0)
-        radii.append(math.hypot(st[3], st[4]) / st[5])
+    speeds = np.linspace(1.5, 4.5, 31)
+    st = np.array([[0.0, 0.0, 0.0, v, 0.0, 0.0, 0.05] for v in speeds])
+    pa = ParamArrays.stack([P] * len(speeds))
+    for _ in range(1500):
+        st = step_dynamics(st, np.full(len(speeds), 0.05), np.zeros(len(speeds)), pa, DT)
+    radii = np.hypot(st[:, 3], st[:, 4]) / st[:, 5]
     assert np.all(np.abs(np.diff(radii)) < 0.5)
+    assert radii[0] == pytest.approx(math.hypot(P.lr_m, P.wheelbase_m / math.tan(0.05)), rel=1e-9)
 
 
 def test_longitudinal_limits_and_no_reverse() -> None:
