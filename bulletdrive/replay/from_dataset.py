@@ -56,7 +56,7 @@ def record_dataset(dataset: Any, out_mcap: str | Path, image_format: str = "jpeg
     Per frame: the image (JPEG/PNG), CameraInfo (first frame), odometry (when the frame has a pose), speed and
     steering, and the LaneGroundTruth. Returns a small summary (frames, path, bytes)."""
     if isinstance(dataset, (str, Path)):
-        from bulletdrive.data import open_dataset
+        from bulletdrive.data.dataset import open_dataset
 
         dataset = open_dataset(dataset)
     if dataset.camera is None:

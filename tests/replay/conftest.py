@@ -36,12 +36,17 @@ def road_frame(camera: Camera, offset_m: float, heading_rad: float, curvature_1p
 
 
 class ThresholdSegmenter:
-    """Bright paint on dark asphalt: a smooth brightness ramp as the lane probability (a cheap, deterministic
-    stand-in for the CNN that still sees JPEG artefacts the way a CNN would)."""
+    """Bright paint on dark asphalt: a brightness ramp below the horizon as the lane probability (a cheap,
+    deterministic stand-in for the CNN that still sees JPEG artefacts the way a CNN would)."""
+
+    def __init__(self, camera: Camera | None = None, low: float = 95.0, span: float = 25.0) -> None:
+        self.camera, self.low, self.span = camera, low, span
 
     def predict(self, rgb: np.ndarray) -> np.ndarray:
         g = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
-        prob = np.clip((g - 150.0) / 60.0, 0.0, 1.0)
+        prob = np.clip((g - self.low) / self.span, 0.0, 1.0)
+        if self.camera is not None:
+            prob[: max(0, int(self.camera.horizon_v()) + 4)] = 0.0
         return prob
 
 

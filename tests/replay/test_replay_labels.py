@@ -53,7 +53,7 @@ def test_labels_give_pixel_error_on_covered_frames(tmp_path, make_road) -> None:
     lab.write_text("".join(json.dumps({"lanes": lanes, "h_samples": H_SAMPLES, "raw_file": f"f{i}.png",
                                        "frame_index": i}) + "\n" for i in (1, 3)))
     m = run_replay(log, labels=lab, out=tmp_path / "o", controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter()))
+                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
     assert m["label_matching"] == "frame_index" and m["label_frames"] == 2 and m["labels_unmatched"] == 0
     assert m["label_offset_roi_px_frames"] == 2 and m["label_offset_roi_px_mae"] < 2.0
     assert m["label_path_px_frames"] == 2 and m["label_path_px_mae"] < 3.0
@@ -72,7 +72,7 @@ def test_a_wrong_label_shows_as_error(tmp_path, make_road) -> None:
     lab.write_text("".join(json.dumps({"lanes": lanes, "h_samples": H_SAMPLES, "raw_file": "x"}) + "\n"
                            for _ in range(3)))
     m = run_replay(log, labels=lab, controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter()))
+                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
     assert m["label_matching"] == "order" and m["label_frames"] == 3
     v = 340.0
     ground = cam.pixel_to_ground(np.array([[cam.cx, v]]))[0]
@@ -103,7 +103,7 @@ def test_real_tusimple_labels(real_data, tmp_path) -> None:
             rgb = cv2.cvtColor(cv2.imread(str(root / lb["raw_file"])), cv2.COLOR_BGR2RGB)
             rec.write_image(0.1 * i, rgb)
     m = run_replay(log, labels=root / "label_data.json", controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter()))
+                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c, low=150.0, span=30.0)))
     assert m["frames"] == 6 and m["label_frames"] == 6 and m["label_matching"] == "order"
     assert m["ground_truth"] is False
-    assert m["label_offset_roi_px_frames"] + m["label_path_px_frames"] >= 1
+    assert m["label_path_px_frames"] >= 4 and m["label_path_px_mae"] > 0  # uncalibrated camera: plumbing only

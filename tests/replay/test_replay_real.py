@@ -27,7 +27,7 @@ def test_comma2k19_replays_to_completion(real_data, tmp_path) -> None:
             return super().process(rgb, t)
 
     m = run_replay(real_data / LOG, out=tmp_path, progress=False,
-                   perception_factory=lambda cam: Spy(cam, ThresholdSegmenter()))
+                   perception_factory=lambda cam: Spy(cam, ThresholdSegmenter(cam)))
     assert m["complete"] and m["frames"] == 1 and m["profile"] == "comma2k19"
     assert m["camera_topic"] == "/camera/road/compressed" and m["camera_source"] == "profile comma2k19"
     preview = cv2.cvtColor(cv2.imread(str(real_data / "comma2k19_seg40" / "preview.png")), cv2.COLOR_BGR2RGB)

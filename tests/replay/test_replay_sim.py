@@ -31,7 +31,7 @@ def _mae(est, gt) -> float:
 @pytest.mark.parametrize("image_format", ["jpeg", "png"])
 def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence, image_format) -> None:
     cam = Camera()
-    live = Perception(cam, ThresholdSegmenter())
+    live = Perception(cam, ThresholdSegmenter(cam))
     gts = gt_sequence(16)
     live_off, live_k = [], []
     log = tmp_path / "run.mcap"
@@ -52,7 +52,7 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
 
     out = tmp_path / "replay"
     m = run_replay(log, out=out, controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter()))
+                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
     assert m["profile"] == "bulletdrive" and m["camera_source"] == "log metadata bulletdrive.camera"
     assert m["frames"] == 16 and m["ground_truth"] and m["complete"]
     with open(out / "frames.csv") as f:
