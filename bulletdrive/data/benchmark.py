@@ -1,0 +1,103 @@
+"""Timing of rendering and collection on a real track scene (for docs/benchmarks.md and ``bulletdrive bench``).
+
+``python -m bulletdrive.data.benchmark [--renderers tiny,egl] [--sizes 640x480,320x240] [--frames N]`` prints
+JSON: ``render_ms`` (median ms per labelled render, keys like ``tiny_640x480``) and, with ``--collect``,
+``collect_fps`` (labelled frames per second of a ``run_collect`` with the given workers).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def bench_render(track: str = "train-1", kinds: tuple[str, ...] = ("tiny", "egl"),
+                 sizes: tuple[tuple[int, int], ...] = ((640, 480),), n: int = 10, agents: int = 6,
+                 seed: int = 0) -> dict[str, dict[str, float]]:
+    """Median/min wall time [ms] of ``Renderer.render`` (RGB + segmentation) and of ``make_labels`` on a track
+    scene with agents, per renderer and size. Renderers that cannot load are reported as null."""
+    from bulletdrive.sim.camera import Camera
+    from bulletdrive.sim.labels import make_labels
+    from bulletdrive.sim.render import Renderer
+    from bulletdrive.sim.world import World, WorldConfig
+    from bulletdrive.track import load_track
+
+    tr = load_track(track)
+    out: dict[str, dict[str, float]] = {}
+    for kind in kinds:
+        try:
+            world = World(tr, WorldConfig(renderer=kind, n_agents=agents, seed=seed))
+        except Exception:  # noqa: BLE001 - an unavailable back end is reported, not fatal
+            for w, h in sizes:
+                out[f"{kind}_{w}x{h}"] = {"render_ms_median": float("nan")}
+            continue
+        with world:
+            host = world.spawn_host(0.3 * tr.length_m, tr.n_lanes // 2, 0.0, 15.0)
+            world.spawn_agents(agents, rng=np.random.default_rng(seed))
+            world.step(50)
+            for w, h in sizes:
+                cam = Camera().scaled(w, h)
+                r = Renderer(world, cam, kind)
+                T = host.pose_matrix()
+                r.render(T)
+                rt, lt = [], []
+                for _ in range(n):
+                    t0 = time.perf_counter()
+                    res = r.render(T)
+                    t1 = time.perf_counter()
+                    make_labels(world, host, cam, res.seg)
+                    lt.append(time.perf_counter() - t1)
+                    rt.append(t1 - t0)
+                out[f"{kind}_{w}x{h}"] = {"render_ms_median": 1e3 * statistics.median(rt),
+                                         "render_ms_min": 1e3 * min(rt),
+                                         "labels_ms_median": 1e3 * statistics.median(lt)}
+    return out
+
+
+def bench_collect(frames: int = 120, workers: int = 2, tracks: str = "train-1,train-2,train-3,train-4,train-5,"
+                  "train-6", resolution: tuple[int, int] = (640, 480), image_format: str = "png",
+                  renderer: str = "tiny", out: Path | None = None) -> dict[str, Any]:
+    """Labelled frames per second of a fresh ``run_collect`` (world creation and file writing included)."""
+    from bulletdrive.data.collect import run_collect
+
+    tmp = Path(tempfile.mkdtemp(prefix="bulletdrive-bench-")) if out is None else Path(out)
+    try:
+        t0 = time.perf_counter()
+        run_collect(tracks=tracks, frames=frames, out=tmp / "ds", workers=workers, renderer=renderer,
+                    resolution=resolution, image_format=image_format, progress=False, contact_sheet=False)
+        elapsed = time.perf_counter() - t0
+    finally:
+        if out is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return {"frames": frames, "workers": workers, "elapsed_s": elapsed, "collect_fps": frames / elapsed,
+            "resolution": f"{resolution[0]}x{resolution[1]}", "image_format": image_format, "renderer": renderer}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--renderers", default="tiny,egl")
+    ap.add_argument("--sizes", default="640x480,320x240")
+    ap.add_argument("--renders", type=int, default=10, help="renders per renderer and size")
+    ap.add_argument("--collect", action="store_true", help="also time a run_collect")
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--image-format", default="png")
+    args = ap.parse_args(argv)
+    sizes = tuple(tuple(int(v) for v in s.split("x")) for s in args.sizes.split(","))
+    result: dict[str, Any] = {"render_ms": bench_render(kinds=tuple(args.renderers.split(",")), sizes=sizes,
+                                                        n=args.renders)}
+    if args.collect:
+        result["collect"] = bench_collect(frames=args.frames, workers=args.workers, image_format=args.image_format)
+    print(json.dumps(result, indent=2, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
