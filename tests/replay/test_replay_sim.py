@@ -83,3 +83,41 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
                       "/replay/ground_truth": 16}
     np.testing.assert_allclose(est_off, [float(r["offset_m"]) if r["offset_m"] else math.nan for r in rows],
                                equal_nan=True)
+
+
+@pytest.mark.slow
+def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
+    """Frames rendered by the simulator (PyBullet TinyRenderer, `collect`) -> `record_dataset` (JPEG) ->
+    replay: per-frame estimates match the live pipeline on the raw frames, and replay's error against the
+    recorded ground truth matches the live figure."""
+    from bulletdrive.data.collect import run_collect
+    from bulletdrive.data.dataset import open_dataset
+    from bulletdrive.replay.from_dataset import record_dataset
+
+    data = run_collect("highway", 24, tmp_path / "ds", renderer="tiny", agents=0, progress=False,
+                       contact_sheet=False, frames_per_unit=24, frame_interval_s=0.1)
+    ds = open_dataset(data)
+    live = Perception(ds.camera, ThresholdSegmenter(ds.camera))
+    live_off, live_k = [], []
+    for i in range(len(ds)):
+        est = live.process(ds.image(i), t=ds.frames[i]["t"])
+        live_off.append(est.offset_m if est.offset_available else math.nan)
+        live_k.append(est.curvature_1pm if est.curvature_available else math.nan)
+    log = tmp_path / "sim.mcap"
+    assert record_dataset(data, log, image_format="jpeg", progress=False)["frames"] == 24
+    m = run_replay(log, out=tmp_path / "rep", controller="mpc", progress=False,
+                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
+    assert m["camera_source"] == "log metadata bulletdrive.camera" and m["ground_truth"]
+    with open(tmp_path / "rep" / "frames.csv") as f:
+        rows = list(csv.DictReader(f))
+    rep_off = [float(r["offset_m"]) if r["offset_available"] == "True" else math.nan for r in rows]
+    rep_k = [float(r["curvature_1pm"]) if r["curvature_available"] == "True" else math.nan for r in rows]
+    both = np.isfinite(live_off) & np.isfinite(rep_off)
+    assert both.sum() >= 16 and (np.isfinite(live_off) != np.isfinite(rep_off)).sum() <= 2
+    assert _mae(rep_off, live_off) <= 0.01 and _mae(rep_k, live_k) <= 5e-4
+    gt_off = [f["offset_m"] for f in ds.frames]
+    gt_k = [f["curvature_1pm"] for f in ds.frames]
+    assert m["mae_offset_m"] == pytest.approx(_mae(live_off, gt_off), abs=0.01)
+    assert m["mae_curvature_1pm"] == pytest.approx(_mae(live_k, gt_k), abs=5e-4)
+    assert m["speed"]["count"] == 24 and m["steering"]["count"] == 24
+    assert m["steer_cmd_frames"] >= 16 and m["steer_cmd_mae_rad"] is not None
