@@ -41,6 +41,9 @@ def draw_overlay(rgb: np.ndarray, est: PathEstimate, camera: Camera, gt: LaneGro
     if not est.valid and est.reason:
         lines.append(est.reason[:60])
     scale = max(0.4, img.shape[1] / 1400)
+    box_h = int((18 + 20 * len(lines)) * scale / 0.45)
+    box_w = min(img.shape[1], int(560 * scale / 0.45))
+    img[:box_h, :box_w] = (0.35 * img[:box_h, :box_w]).astype(np.uint8)  # dark backing for the text
     for i, text in enumerate(lines):
         y = int((18 + 20 * i) * scale / 0.45)
         cv2.putText(img, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
