@@ -459,6 +459,10 @@ def run_collect(tracks: list[str] | tuple[str, ...] | str, frames: int, out: str
                                                  on_frame=lambda: bar.update(1))
                     except _Stopped:
                         break
+                    except (BadInput, WorkFailed, KeyboardInterrupt):
+                        raise
+                    except Exception as e:  # report which unit failed, as the worker pool does
+                        raise WorkFailed(f"unit {u.index} ({u.track}): {type(e).__name__}: {e}") from e
             else:
                 _run_pool(cfg, remaining, out, kind, min(workers, len(remaining)), flag, bar, done)
             if flag.stop:
