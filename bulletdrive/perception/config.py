@@ -49,8 +49,13 @@ class PerceptionConfig:
     # --- probability history (paper: average of the last 5 maps)
     history: int = 5
     """Number of probability maps averaged for path prediction [frames]."""
-    history_reduce: Literal["mean", "max"] = "mean"
-    """How the history maps are combined: the paper's mean, or the per-pixel max (keeps moving dashes)."""
+    history_reduce: Literal["mean", "max", "current_or_mean", "fallback"] = "fallback"
+    """How the history maps are used for path prediction: the paper's "mean"; "max" (keeps moving dashes but
+    smears them); "current_or_mean" (a pixel is lane in this frame's map or in the history mean); "fallback":
+    this frame's map alone, and "current_or_mean" only when this frame yields no ego pair. Without ego-motion
+    compensation the mean erases what moves in the image by more than its width within the history (dashes,
+    the far field at 70 km/h and 10 Hz) and lags behind heading changes, so "fallback" measures best
+    (docs/results.md); it still bridges a frame of occlusion or worn paint."""
 
     # --- pixel sampling for path prediction
     row_stride_px: float = 2.0
@@ -84,6 +89,10 @@ class PerceptionConfig:
     dbscan_x_scale: float = 0.25
     """Longitudinal distances are multiplied by this before DBSCAN, so a cluster reaches eps/scale along a line
     but only eps across it [-]."""
+    dbscan_impl: Literal["kdtree", "sklearn"] = "kdtree"
+    """DBSCAN implementation: scikit-learn's, or the same algorithm on a scipy KD-tree (identical clusters,
+    tested; ~10x faster for the few hundred points per frame because scikit-learn's per-call overhead is
+    2-6 ms)."""
     min_cluster_points: int = 3
     """Clusters with fewer binned points are ignored [points]."""
 

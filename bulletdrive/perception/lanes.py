@@ -21,13 +21,16 @@ from bulletdrive.sim.camera import Camera
 class RowGrid:
     """The sampled image rows of one camera, their ground geometry and the flat-ground homography."""
 
-    def __init__(self, camera: Camera, config: PerceptionConfig) -> None:
+    def __init__(self, camera: Camera, config: PerceptionConfig, rows: np.ndarray | None = None) -> None:
+        """``rows`` reuses the sampled rows of an earlier grid (same resolution), so a probability history
+        sampled on them stays valid when only the camera mount changes."""
         H, W = camera.height, camera.width
         scale = config.scale_px(H)
         self.stride = stride = max(1, int(round(config.row_stride_px * scale)))
         horizon = camera.horizon_v()
         v0 = int(math.ceil(horizon + config.horizon_margin_px * scale)) if math.isfinite(horizon) else 0
         v0 = min(max(v0, 0), H - 1)
+        rows_given = rows
         # Rows from the bottom up, every ``stride`` rows, but every row where that would skip more than
         # ``max_row_gap_m`` of ground (the far field, where one row covers metres).
         all_rows = np.arange(v0, H, dtype=float)
@@ -44,7 +47,7 @@ class RowGrid:
             if stride > 1 and (not math.isfinite(nxt) or nxt - x > config.max_row_gap_m):
                 step = 1
             v -= step
-        self.rows = np.array(rows[::-1], dtype=int)
+        self.rows = np.array(rows[::-1], dtype=int) if rows_given is None else np.asarray(rows_given, dtype=int)
         self.width = W
         Hg = camera.ground_homography()
         self.H_inv = np.linalg.inv(Hg)
@@ -118,9 +121,47 @@ def cluster_points(pts: np.ndarray, config: PerceptionConfig) -> np.ndarray:
     by = np.bincount(inv, weights=pts[:, 1]) / counts
     scaled = np.column_stack([bx * config.dbscan_x_scale, by])
     # A bin weighs as many points as it holds, so one dense near-field bin is not mistaken for noise.
-    labels = DBSCAN(eps=config.dbscan_eps_m, min_samples=config.dbscan_min_samples).fit_predict(
-        scaled, sample_weight=counts)
+    if config.dbscan_impl == "sklearn":
+        labels = DBSCAN(eps=config.dbscan_eps_m, min_samples=config.dbscan_min_samples).fit_predict(
+            scaled, sample_weight=counts)
+    else:
+        labels = dbscan_kdtree(scaled, config.dbscan_eps_m, config.dbscan_min_samples, counts)
     return labels[inv]
+
+
+def dbscan_kdtree(X: np.ndarray, eps: float, min_samples: float, sample_weight: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """DBSCAN with the semantics of :class:`sklearn.cluster.DBSCAN` (Euclidean, neighbourhoods with distance
+    <= eps including the point itself, core when the neighbourhood's weight >= min_samples, clusters = connected
+    core points, border points join a neighbouring core's cluster, the rest -1), built from a scipy KD-tree
+    pair query and connected components. Same partition as scikit-learn (a border point next to two clusters
+    may join either), at about 0.2 ms instead of 2-6 ms of scikit-learn's per-call overhead for a few hundred
+    points."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(X)
+    labels = np.full(n, -1, dtype=int)
+    if n == 0:
+        return labels
+    w = np.ones(n) if sample_weight is None else np.asarray(sample_weight, dtype=float)
+    pairs = cKDTree(X).query_pairs(eps, output_type="ndarray")
+    i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int), np.zeros(0, int))
+    weight = w + np.bincount(i, weights=w[j], minlength=n) + np.bincount(j, weights=w[i], minlength=n)
+    core = weight >= min_samples
+    if not core.any():
+        return labels
+    both = core[i] & core[j]
+    graph = coo_matrix((np.ones(int(both.sum())), (i[both], j[both])), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
+    core_idx = np.flatnonzero(core)
+    _, labels[core_idx] = np.unique(comp[core_idx], return_inverse=True)
+    # Border points: reached from a core point, not core themselves.
+    for a, b in ((i, j), (j, i)):
+        m = core[a] & ~core[b]
+        labels[b[m]] = labels[a[m]]
+    return labels
 
 
 @dataclass

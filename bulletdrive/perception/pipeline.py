@@ -25,7 +25,7 @@ from bulletdrive.perception.config import PerceptionConfig
 from bulletdrive.perception.fitting import (ParallelQuadraticRLS, center_path, curvature_at, fit_fixed_shape,
                                             heading_from_path, offset_from_path)
 from bulletdrive.perception.kalman import CurvatureKalman
-from bulletdrive.perception.lanes import RowGrid, cluster_points, line_points, select_ego_pair
+from bulletdrive.perception.lanes import EgoPair, RowGrid, cluster_points, line_points, select_ego_pair
 from bulletdrive.perception.roi import roi_offset
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import PathEstimate
@@ -69,7 +69,7 @@ class Perception:
             return
         resized = (camera.width, camera.height) != (self.camera.width, self.camera.height)
         self.camera = camera
-        self.grid = RowGrid(camera, self.config)
+        self.grid = RowGrid(camera, self.config, rows=None if resized else self.grid.rows)
         self.roi_rows = self.config.roi_row_range(camera.height)
         if resized:
             self.reset()
@@ -146,18 +146,17 @@ class Perception:
         r0, r1 = self.roi_rows
         self._history.append(rows)
         self._roi_history.append(prob[r0:r1 + 1])
-        hist = self._reduce(self._history)
-        strip = prob[r0:r1 + 1] if cfg.roi_map == "current" else self._reduce(self._roi_history)
+        strip = prob[r0:r1 + 1] if cfg.roi_map == "current" else self._reduce(self._roi_history, "mean")
 
-        # Step 1: clusters in the top-down view, ego pair.
-        pts, _ = line_points(self.grid, hist >= cfg.threshold, cfg)
-        if len(pts) == 0:
-            pair = None
-            reason = "no lane pixels"
-        else:
-            labels = cluster_points(pts, cfg)
-            pair = select_ego_pair(pts, labels, self.grid, cfg)
-            reason = pair.reason
+        # Step 1: clusters in the top-down view, ego pair; with "fallback", the history only fills in when
+        # this frame alone has no usable pair (a frame of occlusion or worn paint).
+        mode = cfg.history_reduce
+        first = rows if mode == "fallback" else self._reduce(self._history, mode)
+        pair, reason = self._pair(first)
+        if mode == "fallback" and (pair is None or not pair.ok) and len(self._history) > 1:
+            pair2, reason2 = self._pair(self._reduce(self._history, "current_or_mean"))
+            if pair2 is not None and pair2.ok:
+                pair, reason = pair2, reason2
         est = PathEstimate(valid=False, reason=reason, t=t, roi_rows_px=self.roi_rows)
         if pair is not None:
             est.points_left, est.points_right = pair.left[:, :2], pair.right[:, :2]
@@ -228,11 +227,21 @@ class Perception:
                 break
         return est
 
-    def _reduce(self, maps: deque[np.ndarray]) -> np.ndarray:
-        if len(maps) == 1:
-            return maps[0]
+    def _pair(self, rows: np.ndarray) -> tuple[EgoPair | None, str]:
+        pts, _ = line_points(self.grid, rows >= self.config.threshold, self.config)
+        if len(pts) == 0:
+            return None, "no lane pixels"
+        pair = select_ego_pair(pts, cluster_points(pts, self.config), self.grid, self.config)
+        return pair, pair.reason
+
+    def _reduce(self, maps: deque[np.ndarray], mode: str) -> np.ndarray:
+        if len(maps) == 1 or mode == "fallback":
+            return maps[-1]
         stack = np.stack(maps)
-        return stack.max(axis=0) if self.config.history_reduce == "max" else stack.mean(axis=0)
+        if mode == "max":
+            return stack.max(axis=0)
+        mean = stack.mean(axis=0)
+        return np.maximum(mean, maps[-1]) if mode == "current_or_mean" else mean
 
     def _fit(self, rls: ParallelQuadraticRLS, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         x = np.concatenate([left[:, 0], right[:, 0]])

@@ -232,3 +232,31 @@ def test_offset_default_and_fallback() -> None:
     nofb = Perception(CAM, config=PerceptionConfig(offset_default="roi", offset_fallback=False))
     est = nofb.process_probability(blanked)
     assert not est.offset_available and est.valid
+
+
+# ----------------------------------------------------------------------------- DBSCAN
+def test_kdtree_dbscan_matches_scikit_learn() -> None:
+    from sklearn.cluster import DBSCAN
+
+    from bulletdrive.perception.lanes import dbscan_kdtree
+
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        X = rng.uniform(0, 10, (int(rng.integers(1, 300)), 2))
+        w = rng.integers(1, 4, len(X)).astype(float)
+        ref = DBSCAN(eps=0.5, min_samples=3).fit_predict(X, sample_weight=w)
+        got = dbscan_kdtree(X, 0.5, 3, w)
+        assert np.array_equal(ref == -1, got == -1)
+        m = ref >= 0
+        pairs = set(zip(ref[m], got[m]))  # a bijection between the two labellings
+        assert len(pairs) == len(set(ref[m])) == len(set(got[m]))
+    assert dbscan_kdtree(np.zeros((0, 2)), 0.5, 3).shape == (0,)
+
+
+def test_both_dbscan_implementations_give_the_same_estimate() -> None:
+    mask = render_lane_mask(CAM, 1 / 200, 0.3, 0.02, dashed=(True, False), extra_lines=1)
+    a = Perception(CAM).process_probability(mask)
+    b = Perception(CAM, config=PerceptionConfig(dbscan_impl="sklearn")).process_probability(mask)
+    assert a.valid and b.valid
+    assert a.offset_m == pytest.approx(b.offset_m, abs=1e-9)
+    assert a.curvature_1pm == pytest.approx(b.curvature_1pm, abs=1e-12)
