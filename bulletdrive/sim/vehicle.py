@@ -100,15 +100,16 @@ def step_dynamics(state: np.ndarray, steer_cmd: np.ndarray, accel_cmd: np.ndarra
 
     # Dynamic lateral states: x' = A x + b with x = (v_y, r), at v = max(v_x, v_kin_low), exact in time.
     v = np.maximum(vxm, cfg.v_kin_low_mps)
-    cosd = np.cos(delta)
-    cfc = p.cf * cosd
-    a11 = -(cfc + p.cr) / (p.mass * v)
-    a12 = (p.lr * p.cr - p.lf * cfc) / (p.mass * v) - v
-    a21 = (p.lr * p.cr - p.lf * cfc) / (p.iz * v)
-    a22 = -(p.lf * p.lf * cfc + p.lr * p.lr * p.cr) / (p.iz * v)
-    b1 = cfc * delta / p.mass
-    b2 = p.lf * cfc * delta / p.iz
-    vy_dyn, r_dyn = _exact_linear_step(a11, a12, a21, a22, b1, b2, s[:, VY], s[:, R], dt)
+    cfc = p.cf * np.cos(delta)
+    inv_mv = 1.0 / (p.mass * v)
+    inv_iv = 1.0 / (p.iz * v)
+    c1 = p.lr * p.cr - p.lf * cfc
+    a11 = -(cfc + p.cr) * inv_mv
+    a12 = c1 * inv_mv - v
+    a21 = c1 * inv_iv
+    a22 = -(p.lf * p.lf * cfc + p.lr * p.lr * p.cr) * inv_iv
+    fd = cfc * delta
+    vy_dyn, r_dyn = _exact_linear_step(a11, a12, a21, a22, fd / p.mass, p.lf * fd / p.iz, s[:, VY], s[:, R], dt)
 
     if vxm.min() >= cfg.v_kin_high_mps:  # every car is in the dynamic regime (the common case)
         vy1, r1 = vy_dyn, r_dyn
@@ -136,25 +137,21 @@ def step_dynamics(state: np.ndarray, steer_cmd: np.ndarray, accel_cmd: np.ndarra
 
 
 def _exact_linear_step(a11, a12, a21, a22, b1, b2, x1, x2, dt):
-    """x(dt) for x' = A x + b (2x2, vectorised), via the fixed point x* = -A^-1 b and expm(A dt) computed in
-    closed form from the eigenvalues (Putzer's formula; works for real and complex pairs)."""
+    """x(dt) for x' = A x + b (2x2, vectorised): the fixed point x* = -A^-1 b plus expm(A dt) (x0 - x*), with
+    expm(A t) = e^{m t} [cosh(q t) I + sinh(q t)/q (A - m I)], m = tr(A)/2, q = sqrt(m^2 - det A) (complex q
+    covers oscillatory pairs)."""
     det = a11 * a22 - a12 * a21
-    xs1 = -(a22 * b1 - a12 * b2) / det
-    xs2 = -(-a21 * b1 + a11 * b2) / det
+    xs1 = (a12 * b2 - a22 * b1) / det
+    xs2 = (a21 * b1 - a11 * b2) / det
     e1, e2 = x1 - xs1, x2 - xs2
-    tr = a11 + a22
-    m = 0.5 * tr
-    disc = m * m - det
-    # expm(A t) = e^{m t} [ C(t) I + S(t) (A - m I) ] with C = cosh(q t) / cos, S = sinh(q t)/q or sin(q t)/q.
-    q = np.sqrt(np.abs(disc))
+    m = 0.5 * (a11 + a22)
+    q = np.sqrt(m * m - det + 0j) + 1e-150  # the tiny real part keeps sinh(qt)/q finite at q = 0
     qt = q * dt
-    real = disc >= 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        C = np.where(real, np.cosh(qt), np.cos(qt))
-        S = np.where(q * dt > 1e-12, np.where(real, np.sinh(qt), np.sin(qt)) / np.where(q > 0, q, 1.0), dt)
     em = np.exp(m * dt)
-    n1 = em * (C * e1 + S * ((a11 - m) * e1 + a12 * e2))
-    n2 = em * (C * e2 + S * (a21 * e1 + (a22 - m) * e2))
+    u = em * np.cosh(qt).real
+    w = em * (np.sinh(qt) / q).real
+    n1 = u * e1 + w * ((a11 - m) * e1 + a12 * e2)
+    n2 = u * e2 + w * (a21 * e1 + (a22 - m) * e2)
     return xs1 + n1, xs2 + n2
 
 

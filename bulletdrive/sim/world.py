@@ -319,14 +319,17 @@ class World:
         """Centerline arc length s [m] and lateral offset d [m] of every car's CG now (index = vehicle id).
 
         Tracked incrementally: the last projection is advanced by the distance driven since, then refined by
-        a Newton step on the track geometry (sub-millimetre; ``ground_truth`` uses ``Track.frenet``)."""
+        Newton steps on the track geometry until the correction is below 5 cm (then the result is accurate to
+        ~0.1 mm; ``ground_truth`` uses ``Track.frenet``)."""
         stale = ~self._s_valid
         if stale.any():
             idx = np.flatnonzero(stale)
             xy = self._X[idx][:, [X, Y]]
             track = self.track
-            s = self._s[idx] + self._X[idx, VX] * (self.t - self._s_t[idx])
-            for _ in range(2 if self._k == 0 else 1):
+            s0 = self._s[idx]
+            k0 = np.asarray(track.curvature(s0))
+            s = s0 + self._X[idx, VX] * (self.t - self._s_t[idx]) / np.maximum(1.0 - k0 * self._d[idx], 0.05)
+            for _ in range(8):
                 pose = track.pose(s)
                 rx, ry = xy[:, 0] - pose[:, 0], xy[:, 1] - pose[:, 1]
                 c, sn = np.cos(pose[:, 3]), np.sin(pose[:, 3])
@@ -334,8 +337,10 @@ class World:
                 k = np.asarray(track.curvature(s))
                 s = s + along / np.maximum(1.0 - k * d, 0.05)
                 s = np.mod(s, track.length_m) if track.closed else np.clip(s, 0.0, track.length_m)
-            pose = track.pose(s)
-            d = -(xy[:, 0] - pose[:, 0]) * np.sin(pose[:, 3]) + (xy[:, 1] - pose[:, 1]) * np.cos(pose[:, 3])
+                # After a Newton step from within 5 cm, s is off by ~|κ| along² < 0.1 mm and d (measured at
+                # the previous s) by less still.
+                if float(np.abs(along).max()) < 0.05:
+                    break
             self._s[idx] = s
             self._d[idx] = d
             self._s_t[idx] = self.t
