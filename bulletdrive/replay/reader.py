@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -84,7 +83,7 @@ class McapLog:
     def _read_summary(self) -> bool:
         try:
             with open(self.path, "rb") as f:
-                reader = SeekingReader(f)
+                reader = SeekingReader(f, validate_crcs=True)
                 self.profile = reader.get_header().profile
                 summary = reader.get_summary()
                 if summary is None or summary.statistics is None or not summary.chunk_indexes:
@@ -100,7 +99,7 @@ class McapLog:
                     self.metadata[mi.name] = dict(mi.metadata)
             self.indexed = True
             return True
-        except (McapError, ValueError, OSError, EOFError, KeyError, IndexError, Exception):  # noqa: BLE001
+        except Exception:  # noqa: BLE001
             # Any failure of the footer/summary path means: read the log as a stream instead.
             self.channels.clear()
             self.metadata.clear()
@@ -136,7 +135,7 @@ class McapLog:
         schemas: dict[int, Schema] = {}
         try:
             with open(self.path, "rb") as f:
-                for rec in StreamReader(f, skip_magic=False).records:
+                for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
                     if isinstance(rec, Schema):
                         schemas[rec.id] = rec
                     elif isinstance(rec, Channel):
@@ -204,12 +203,12 @@ class McapLog:
         n = 0
         try:
             with open(self.path, "rb") as f:
-                reader = SeekingReader(f)
+                reader = SeekingReader(f, validate_crcs=True)
                 names = [self.channels[c].topic for c in wanted]
                 for _, ch, msg in reader.iter_messages(topics=names, log_time_order=True):
                     n += 1
                     yield self.channels[ch.id], msg.log_time, msg.data
-        except (McapError, ValueError, OSError, EOFError, KeyError) as e:
+        except Exception as e:  # noqa: BLE001 - any failure inside the data section is a fault of the log
             self.fault = f"log is corrupt after {n} messages of the selected topics ({type(e).__name__}: {e})"
             raise LogFault(self.fault) from None
 

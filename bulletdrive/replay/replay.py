@@ -121,7 +121,16 @@ class _Aux:
         wanted = {s.topic for s in self.signals.values()} | {t for t in (self.gt_topic, self.info_topic) if t}
         if not wanted:
             return
-        decoders = {c.topic: make_decoder(c) for c in mlog.channels.values() if c.topic in wanted}
+        decoders = {}
+        for c in mlog.channels.values():
+            if c.topic in wanted:
+                try:
+                    decoders[c.topic] = make_decoder(c)
+                except BadInput as e:  # an unreadable side topic is reported, not fatal
+                    self.missing.append(f"{c.topic} (unreadable: {e})")
+                    wanted.discard(c.topic)
+        if not wanted:
+            return
         raw: dict[str, tuple[list[int], list[float]]] = {k: ([], []) for k in self.signals}
         try:
             for ch, t_ns, data in mlog.messages(wanted):
@@ -343,6 +352,11 @@ def run_replay(log: str | Path, model: str = "dsunet", camera_topic: str | None 
     except KeyboardInterrupt:
         fault = "interrupted"
         raise
+    else:
+        got = len(rows) + len(skipped)
+        if fault is None and got < cam_ch.count:
+            fault = (f"log is corrupt: only {got} of the {cam_ch.count} messages its index lists on "
+                     f"{cam_ch.topic} could be read")
     finally:
         bar.close()
         wall = time.perf_counter() - wall0

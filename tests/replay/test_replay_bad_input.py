@@ -141,3 +141,31 @@ def test_corrupt_frame_is_skipped_and_counted(tmp_path, make_road, recording_per
         rec.write_image(0.2, make_road(cam, 0, 0, 0))
     m = run_replay(path, controller=None, perception_factory=recording_perception, progress=False)
     assert m["frames"] == 2 and m["frames_skipped"] == 1 and "corrupt jpeg" in m["skipped"][0]
+
+
+@pytest.mark.parametrize("where", [0.2, 1 / 3, 0.5, 0.7])
+def test_corrupted_bytes_inside_the_log(tmp_path, make_road, recording_perception, where) -> None:
+    """Garbage in the data section never escapes as a traceback: frames that decode are processed, the
+    damage is either skipped frames (counted) or a fault (BadInput naming the contents, outputs kept)."""
+    cam = Camera(width=160, height=120)
+    full = tmp_path / "full.mcap"
+    with McapRecorder(full, cam, chunk_size=16 * 1024) as rec:
+        for i in range(12):
+            rec.write_image(0.1 * i, make_road(cam, 0.0, 0.0, 0.0, seed=i))
+            rec.write_vehicle(0.1 * i, 20.0, 0.0)
+    data = bytearray(full.read_bytes())
+    pos = int(len(data) * where)
+    data[pos: pos + 200] = bytes(b ^ 0x5A for b in data[pos: pos + 200])
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    out = tmp_path / "o"
+    try:
+        m = run_replay(bad, out=out, controller=None, progress=False, perception_factory=recording_perception)
+    except BadInput as e:
+        msg = str(e)
+        assert "corrupt" in msg and "log contains" in msg and "\n" not in msg
+        if (out / "metrics.json").exists():
+            m = json.loads((out / "metrics.json").read_text())
+            assert m["complete"] is False and m["frames"] == len(recording_perception.made[0].seen)
+    else:
+        assert m["frames"] + m["frames_skipped"] == 12 and m["frames_skipped"] > 0
