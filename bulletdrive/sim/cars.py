@@ -3,16 +3,24 @@ band and four wheels) as a fixed child link, plus a box collision shape.
 
 Geometry is in the vehicle frame (ISO 8855: x forward, y left, z up, origin at the CG on the ground). Visual
 shapes are created once per colour and per physics client by :class:`CarFactory` and shared by every car of
-that colour. Meshes have flat-shaded faces (each face has its own vertices and normal).
+that colour. Meshes have flat-shaded faces (each face has its own vertices and normal). They are written as
+OBJ files (a small cache keyed by the car dimensions) because PyBullet's EGL renderer cannot draw meshes given
+as in-memory vertices; the colour is the shape's ``rgbaColor`` (no material, no texture).
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet as p
 
+from bulletdrive.io import atomic_write_text
+from bulletdrive.track.mesh import cache_root
 from bulletdrive.types import VehicleParams
+
+CAR_MESH_VERSION = 1
 
 Color = tuple[float, float, float, float]
 
@@ -70,12 +78,38 @@ class Mesh:
         self.add_hexahedron(_prism(cx - hx, cx + hx, cx - hx, cx + hx, cy - hy, cy + hy, cy - hy, cy + hy,
                                    cz - hz, cz + hz))
 
+    def to_obj(self, name: str) -> str:
+        """Wavefront OBJ text (positions and normals, no material), 5 decimals."""
+        out = [f"# bulletdrive car mesh {name}", f"o {name}"]
+        out += [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in self.vertices]
+        out += [f"vn {x:.5f} {y:.5f} {z:.5f}" for x, y, z in self.normals]
+        idx = self.indices
+        for i in range(0, len(idx), 3):
+            a, b, c = idx[i] + 1, idx[i + 1] + 1, idx[i + 2] + 1
+            out.append(f"f {a}//{a} {b}//{b} {c}//{c}")
+        return "\n".join(out) + "\n"
+
 
 def _prism(x0b: float, x1b: float, x0t: float, x1t: float, y0b: float, y1b: float, y0t: float, y1t: float,
            z0: float, z1: float) -> np.ndarray:
     """8 corners of a tapered box: bottom x in [x0b, x1b], y in [y0b, y1b] at z0; top likewise at z1."""
     return np.array([[x0b, y0b, z0], [x1b, y0b, z0], [x1b, y1b, z0], [x0b, y1b, z0],
                      [x0t, y0t, z1], [x1t, y0t, z1], [x1t, y1t, z1], [x0t, y1t, z1]], dtype=float)
+
+
+def car_mesh_files(params: VehicleParams, root: Path | None = None) -> tuple[Path, Path]:
+    """(painted, dark) OBJ files of a car of these dimensions, written once into the cache
+    (``<cache_root>/cars/<hash>/``; atomic writes, so concurrent processes are safe)."""
+    dims = (params.length_m, params.width_m, params.height_m, params.lf_m, params.lr_m)
+    key = hashlib.sha256(f"car-v{CAR_MESH_VERSION} {dims!r}".encode()).hexdigest()[:16]
+    folder = (cache_root() if root is None else root) / "cars" / key
+    paint_path, dark_path = folder / "paint.obj", folder / "dark.obj"
+    if not (paint_path.is_file() and dark_path.is_file()):
+        folder.mkdir(parents=True, exist_ok=True)
+        paint, dark = car_meshes(params)
+        atomic_write_text(paint_path, paint.to_obj("paint"))
+        atomic_write_text(dark_path, dark.to_obj("dark"))
+    return paint_path, dark_path
 
 
 def body_center_x(params: VehicleParams) -> float:
@@ -120,15 +154,15 @@ class CarFactory:
         self._dark: dict[tuple, int] = {}
         self._invisible: int | None = None
 
-    def _mesh_shape(self, mesh: Mesh, color: Color) -> int:
-        return p.createVisualShape(p.GEOM_MESH, vertices=mesh.vertices, indices=mesh.indices,
-                                   normals=mesh.normals, rgbaColor=list(color), physicsClientId=self.client)
+    def _mesh_shape(self, obj: Path, color: Color) -> int:
+        return p.createVisualShape(p.GEOM_MESH, fileName=str(obj), rgbaColor=list(color),
+                                   physicsClientId=self.client)
 
     def _shapes(self, params: VehicleParams, color: Color) -> tuple[int, int]:
         dims = (params.length_m, params.width_m, params.height_m, params.lf_m, params.lr_m)
         key = dims + tuple(color)
         if key not in self._visuals:
-            paint, dark = car_meshes(params)
+            paint, dark = car_mesh_files(params)
             self._visuals[key] = self._mesh_shape(paint, color)
             if dims not in self._dark:
                 self._dark[dims] = self._mesh_shape(dark, DARK)

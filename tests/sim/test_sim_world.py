@@ -163,3 +163,24 @@ def test_spawned_agents_are_deterministic_and_on_free_slots(track7) -> None:
     assert a.shape == (7, 3)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_car_meshes_are_closed_obj_files_and_cars_render(track7, tmp_path) -> None:
+    from bulletdrive.sim.cars import CAR_COLORS, car_mesh_files
+    from bulletdrive.types import VehicleParams
+
+    paint, dark = car_mesh_files(VehicleParams(), root=tmp_path)
+    for obj in (paint, dark):
+        text = obj.read_text()
+        verts = np.array([[float(x) for x in ln.split()[1:]] for ln in text.splitlines() if ln.startswith("v ")])
+        assert len(verts) > 0 and text.count("\nf ") > 0
+        params = VehicleParams()
+        assert verts[:, 2].min() >= 0.0 and verts[:, 2].max() <= params.height_m + 1e-9
+        assert np.abs(verts[:, 1]).max() <= 0.5 * params.width_m + 0.011
+    assert car_mesh_files(VehicleParams(), root=tmp_path) == (paint, dark)  # cached, same paths
+    with World(track7, WorldConfig(renderer="tiny", n_agents=3)) as w:
+        host = w.spawn_host(200.0, 1)
+        a = w.spawn_agent(215.0, 1, speed_mps=10.0)
+        assert a.color == CAR_COLORS[0]
+        seg = _seg_behind(w, host.pose_matrix())
+        assert a.body_id in np.unique(seg)  # the agent 15 m ahead is drawn
