@@ -39,13 +39,13 @@ class DomainRandomization:
     mount_jitter_rad: float = math.radians(0.8)
     """Camera pitch/yaw jitter, uniform +- [rad] (roll: half of it) (per frame)."""
 
-    def draw_unit(self, rng: np.random.Generator, track: Any) -> "UnitRandomization":
+    def draw_unit(self, rng: np.random.Generator, track: Any) -> UnitRandomization:
         width = float(self.paint_widths_m[int(rng.integers(len(self.paint_widths_m)))])
         return UnitRandomization(asphalt_tone=float(rng.uniform(*self.asphalt_tone)), paint_width_m=width,
                                  paint_brightness=float(rng.uniform(*self.paint_brightness)),
                                  paint_yellow=float(rng.uniform(*self.paint_yellow)))
 
-    def draw_frame(self, rng: np.random.Generator, camera: Camera) -> "FrameRandomization":
+    def draw_frame(self, rng: np.random.Generator, camera: Camera) -> FrameRandomization:
         az = rng.uniform(0.0, 2 * math.pi)
         el = math.radians(rng.uniform(*self.light_elevation_deg))
         direction = (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el))

@@ -53,7 +53,7 @@ class Lighting:
                 "shadow": self.shadow}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Lighting":
+    def from_dict(cls, d: dict[str, Any]) -> Lighting:
         return cls(direction=tuple(d["direction"]), color=tuple(d["color"]), distance_m=float(d["distance_m"]),
                    ambient=float(d["ambient"]), diffuse=float(d["diffuse"]), specular=float(d["specular"]),
                    shadow=bool(d["shadow"]))
@@ -118,7 +118,7 @@ def prepare_client(client: int, kind: RendererKind | str = "auto") -> str:
         return "tiny"
     try:
         _EGL_PLUGINS[client] = _load_egl_plugin(client)
-    except Exception as e:  # noqa: BLE001 - any plugin failure means: egl unavailable
+    except Exception as e:
         if kind == "egl":
             raise RendererUnavailable(f"EGL renderer unavailable: {e}") from e
         log.warning("renderer auto: EGL unavailable (%s); falling back to TinyRenderer", e)
@@ -192,7 +192,7 @@ class Renderer:
         if self.kind == "egl":
             release_client(self.client)
 
-    def __enter__(self) -> "Renderer":
+    def __enter__(self) -> Renderer:
         return self
 
     def __exit__(self, *exc: object) -> None:

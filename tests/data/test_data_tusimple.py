@@ -8,8 +8,13 @@ import numpy as np
 import pytest
 
 from bulletdrive.data.dataset import open_dataset
-from bulletdrive.data.tusimple import (TuSimpleDataset, default_thickness, lane_ids, rasterise_lanes,
-                                       read_label_file)
+from bulletdrive.data.tusimple import (
+    TuSimpleDataset,
+    default_thickness,
+    lane_ids,
+    rasterise_lanes,
+    read_label_file,
+)
 from bulletdrive.errors import BadInput
 from tests.data.conftest import collect_small
 

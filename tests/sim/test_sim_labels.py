@@ -9,8 +9,13 @@ import numpy as np
 import pytest
 
 from bulletdrive.sim.camera import Camera
-from bulletdrive.sim.labels import (default_h_samples, lane_id_image, line_label_id, make_labels,
-                                    tusimple_from_lanes)
+from bulletdrive.sim.labels import (
+    default_h_samples,
+    lane_id_image,
+    line_label_id,
+    make_labels,
+    tusimple_from_lanes,
+)
 from bulletdrive.sim.render import Renderer
 from bulletdrive.types import VehicleState
 

@@ -44,7 +44,7 @@ def test_both_back_ends_render_rgb_and_segmentation(client: int, kind: str) -> N
     red = res.rgb[res.seg == box].astype(int)
     assert red[:, 0].mean() > 100 and red[:, 1].mean() < 30  # the box is red
     # The box is centred in the image (it sits on the optical axis' azimuth).
-    vv, uu = np.nonzero(res.seg == box)
+    _, uu = np.nonzero(res.seg == box)
     assert abs(uu.mean() - CAM.cx) < 0.5
 
 
