@@ -181,3 +181,15 @@ def test_estimate_scales_with_frames_and_resolution() -> None:
     b = collect_mod.estimate_bytes(CollectConfig(tracks=("x",), frames=200))
     c = collect_mod.estimate_bytes(CollectConfig(tracks=("x",), frames=100, width=320, height=240))
     assert b > 1.9 * (a - 1_000_000) and c < a / 3
+
+
+def test_cli_json_summary_on_a_finished_dataset(small_dataset: Path, capsys) -> None:
+    """Rerunning the same command on a finished dataset produces nothing new and reports it as JSON."""
+    before = _tree(small_dataset)
+    code = main(["collect", "--tracks", SMALL["tracks"], "--frames", "8", "--resolution", "160x120", "--agents",
+                 "2", "--frames-per-unit", "2", "--renderer", "tiny", "--seed", "7", "--out", str(small_dataset),
+                 "--quiet", "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["frames"] == 8 and summary["produced"] == 0 and summary["renderer"] == "tiny"
+    assert _tree(small_dataset) == before
