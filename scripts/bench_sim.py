@@ -1,6 +1,7 @@
 #!/usr/bin/env python
 """Simulation speed without rendering: fixed steps per second of a World with N agents (default 6), with and
-without a host driven by the ground-truth driver at 20 Hz, and the real-time factor (simulated s / wall s).
+without a host driven by the ground-truth driver at 20 Hz, and the real-time factor (simulated s / wall s; also
+per CPU second of this process, which does not depend on what else the machine runs).
 
     python scripts/bench_sim.py [--track track7] [--agents 6] [--seconds 120] [--json]
 """
@@ -48,13 +49,15 @@ def bench(track_name: str, agents: int, seconds: float, host: bool, seed: int = 
 
         run(round(5.0 / 0.05))
         n_blocks = round(seconds / 0.05)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run(n_blocks)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         steps = n_blocks * per
         return {"track": track_name, "agents": agents, "host_driver": host, "dt_s": w.config.dt_s,
                 "sim_s": steps * w.config.dt_s, "wall_s": wall, "steps_per_s": steps / wall,
-                "realtime_factor": steps * w.config.dt_s / wall, "lane_changes": w.lane_changes,
+                "realtime_factor": steps * w.config.dt_s / wall, "cpu_s": cpu,
+                "realtime_factor_cpu": steps * w.config.dt_s / cpu, "load_avg_1min": os.getloadavg()[0],
+                "lane_changes": w.lane_changes,
                 "contacts": len(w.contact_events)}
 
 
@@ -75,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         for k in ("agents_only", "with_host_driver"):
             r = results[k]
             print(f"{k:18s} {r['steps_per_s']:9.0f} steps/s  {r['realtime_factor']:6.1f}x real time "
-                  f"({r['agents']} agents, dt {r['dt_s']} s, {r['sim_s']:.0f} s simulated in {r['wall_s']:.1f} s)")
+                  f"({r['realtime_factor_cpu']:.1f}x per CPU second; {r['agents']} agents, dt {r['dt_s']} s, "
+                  f"{r['sim_s']:.0f} s simulated in {r['wall_s']:.1f} s, load average {r['load_avg_1min']:.1f})")
     return 0
 
 

@@ -92,7 +92,7 @@ def idm_accel(v: np.ndarray, v0: np.ndarray, gap: np.ndarray, dv: np.ndarray, a:
 
 def quintic(tau: np.ndarray) -> np.ndarray:
     """Smooth 0 -> 1 step with zero velocity and acceleration at both ends: 10t^3 - 15t^4 + 6t^5."""
-    t = np.clip(tau, 0.0, 1.0)
+    t = np.minimum(np.maximum(tau, 0.0), 1.0)
     return t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
 
 
@@ -308,9 +308,14 @@ class AgentTraffic:
         has = lead >= 0
         lj = np.where(has, lead, 0)
         k = np.asarray(self.track.curvature(snap.s[idx]))
-        scale = np.clip(1.0 - k * snap.d[idx], 0.5, 1.5)  # arc length of the centerline -> of the lane
+        scale = np.minimum(np.maximum(1.0 - k * snap.d[idx], 0.5), 1.5)  # centerline arc -> lane arc length
         gap = np.where(has, dist * scale - 0.5 * (snap.length[idx] + snap.length[lj]), np.inf)
         dv = np.where(has, snap.v[idx] - snap.v[lj], 0.0)
+        if not self.track.closed:  # the end of an open road is a standing obstacle
+            end_gap = self.track.length_m - snap.s[idx] - 0.5 * snap.length[idx]
+            at_end = end_gap < gap
+            gap = np.where(at_end, end_gap, gap)
+            dv = np.where(at_end, snap.v[idx], dv)
         caution = np.minimum(snap.v0[idx] / self.max_speed_mps, 1.0)
         v0 = np.minimum(snap.v0[idx], self.profile(snap.s[idx]) * caution)
         return idm_accel(snap.v[idx], v0, gap, dv, c.accel_mps2, c.comfort_decel_mps2, c.min_gap_m,

@@ -65,7 +65,8 @@ class _Blend:
         self.a, self.b, self.t0, self.T = current, target, now, max(duration, 1e-6)
 
     def __call__(self, t: float) -> float:
-        return self.a + (self.b - self.a) * float(quintic(np.asarray((t - self.t0) / self.T)))
+        x = min(max((t - self.t0) / self.T, 0.0), 1.0)
+        return self.a + (self.b - self.a) * x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
 class GroundTruthDriver:
@@ -154,7 +155,7 @@ class GroundTruthDriver:
         steer = self._lateral(X[i], s, d, t)
 
         # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
-        half_w = np.array([0.5 * q.width_m for q in (veh.params for veh in world.vehicles)])
+        half_w = np.array([0.5 * veh.params.width_m for veh in world.vehicles])
         occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m)
         uses = occ[i].copy()
         uses[self.lane] = True
