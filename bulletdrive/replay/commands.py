@@ -40,6 +40,9 @@ def register(subparsers: Any) -> None:
                    help="replay profile (replay/NAME.toml or a TOML file; default: matched by topics)")
     p.add_argument("--camera", metavar="FILE",
                    help="camera model JSON (Camera.to_dict form, as in dataset.json) overriding the log's")
+    p.add_argument("--camera-height-m", type=float, metavar="M", help="override the camera height [m]")
+    p.add_argument("--camera-pitch-deg", type=float, metavar="DEG",
+                   help="override the camera pitch, positive looking down [deg]")
     p.add_argument("--labels", metavar="FILE", help="TuSimple label_data.json: image-space lateral error [px]")
     p.add_argument("--controller", default="mpc",
                    help="controller preset compared with the logged steering (default mpc; 'none' to skip)")
@@ -90,7 +93,8 @@ def handle(args: argparse.Namespace) -> int:
         log=args.log, model=args.model, camera_topic=args.camera_topic, profile=args.profile,
         labels=args.labels, out=out, controller=None if args.controller == "none" else args.controller,
         runtime=args.runtime, camera=_load_camera(args.camera) if args.camera else None,
-        annotate=not args.no_annotate, progress=not args.quiet)
+        annotate=not args.no_annotate, progress=not args.quiet, camera_height_m=args.camera_height_m,
+        camera_pitch_deg=args.camera_pitch_deg)
     if args.json:
         print(dumps_json(metrics))
     else:

@@ -18,7 +18,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -240,12 +240,14 @@ def run_replay(log: str | Path, model: str = "dsunet", camera_topic: str | None 
                controller: str | None = "mpc", runtime: str = "torch", camera: Camera | None = None,
                annotate: bool = True, progress: bool = True,
                perception_factory: Callable[[Camera], Any] | None = None,
-               vehicle_params: VehicleParams | None = None) -> dict[str, Any]:
+               vehicle_params: VehicleParams | None = None, camera_height_m: float | None = None,
+               camera_pitch_deg: float | None = None) -> dict[str, Any]:
     """Replay ``log`` through the perception of ``model``; returns the metrics dict (design §14 keys).
 
     ``perception_factory(camera)`` replaces ``make_perception(model, camera, runtime=runtime)`` (tests, custom
     pipelines). ``out``: folder for metrics.json, frames.csv and annotated.mcap (None: nothing written).
     ``controller``: a preset for ``make_controller`` compared with the logged steering (None: off).
+    ``camera_height_m`` / ``camera_pitch_deg`` override the mount of whatever camera model was resolved.
     """
     mlog = McapLog(log)
     if profile:
@@ -301,6 +303,12 @@ def run_replay(log: str | Path, model: str = "dsunet", camera_topic: str | None 
             t1 = time.perf_counter()
             if perception is None:
                 cam, cam_src = _resolve_camera(camera, prof, mlog, aux, rgb.shape[1], rgb.shape[0])
+                if camera_height_m is not None or camera_pitch_deg is not None:
+                    mt = cam.mount
+                    cam = cam.with_mount(replace(
+                        mt, z_m=mt.z_m if camera_height_m is None else float(camera_height_m),
+                        pitch_rad=mt.pitch_rad if camera_pitch_deg is None else math.radians(camera_pitch_deg)))
+                    cam_src += " + mount flags"
                 perception = _make_perception(perception_factory, model, cam, runtime)
                 if controller and aux.series.get("speed") is not None:
                     ctrl, ctrl_note = _make_controller(controller, vehicle_params or VehicleParams())
