@@ -18,6 +18,7 @@ import numpy as np
 import pybullet as p
 
 from bulletdrive.sim import render as _render
+from bulletdrive.sim.camera import vehicle_pose_matrix
 from bulletdrive.sim.agents import AgentConfig, AgentTraffic, TrafficSnapshot
 from bulletdrive.sim.cars import CAR_COLORS, HOST_COLOR, CarFactory, Color, body_center_x
 from bulletdrive.sim.scenery import load_scenery
@@ -348,8 +349,9 @@ class World:
         return self._s.copy(), self._d.copy()
 
     # ------------------------------------------------------------------ poses and contacts
-    def _orientation_and_z(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Quaternions (M, 4) xyzw and z (M,) of cars ``idx`` (road-following pitch/roll when not flat)."""
+    def _attitude(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """z [m], pitch and roll [rad] (ISO 8855) of cars ``idx``: on the road surface, following its slope
+        and bank (zeros on a flat track)."""
         yaw = self._X[idx, YAW]
         if self._has_relief:
             s, d = self.lane_coordinates()
@@ -366,6 +368,12 @@ class World:
             z = np.zeros(len(idx))
             pitch = np.zeros(len(idx))
             roll = np.zeros(len(idx))
+        return z, pitch, roll
+
+    def _orientation_and_z(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Quaternions (M, 4) xyzw and z (M,) of cars ``idx``."""
+        yaw = self._X[idx, YAW]
+        z, pitch, roll = self._attitude(idx)
         cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
         cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
         cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
@@ -446,12 +454,9 @@ class World:
 
     # ------------------------------------------------------------------ ground truth
     def _pose_matrix(self, i: int) -> np.ndarray:
-        q, z = self._orientation_and_z(np.array([i]))
-        R = np.array(p.getMatrixFromQuaternion(q[0].tolist())).reshape(3, 3)
-        T = np.eye(4)
-        T[:3, :3] = R
-        T[:3, 3] = (self._X[i, X], self._X[i, Y], z[0])
-        return T
+        z, pitch, roll = self._attitude(np.array([i]))
+        return vehicle_pose_matrix(float(self._X[i, X]), float(self._X[i, Y]), float(self._X[i, YAW]),
+                                   float(z[0]), float(pitch[0]), float(roll[0]))
 
     def ground_truth(self, vehicle: Vehicle) -> LaneGroundTruth:
         """Exact lane-relative state of ``vehicle`` from the track geometry (``Track.frenet``): its lane is the
