@@ -14,7 +14,6 @@ from bulletdrive.sim.agents import (
     idm_accel,
     lane_occupancy,
     nearest_in_lanes,
-    quintic,
     signed_gap_s,
 )
 from bulletdrive.sim.vehicle import VX, VY, YAW, ParamArrays, understeer_gradient, wrap_angle

@@ -18,8 +18,8 @@ import numpy as np
 import pybullet as p
 
 from bulletdrive.sim import render as _render
-from bulletdrive.sim.camera import vehicle_pose_matrix
 from bulletdrive.sim.agents import AgentConfig, AgentTraffic, TrafficSnapshot
+from bulletdrive.sim.camera import vehicle_pose_matrix
 from bulletdrive.sim.cars import CAR_COLORS, HOST_COLOR, CarFactory, Color, body_center_x
 from bulletdrive.sim.scenery import load_scenery
 from bulletdrive.sim.vehicle import (
