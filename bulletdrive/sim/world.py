@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pybullet as p
 
+from bulletdrive.errors import BadInput
 from bulletdrive.sim import render as _render
 from bulletdrive.sim.agents import AgentConfig, AgentTraffic, TrafficSnapshot
 from bulletdrive.sim.camera import vehicle_pose_matrix
@@ -252,7 +253,8 @@ class World:
             speed = rng.uniform(0.6, 0.9) * self.config.agent_max_speed_mps
             new.append(self.spawn_agent(s, lane, speed, rng=rng))
         if len(new) < n:
-            raise ValueError(f"only {len(new)} of {n} agents fit on {track.name} with spacing {spacing} m")
+            raise BadInput(f"agents: only {len(new)} of {n} agents fit on track {track.name!r} "
+                           f"({spacing:g} m spawn spacing); ask for fewer agents")
         return new
 
     def spawn_agent(self, s_m: float, lane: int, speed_mps: float, desired_speed_mps: float | None = None,

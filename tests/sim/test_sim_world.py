@@ -184,3 +184,12 @@ def test_car_meshes_are_closed_obj_files_and_cars_render(track7, tmp_path) -> No
         assert a.color == CAR_COLORS[0]
         seg = _seg_behind(w, host.pose_matrix())
         assert a.body_id in np.unique(seg)  # the agent 15 m ahead is drawn
+
+
+def test_too_many_agents_is_a_bad_input() -> None:
+    from bulletdrive.errors import BadInput
+
+    small = generate_track(TrackSpec(seed=2, length_m=600.0, lanes=1, min_radius_m=50.0))
+    with World(small, WorldConfig(renderer="tiny", scenery=False)) as w:
+        with pytest.raises(BadInput, match="agents: only 18 of 30"):
+            w.spawn_agents(30)
