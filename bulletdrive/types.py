@@ -142,6 +142,8 @@ class PathEstimate:
     """Timestamp of the image [s]."""
     heading_available: bool = False
     """ψ was estimated from this frame's fit."""
+    lines_observed: int = 0
+    """Ego lines seen in this frame: 2; 1 when the other was placed at the previous frame's lane width; 0."""
     points_left: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     """Top-down points (N, 2) vehicle-frame x, y [m] of the clusters assigned to the left ego line."""
     points_right: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))

@@ -105,7 +105,10 @@ class PerceptionConfig:
     """Smallest plausible ego-lane width [m]."""
     max_lane_width_m: float = 5.5
     """Largest plausible ego-lane width [m]."""
-    min_line_points: int = 6
+    single_line_max_age: int = 3
+    """When only one ego line is seen, the other is placed at the lane width of a fit at most this many frames
+    old (0 disables; a fresh pipeline never does it) [frames]."""
+    min_line_points: int = 4
     """Fewest binned points an ego line needs [points]."""
     min_line_span_m: float = 3.0
     """Shortest longitudinal extent the two ego lines together must cover [m]."""
@@ -118,6 +121,12 @@ class PerceptionConfig:
     weight_far_m: float = 15.0
     """Point weight = ground length per sampled row / (1 + (x / weight_far_m)²): equal weight per metre of line
     near the car, less where a pixel covers more ground [m]."""
+    curvature_prior_weight: float = 0.0
+    """Weight of a pseudo-observation a = κ_prior/2 in the fit's normalised normal equations, κ_prior being
+    the Kalman filter's current κ (0 before the first): regularises the shape where the lines are short dashes
+    at two distances only; 0 disables [m^4]."""
+    max_curvature_1pm: float = 0.05
+    """A fit with |κ| above this (R < 20 m) is implausible and rejected [1/m]."""
     rls_ridge: float = 1e-6
     """Tikhonov regularisation of the RLS information matrix (keeps short or straight lines well posed) [-]."""
 

@@ -57,17 +57,24 @@ class ParallelQuadraticRLS:
 
     @staticmethod
     def solve(x: np.ndarray, y: np.ndarray, left: np.ndarray, ridge: float = 1e-6,
-              w: np.ndarray | None = None) -> np.ndarray:
-        """One-frame weighted least squares θ (no memory); NaN when ill posed."""
+              w: np.ndarray | None = None, prior: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """One-frame weighted least squares θ (no memory); ``prior`` = (a_prior, weight) adds a pseudo
+        observation of a. NaN when ill posed."""
         A, g = ParallelQuadraticRLS.normal_equations(x, y, left, w)
+        A[0, 0] += prior[1]
+        g[0] += prior[1] * prior[0]
         try:
             return np.linalg.solve(A + ridge * np.eye(4), g)
         except np.linalg.LinAlgError:
             return np.full(4, np.nan)
 
-    def update(self, x: np.ndarray, y: np.ndarray, left: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
-        """Add one frame of points (x, y) [m] labelled left/right, weights ``w``; returns the new θ."""
+    def update(self, x: np.ndarray, y: np.ndarray, left: np.ndarray, w: np.ndarray | None = None,
+               prior: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """Add one frame of points (x, y) [m] labelled left/right, weights ``w`` (and a pseudo observation
+        ``prior`` = (a_prior, weight) of a); returns the new θ."""
         A, g = self.normal_equations(x, y, left, w)
+        A[0, 0] += prior[1]
+        g[0] += prior[1] * prior[0]
         lam = self.forgetting if self.frames else 0.0
         self.A = lam * self.A + A
         self.g = lam * self.g + g

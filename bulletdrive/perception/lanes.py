@@ -175,6 +175,8 @@ class EgoPair:
     other: np.ndarray
     theta: np.ndarray
     """One-frame parallel fit (a, b, c_l, c_r) of ``left``/``right``."""
+    observed: int = 2
+    """Ego lines seen in the image: 2, or 1 when the other was placed at the previous lane width."""
 
 
 def _intercept(p: np.ndarray, x_eval: float) -> float:
@@ -191,13 +193,20 @@ def _predict(theta: np.ndarray, x: np.ndarray, left: bool) -> np.ndarray:
     return a * x * x + b * x + (cl if left else cr)
 
 
-def _fit(left: np.ndarray, right: np.ndarray, ridge: float) -> np.ndarray:
-    """One-frame parallel fit of (N, 3) point sets; linear (a = 0) while the lines cover less than 8 m, where a
-    is unreliable for extrapolation."""
+def _fit(left: np.ndarray, right: np.ndarray, ridge: float, shape: np.ndarray | None = None) -> np.ndarray:
+    """One-frame parallel fit of (N, 3) point sets for association: quadratic from 8 m of coverage, linear
+    (a = 0) below, and below 4 m only the offsets c_l, c_r with the shape (a, b) of ``shape`` (last frame's
+    fit), where given."""
     x = np.concatenate([left[:, 0], right[:, 0]])
     y = np.concatenate([left[:, 1], right[:, 1]])
     w = np.sqrt(np.concatenate([left[:, 2], right[:, 2]]))
     is_left = np.concatenate([np.ones(len(left), bool), np.zeros(len(right), bool)])
+    if np.ptp(x) < 4.0 and shape is not None and np.isfinite(shape).all():
+        a, b = float(shape[0]), float(shape[1])
+        r = y - a * x * x - b * x
+        ww = w * w
+        return np.array([a, b, np.average(r[is_left], weights=ww[is_left]),
+                         np.average(r[~is_left], weights=ww[~is_left])])
     if np.ptp(x) >= 8.0:
         return ParallelQuadraticRLS.solve(x, y, is_left, ridge, w * w)
     H = ParallelQuadraticRLS.design(x, is_left)[:, 1:]
@@ -205,9 +214,14 @@ def _fit(left: np.ndarray, right: np.ndarray, ridge: float) -> np.ndarray:
     return np.array([0.0, *sol])
 
 
-def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: PerceptionConfig) -> EgoPair:
+def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: PerceptionConfig,
+                    prev: np.ndarray | None = None) -> EgoPair:
     """Pick the clusters nearest left/right of the image centre at the bottom, then grow each line with the
-    other clusters (dashes further ahead) that lie on the pair's parallel fit."""
+    other clusters (dashes further ahead) that lie on the pair's parallel fit.
+
+    ``prev`` is the last frame's fit (a, b, c_l, c_r), if recent: when one ego line is missing or too short,
+    the line that continues one of ``prev``'s lines is kept and the other is placed at ``prev``'s lane width
+    (``EgoPair.observed`` = 1)."""
     empty = np.zeros((0, 3))
     clusters = []
     for k in np.unique(labels):
@@ -219,6 +233,7 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         clusters.append((p, float(p[:, 0].min()), _intercept(p, grid.x_near)))
     if not clusters:
         return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
+    usable_prev = prev is not None and np.isfinite(prev).all()
 
     def candidates(side: int) -> list[int]:
         near = [i for i, (_, xmin, y0) in enumerate(clusters)
@@ -228,9 +243,6 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         return sorted(near, key=lambda i: abs(clusters[i][2] - grid.y_ref))
 
     lefts, rights = candidates(+1), candidates(-1)
-    if not lefts or not rights:
-        side = "left" if lefts else "right"
-        return EgoPair(False, f"only {side} lane line(s) found", empty, empty, pts, np.full(4, np.nan))
     pair = None
     for rank in range(len(lefts) + len(rights)):
         for i in range(min(rank + 1, len(lefts))):
@@ -243,14 +255,50 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
                 break
         if pair:
             break
-    if pair is None:
-        w = clusters[lefts[0]][2] - clusters[rights[0]][2]
-        return EgoPair(False, f"no line pair with a plausible lane width (nearest pair {w:.2f} m)", empty, empty,
-                       pts, np.full(4, np.nan))
+    if pair is not None:
+        res = _grow(clusters, pair, [clusters[pair[0]][0]], [clusters[pair[1]][0]], pts, labels, config,
+                    prev if usable_prev else None)
+        left_p, right_p, other_p, theta = res
+        weak = [len(left_p) < config.min_line_points, len(right_p) < config.min_line_points]
+        if not any(weak):
+            return _checked(EgoPair(True, "", left_p, right_p, other_p, theta), config)
+        if not usable_prev or all(weak):
+            return EgoPair(False, "too few points on an ego line", left_p, right_p, other_p, theta)
+        seed, seed_left = (pair[1], False) if weak[0] else (pair[0], True)
+    else:
+        if not lefts or not rights:
+            why = f"only {'left' if lefts else 'right'} lane line(s) found"
+        else:
+            w = clusters[lefts[0]][2] - clusters[rights[0]][2]
+            why = f"no line pair with a plausible lane width (nearest pair {w:.2f} m)"
+        if not usable_prev:
+            return EgoPair(False, why, empty, empty, pts, np.full(4, np.nan))
+        # The cluster that continues one of last frame's lines.
+        a, b, cl, cr = prev
+        base = a * grid.x_near ** 2 + b * grid.x_near
+        best = min(((abs(y0 - (base + c)), i, c == cl) for i, (_, _, y0) in enumerate(clusters) for c in (cl, cr)),
+                   default=None)
+        if best is None or best[0] > 0.8:
+            return EgoPair(False, why, empty, empty, pts, np.full(4, np.nan))
+        seed, seed_left = best[1], best[2]
+    width = float(prev[2] - prev[3])
+    p = clusters[seed][0]
+    twin = p.copy()
+    twin[:, 1] += -width if seed_left else width
+    seeds = ([p], [twin]) if seed_left else ([twin], [p])
+    left_p, right_p, other_p, theta = _grow(clusters, (seed,), seeds[0], seeds[1], pts, labels, config, prev)
+    strong = left_p if seed_left else right_p
+    if len(strong) < config.min_line_points:
+        return EgoPair(False, "too few points on the one ego line seen", left_p, right_p, other_p, theta)
+    return _checked(EgoPair(True, "", left_p, right_p, other_p, theta, observed=1), config)
 
-    left, right = [clusters[pair[0]][0]], [clusters[pair[1]][0]]
-    theta = _fit(left[0], right[0], config.rls_ridge)
-    rest = sorted((i for i in range(len(clusters)) if i not in pair), key=lambda i: clusters[i][1])
+
+def _grow(clusters: list, used: tuple[int, ...], left: list[np.ndarray], right: list[np.ndarray], pts: np.ndarray,
+          labels: np.ndarray, config: PerceptionConfig, shape: np.ndarray | None = None
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Add the clusters that lie on the current parallel fit, nearest first, refitting after each."""
+    theta = _fit(np.concatenate(left), np.concatenate(right), config.rls_ridge, shape)
+    rest = sorted((i for i in range(len(clusters)) if i not in used), key=lambda i: clusters[i][1])
     other = [pts[labels < 0]]
     for i in rest:
         p = clusters[i][0]
@@ -263,14 +311,16 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         res_r = float(np.median(np.abs(p[:, 1] - _predict(theta, p[:, 0], False))))
         if min(res_l, res_r) < tol:
             (left if res_l <= res_r else right).append(p)
-            theta = _fit(np.concatenate(left), np.concatenate(right), config.rls_ridge)
+            theta = _fit(np.concatenate(left), np.concatenate(right), config.rls_ridge, shape)
         else:
             other.append(p)
-    left_p, right_p = np.concatenate(left), np.concatenate(right)
-    other_p = np.concatenate(other) if other else empty
-    if len(left_p) < config.min_line_points or len(right_p) < config.min_line_points:
-        return EgoPair(False, "too few points on an ego line", left_p, right_p, other_p, theta)
-    span = np.ptp(np.concatenate([left_p[:, 0], right_p[:, 0]]))
+    other_p = np.concatenate(other) if other else np.zeros((0, 3))
+    return np.concatenate(left), np.concatenate(right), other_p, theta
+
+
+def _checked(pair: EgoPair, config: PerceptionConfig) -> EgoPair:
+    span = np.ptp(np.concatenate([pair.left[:, 0], pair.right[:, 0]]))
     if span < config.min_line_span_m:
-        return EgoPair(False, f"ego lines cover only {span:.1f} m", left_p, right_p, other_p, theta)
-    return EgoPair(True, "", left_p, right_p, other_p, theta)
+        return EgoPair(False, f"ego lines cover only {span:.1f} m", pair.left, pair.right, pair.other, pair.theta,
+                       pair.observed)
+    return pair

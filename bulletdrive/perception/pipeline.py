@@ -80,6 +80,7 @@ class Perception:
         self._roi_history: deque[np.ndarray] = deque(maxlen=self.config.history)
         self.rls = ParallelQuadraticRLS(self.config.rls_forgetting, self.config.rls_ridge)
         self.kalman = CurvatureKalman(self.config.kalman_r, self.config.kalman_q)
+        self._since_fit = 10**9  # frames since the last valid fit
 
     # ------------------------------------------------------------------ entry points
     def process(self, rgb: np.ndarray, t: float = math.nan, gt_mask: np.ndarray | None = None) -> PathEstimate:
@@ -169,6 +170,12 @@ class Perception:
             if not np.isfinite(theta).all():
                 theta = None
                 est.reason = "parallel fit is ill posed"
+        if theta is not None:
+            k_check = 2 * theta[0] / (1 + theta[1] ** 2) ** 1.5
+            if abs(k_check) > cfg.max_curvature_1pm:
+                theta = None
+                est.reason = f"implausible curvature {k_check:.3f} 1/m"
+                self.rls.reset()
         kappa_raw = math.nan
         if theta is not None:
             xs_all = np.concatenate([pair.left[:, 0], pair.right[:, 0]])
@@ -179,6 +186,7 @@ class Perception:
             kappa_raw = cfg.beta * curvature_at(center, x_k)
             a, b, cl, cr = (float(v) for v in theta)
             est.valid, est.reason = True, ""
+            est.lines_observed = pair.observed
             est.coeffs = (a, b, cl, cr)
             est.center = tuple(float(v) for v in center)
             est.x_range_m = (x_s, x_f)
@@ -205,6 +213,7 @@ class Perception:
             est.left_line = np.column_stack([xs, base + cl])
             est.right_line = np.column_stack([xs, base + cr])
             est.center_line = np.column_stack([xs, center[0] * xs * xs + center[1] * xs + center[2]])
+        self._since_fit = 0 if theta is not None else self._since_fit + 1
         kappa = self.kalman.step(kappa_raw if theta is not None else None)
         if theta is not None and math.isfinite(kappa):
             est.curvature_1pm = kappa
@@ -231,7 +240,9 @@ class Perception:
         pts, _ = line_points(self.grid, rows >= self.config.threshold, self.config)
         if len(pts) == 0:
             return None, "no lane pixels"
-        pair = select_ego_pair(pts, cluster_points(pts, self.config), self.grid, self.config)
+        recent = self._since_fit <= self.config.single_line_max_age
+        prev = self.rls.theta if recent and self.rls.frames else None
+        pair = select_ego_pair(pts, cluster_points(pts, self.config), self.grid, self.config, prev)
         return pair, pair.reason
 
     def _reduce(self, maps: deque[np.ndarray], mode: str) -> np.ndarray:
@@ -248,18 +259,20 @@ class Perception:
         y = np.concatenate([left[:, 1], right[:, 1]])
         w = np.concatenate([left[:, 2], right[:, 2]])
         is_left = np.concatenate([np.ones(len(left), bool), np.zeros(len(right), bool)])
-        now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w)
+        k_prior = self.kalman.value if self.kalman.initialised else 0.0
+        prior = (0.5 * k_prior, self.config.curvature_prior_weight)
+        now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w, prior)
         if self.config.huber_m > 0 and np.isfinite(now).all():
             # One Huber reweighting: dash ends and blurred edges give a few points centimetres off the line.
             r = np.abs(y - ParallelQuadraticRLS.design(x, is_left) @ now)
             w = w * np.minimum(1.0, self.config.huber_m / np.maximum(r, 1e-9))
-            now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w)
+            now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w, prior)
         prev = rls.theta
         if rls.frames and np.isfinite(prev).all():
             # A lane change or a re-picked pair moves c_l/c_r by about a lane width: start the fit afresh.
             if not np.isfinite(now).all() or max(abs(now[2] - prev[2]), abs(now[3] - prev[3])) > 1.0:
                 rls.reset()
-        return rls.update(x, y, is_left, w)
+        return rls.update(x, y, is_left, w, prior)
 
 
 def make_perception(model: str, camera: Camera, config: PerceptionConfig | None = None,

@@ -260,3 +260,21 @@ def test_both_dbscan_implementations_give_the_same_estimate() -> None:
     assert a.valid and b.valid
     assert a.offset_m == pytest.approx(b.offset_m, abs=1e-9)
     assert a.curvature_1pm == pytest.approx(b.curvature_1pm, abs=1e-12)
+
+
+def test_one_line_after_a_good_frame_uses_the_last_lane_width() -> None:
+    """A frame that shows only the right line (the left one worn off) right after a good frame: the left line
+    is placed at the last lane width; the estimate stays valid and accurate. A fresh pipeline refuses."""
+    p = Perception(CAM)
+    good = render_lane_mask(CAM, 1 / 300, 0.4, 0.0)
+    assert p.process_probability(good).lines_observed == 2
+    right_only = good.copy()
+    right_only[:, : int(CAM.cx)] = 0
+    est = p.process_probability(right_only)
+    assert est.valid and est.lines_observed == 1
+    assert est.offset_m == pytest.approx(0.4, abs=0.03)
+    assert est.lane_width_m == pytest.approx(3.5, abs=0.05)
+    assert not Perception(CAM).process_probability(right_only).valid
+    off = Perception(CAM, config=PerceptionConfig(single_line_max_age=-1, history=1))
+    off.process_probability(good)
+    assert not off.process_probability(right_only).valid

@@ -1,0 +1,31 @@
+"""Oracle CNN-PP on a short real `collect` recording of track7 with agents (rendered by PyBullet, labelled by
+the simulator): sMAE Δ <= 3 cm, sMAE κ <= 0.002 1/m, Avail >= 99% (design §9 acceptance, small version; the
+full-size figure is in docs/results.md)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bulletdrive.perception.evaluate import run_eval
+
+
+@pytest.fixture(scope="module")
+def track7_recording(tmp_path_factory) -> Path:
+    from bulletdrive.data.collect import run_collect
+
+    out = tmp_path_factory.mktemp("track7")
+    return run_collect(("track7",), frames=40, out=out, seed=11, renderer="tiny", agents=6, progress=False,
+                       frames_per_unit=40, frame_interval_s=0.1, split="test", contact_sheet=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("frame_camera", [False, True])
+def test_oracle_on_track7(track7_recording: Path, tmp_path: Path, frame_camera: bool) -> None:
+    m = run_eval("oracle", track7_recording, out=tmp_path / "ev", frame_camera=frame_camera, progress=False,
+                 print_table=False)
+    assert m["frames"] == 40 and m["track"] == "track7"
+    assert m["mae_offset_m"] <= 0.03
+    assert m["mae_curvature_1pm"] <= 0.002
+    assert m["avail_offset_pct"] >= 99.0 and m["avail_curvature_pct"] >= 99.0
+    assert m["mae_offset_roi_m"] == m["mae_offset_roi_m"] or m["avail_offset_roi_pct"] == 0.0
