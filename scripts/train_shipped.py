@@ -1,0 +1,124 @@
+#!/usr/bin/env python
+"""Produce the shipped segmentation weights (assets/models/{dsunet,unet}.safetensors).
+
+Steps (each a `bulletdrive` command, printed before it runs, so the log is the recipe):
+1. collect training frames on train-1..train-6 (with agents)            -> WORK/train
+2. collect held-out test frames on track7 with agents (another seed)   -> WORK/track7
+3. for each model: train (time budget, checkpoints every few minutes; rerunning resumes), evaluate the
+   best checkpoint on track7 at 640x480, convert to float16, evaluate again, and write the float16
+   checkpoint (with the track7 figures in its metadata) to assets/models/<model>.safetensors.
+A summary goes to WORK/summary.json. Rerunning the same command continues where it stopped (collection
+is resumable, training resumes from its .state.pt, finished models are skipped unless --retrain).
+
+Example (2 shared CPU cores):
+    nohup nice -n 5 python scripts/train_shipped.py --work /tmp/shipped > /tmp/train_shipped.log 2>&1 &
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+TRAIN_TRACKS = "train-1,train-2,train-3,train-4,train-5,train-6"
+
+
+def sh(cmd: list[str]) -> None:
+    print("$ " + " ".join(cmd), flush=True)
+    t0 = time.time()
+    subprocess.run(cmd, check=True)
+    print(f"  ({time.time() - t0:.0f} s)", flush=True)
+
+
+def eval_seg(model: str, data: Path, out: Path, max_frames: int | None) -> dict:
+    cmd = ["bulletdrive", "eval-seg", "--model", model, "--data", str(data), "--out", str(out), "--quiet"]
+    if max_frames:
+        cmd += ["--max-frames", str(max_frames)]
+    sh(cmd)
+    return json.loads((out / "metrics.json").read_text())
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", type=Path, default=Path("/tmp/bulletdrive_shipped"))
+    ap.add_argument("--models", default="dsunet,unet")
+    ap.add_argument("--train-frames", type=int, default=1800)
+    ap.add_argument("--test-frames", type=int, default=300)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--budget-dsunet", type=float, default=25.0, help="dsunet training minutes")
+    ap.add_argument("--budget-unet", type=float, default=40.0, help="unet training minutes")
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--input", default="128x256")
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--epochs", type=int, default=100, help="upper bound; the time budget ends the run")
+    ap.add_argument("--val-every", type=int, default=150)
+    ap.add_argument("--eval-frames", type=int, help="score only the first N track7 frames")
+    ap.add_argument("--assets", type=Path, default=REPO / "assets" / "models")
+    ap.add_argument("--retrain", action="store_true", help="train again even if the final checkpoint exists")
+    args = ap.parse_args()
+
+    work: Path = args.work
+    work.mkdir(parents=True, exist_ok=True)
+    train_dir, test_dir = work / "train", work / "track7"
+    t_start = time.time()
+    sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(args.train_frames), "--out",
+        str(train_dir), "--workers", str(args.workers), "--seed", "1", "--agents", "6", "--quiet"])
+    sh(["bulletdrive", "collect", "--tracks", "track7", "--frames", str(args.test_frames), "--out",
+        str(test_dir), "--workers", str(args.workers), "--seed", "7", "--agents", "6", "--split", "test",
+        "--quiet"])
+    summary_path = work / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    summary["collect_s"] = summary.get("collect_s") or round(time.time() - t_start)
+
+    from bulletdrive.io import write_json
+    from bulletdrive.models.checkpoint import load_checkpoint, save_checkpoint
+
+    for name in [m for m in args.models.split(",") if m]:
+        budget = args.budget_dsunet if name == "dsunet" else args.budget_unet
+        ckpt = work / f"{name}.safetensors"
+        state = work / f"{name}.state.pt"
+        done = (work / f"{name}.done").is_file() and not args.retrain
+        t0 = time.time()
+        if not done:
+            cmd = ["bulletdrive", "train", "--model", name, "--data", str(train_dir), "--out", str(ckpt),
+                   "--epochs", str(args.epochs), "--batch", str(args.batch), "--lr", str(args.lr),
+                   "--input", args.input, "--time-budget", str(budget), "--val-every", str(args.val_every),
+                   "--quiet"]
+            if state.is_file() and not args.retrain:
+                cmd.append("--resume")
+            sh(cmd)
+            (work / f"{name}.done").write_text("trained\n")
+        train_wall = time.time() - t0
+        m32 = eval_seg(str(ckpt), test_dir, work / f"eval_{name}_fp32", args.eval_frames)
+        model, meta = load_checkpoint(ckpt)
+        half_tmp = work / f"{name}.fp16.safetensors"
+        save_checkpoint(half_tmp, model, meta, half=True)
+        m16 = eval_seg(str(half_tmp), test_dir, work / f"eval_{name}_fp16", args.eval_frames)
+        keys = ("frames", "accuracy", "precision", "recall", "f1")
+        meta["metrics"] = dict(meta.get("metrics") or {})
+        meta["metrics"]["track7"] = {**{k: m16[k] for k in keys}, "resolution": m16["resolution"],
+                                     "data": str(test_dir), "f1_fp32": m32["f1"]}
+        meta.setdefault("training", {})["recipe"] = "scripts/train_shipped.py"
+        out = args.assets / f"{name}.safetensors"
+        save_checkpoint(out, model, meta, half=True)
+        summary[name] = {"fp32": {k: m32[k] for k in keys}, "fp16": {k: m16[k] for k in keys},
+                         "f1_delta_fp16": m16["f1"] - m32["f1"], "size_bytes": out.stat().st_size,
+                         "train_steps": meta["training"].get("steps"),
+                         "train_seconds": meta["training"].get("train_seconds"),
+                         "wall_s_this_run": round(train_wall), "budget_min": budget, "out": str(out)}
+        write_json(summary_path, summary)
+        print(f"{name}: track7 F1 fp32 {m32['f1']:.4f} fp16 {m16['f1']:.4f} (precision {m16['precision']:.4f},"
+              f" recall {m16['recall']:.4f}); {out.stat().st_size / 1e6:.1f} MB -> {out}", flush=True)
+    summary["total_wall_s"] = round(time.time() - t_start)
+    write_json(summary_path, summary)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
