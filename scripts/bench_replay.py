@@ -5,6 +5,7 @@ at the default network input (128x256).
 
     python scripts/bench_replay.py --frames 60 [--threads 2] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,7 +32,8 @@ from bulletdrive.sim.camera import Camera
 def road(camera: Camera, offset_m: float, curvature_1pm: float, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     img = np.full((camera.height, camera.width, 3), 70, np.uint8) + rng.integers(
-        0, 20, (camera.height, camera.width, 1), dtype=np.uint8)
+        0, 20, (camera.height, camera.width, 1), dtype=np.uint8
+    )
     img[: int(camera.horizon_v()) + 1] = (90, 110, 140)
     x = np.linspace(1.0, 60.0, 240)
     for side in (1, -1):
@@ -65,12 +67,32 @@ def main() -> int:
         seg.predict(np.zeros((480, 640, 3), np.uint8))  # warm-up
         results = {}
         for name, annotate in (("annotated", True), ("no_annotate", False)):
-            m = run_replay(log, out=d / name, annotate=annotate, controller=None, progress=False,
-                           perception_factory=lambda c: Perception(c, seg))
-            results[name] = {k: m[k] for k in ("frames", "replay_fps", "decode_ms_median", "cnn_ms_median",
-                                               "pp_ms_median", "write_ms_median", "overhead_pct_of_cnn")}
-    out = {"machine": f"{platform.processor() or platform.machine()}, torch threads {args.threads}, "
-                      f"{torch.get_num_threads()} used", "runtime": args.runtime, **results}
+            m = run_replay(
+                log,
+                out=d / name,
+                annotate=annotate,
+                controller=None,
+                progress=False,
+                perception_factory=lambda c: Perception(c, seg),
+            )
+            results[name] = {
+                k: m[k]
+                for k in (
+                    "frames",
+                    "replay_fps",
+                    "decode_ms_median",
+                    "cnn_ms_median",
+                    "pp_ms_median",
+                    "write_ms_median",
+                    "overhead_pct_of_cnn",
+                )
+            }
+    out = {
+        "machine": f"{platform.processor() or platform.machine()}, torch threads {args.threads}, "
+        f"{torch.get_num_threads()} used",
+        "runtime": args.runtime,
+        **results,
+    }
     print(json.dumps(out, indent=2) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
     return 0
 

@@ -7,6 +7,7 @@ is about the log path: JPEG, decode, calibration from the log, time order), or `
 
     python scripts/replay_equivalence.py --frames 24 [--track highway] [--model CKPT] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -56,13 +57,26 @@ def main() -> int:
         from bulletdrive.models.segmenter import load_segmenter
 
         seg = load_segmenter(args.model)
-        make = lambda cam: Perception(cam, seg)  # noqa: E731
+
+        def make(cam: Camera) -> Perception:
+            return Perception(cam, seg)
     else:
-        make = lambda cam: Perception(cam, Threshold(cam))  # noqa: E731
+
+        def make(cam: Camera) -> Perception:
+            return Perception(cam, Threshold(cam))
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
-        data = run_collect(args.track, args.frames, d / "ds", renderer="tiny", agents=0, progress=False,
-                           contact_sheet=False, frames_per_unit=args.frames, frame_interval_s=0.1)
+        data = run_collect(
+            args.track,
+            args.frames,
+            d / "ds",
+            renderer="tiny",
+            agents=0,
+            progress=False,
+            contact_sheet=False,
+            frames_per_unit=args.frames,
+            frame_interval_s=0.1,
+        )
         ds = open_dataset(data)
         live = make(ds.camera)
         lo, lk = [], []
@@ -71,20 +85,31 @@ def main() -> int:
             lo.append(e.offset_m if e.offset_available else math.nan)
             lk.append(e.curvature_1pm if e.curvature_available else math.nan)
         record_dataset(data, d / "sim.mcap", jpeg_quality=args.jpeg_quality, progress=False)
-        m = run_replay(d / "sim.mcap", out=d / "rep", controller=None, progress=False, perception_factory=make)
+        m = run_replay(
+            d / "sim.mcap", out=d / "rep", controller=None, progress=False, perception_factory=make
+        )
         import csv
+
         with open(d / "rep" / "frames.csv") as f:
             rows = list(csv.DictReader(f))
     ro = [float(r["offset_m"]) if r["offset_available"] == "True" else math.nan for r in rows]
     rk = [float(r["curvature_1pm"]) if r["curvature_available"] == "True" else math.nan for r in rows]
     gt_o = [f["offset_m"] for f in ds.frames]
     gt_k = [f["curvature_1pm"] for f in ds.frames]
-    out = {"frames": len(rows), "track": args.track, "segmenter": args.model or "threshold",
-           "jpeg_quality": args.jpeg_quality,
-           "avail_live": int(np.isfinite(lo).sum()), "avail_replay": int(np.isfinite(ro).sum()),
-           "offset_diff_mae_m": _mae(ro, lo), "curvature_diff_mae_1pm": _mae(rk, lk),
-           "live_mae_offset_m": _mae(lo, gt_o), "replay_mae_offset_m": m["mae_offset_m"],
-           "live_mae_curvature_1pm": _mae(lk, gt_k), "replay_mae_curvature_1pm": m["mae_curvature_1pm"]}
+    out = {
+        "frames": len(rows),
+        "track": args.track,
+        "segmenter": args.model or "threshold",
+        "jpeg_quality": args.jpeg_quality,
+        "avail_live": int(np.isfinite(lo).sum()),
+        "avail_replay": int(np.isfinite(ro).sum()),
+        "offset_diff_mae_m": _mae(ro, lo),
+        "curvature_diff_mae_1pm": _mae(rk, lk),
+        "live_mae_offset_m": _mae(lo, gt_o),
+        "replay_mae_offset_m": m["mae_offset_m"],
+        "live_mae_curvature_1pm": _mae(lk, gt_k),
+        "replay_mae_curvature_1pm": m["mae_curvature_1pm"],
+    }
     print(json.dumps(out, indent=2) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
     return 0
 

@@ -11,6 +11,7 @@ Schemas are ros2msg text as MCAP stores it: the top-level definition, then each 
 decodes a payload into a ``dict`` (nested messages as dicts; ``uint8[]``/``char[]`` as ``bytes``; other
 primitive arrays as numpy arrays) and encodes a dict back (missing fields get zero values).
 """
+
 from __future__ import annotations
 
 import re
@@ -22,9 +23,19 @@ import numpy as np
 
 # name -> (struct code, size); byte and char are uint8 on the wire.
 PRIMITIVES: dict[str, tuple[str, int]] = {
-    "bool": ("?", 1), "byte": ("B", 1), "char": ("B", 1), "int8": ("b", 1), "uint8": ("B", 1),
-    "int16": ("h", 2), "uint16": ("H", 2), "int32": ("i", 4), "uint32": ("I", 4), "int64": ("q", 8),
-    "uint64": ("Q", 8), "float32": ("f", 4), "float64": ("d", 8),
+    "bool": ("?", 1),
+    "byte": ("B", 1),
+    "char": ("B", 1),
+    "int8": ("b", 1),
+    "uint8": ("B", 1),
+    "int16": ("h", 2),
+    "uint16": ("H", 2),
+    "int32": ("i", 4),
+    "uint32": ("I", 4),
+    "int64": ("q", 8),
+    "uint64": ("Q", 8),
+    "float32": ("f", 4),
+    "float64": ("d", 8),
 }
 _BYTES_TYPES = ("uint8", "byte", "char")
 _SEPARATOR = re.compile(r"^=+\s*$")
@@ -75,7 +86,7 @@ def _parse_fields(text: str, package: str) -> list[Field]:
     return fields
 
 
-def parse_schema(name: str, text: str) -> "MessageCodec":
+def parse_schema(name: str, text: str) -> MessageCodec:
     """Codec for the message ``name`` (e.g. ``sensor_msgs/msg/CompressedImage``) from ros2msg ``text``."""
     package = name.split("/")[0]
     defs: dict[str, list[Field]] = {}
@@ -149,7 +160,7 @@ class _Reader:
             return ""
         if self.pos + n > len(self.buf):
             raise IndexError("string runs past the end")
-        s = bytes(self.buf[self.pos: self.pos + n - 1]).decode("utf-8")
+        s = bytes(self.buf[self.pos : self.pos + n - 1]).decode("utf-8")
         self.pos += n
         return s
 
@@ -168,9 +179,9 @@ class _Reader:
                 if end > len(self.buf):
                     raise IndexError(f"{f.name}: array runs past the end")
                 if f.type in _BYTES_TYPES:
-                    out[f.name] = bytes(self.buf[self.pos: end])
+                    out[f.name] = bytes(self.buf[self.pos : end])
                 else:
-                    dt = np.dtype(("?" if code == "?" else self.order + code))
+                    dt = np.dtype("?" if code == "?" else self.order + code)
                     out[f.name] = np.frombuffer(self.buf, dtype=dt, count=n, offset=self.pos).copy()
                 self.pos = end
             else:

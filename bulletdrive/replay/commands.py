@@ -1,5 +1,7 @@
-"""CLI: ``bulletdrive replay LOG.mcap`` (replay through CNN-PP), ``replay --info LOG.mcap`` (what a log holds),
+"""CLI: ``bulletdrive replay LOG.mcap`` (replay through CNN-PP), ``replay --info LOG.mcap`` (what a log
+holds),
 ``replay --record-dataset DIR --out LOG.mcap`` (a sim log from a collected dataset)."""
+
 from __future__ import annotations
 
 import argparse
@@ -22,33 +24,64 @@ examples:
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
-        "replay", help="replay an MCAP log (ROS 2 / Foxglove images) through CNN-PP; --info lists a log",
-        description="Run the CNN-PP perception on every camera frame of an MCAP log in log-time order; report "
+        "replay",
+        help="replay an MCAP log (ROS 2 / Foxglove images) through CNN-PP; --info lists a log",
+        description="Run the CNN-PP perception on every camera frame of an MCAP log in log-time order; "
+        "report "
         "lateral offset and curvature error where the log has ground truth, else the estimates, Avail and "
         "timing; write metrics.json, frames.csv and an annotated MCAP for Foxglove.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("log", nargs="?", help="the MCAP log")
-    p.add_argument("--info", action="store_true", help="list topics, schemas, counts and time range, then exit")
-    p.add_argument("--record-dataset", metavar="DIR",
-                   help="instead of replaying: write the collected dataset DIR as a bulletdrive MCAP to --out")
-    p.add_argument("--image-format", choices=("jpeg", "png"), default="jpeg",
-                   help="image compression for --record-dataset (default jpeg)")
+    p.add_argument(
+        "--info", action="store_true", help="list topics, schemas, counts and time range, then exit"
+    )
+    p.add_argument(
+        "--record-dataset",
+        metavar="DIR",
+        help="instead of replaying: write the collected dataset DIR as a bulletdrive MCAP to --out",
+    )
+    p.add_argument(
+        "--image-format",
+        choices=("jpeg", "png"),
+        default="jpeg",
+        help="image compression for --record-dataset (default jpeg)",
+    )
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
     p.add_argument("--runtime", choices=("torch", "onnxruntime"), default="torch", help="CNN runtime")
     p.add_argument("--camera-topic", metavar="T", help="camera topic (default: found by schema)")
-    p.add_argument("--profile", metavar="NAME|PATH",
-                   help="replay profile (replay/NAME.toml or a TOML file; default: matched by topics)")
-    p.add_argument("--camera", metavar="FILE",
-                   help="camera model JSON (Camera.to_dict form, as in dataset.json) overriding the log's")
+    p.add_argument(
+        "--profile",
+        metavar="NAME|PATH",
+        help="replay profile (replay/NAME.toml or a TOML file; default: matched by topics)",
+    )
+    p.add_argument(
+        "--camera",
+        metavar="FILE",
+        help="camera model JSON (Camera.to_dict form, as in dataset.json) overriding the log's",
+    )
     p.add_argument("--camera-height-m", type=float, metavar="M", help="override the camera height [m]")
-    p.add_argument("--camera-pitch-deg", type=float, metavar="DEG",
-                   help="override the camera pitch, positive looking down [deg]")
-    p.add_argument("--labels", metavar="FILE", help="TuSimple label_data.json: image-space lateral error [px]")
-    p.add_argument("--controller", default="mpc",
-                   help="controller preset compared with the logged steering (default mpc; 'none' to skip)")
+    p.add_argument(
+        "--camera-pitch-deg",
+        type=float,
+        metavar="DEG",
+        help="override the camera pitch, positive looking down [deg]",
+    )
+    p.add_argument(
+        "--labels", metavar="FILE", help="TuSimple label_data.json: image-space lateral error [px]"
+    )
+    p.add_argument(
+        "--controller",
+        default="mpc",
+        help="controller preset compared with the logged steering (default mpc; 'none' to skip)",
+    )
     p.add_argument("--no-annotate", action="store_true", help="do not write annotated.mcap")
-    p.add_argument("--out", metavar="DIR",
-                   help="output folder (default runs/replay/<log name>); with --record-dataset: the MCAP path")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default runs/replay/<log name>); with --record-dataset: the MCAP path",
+    )
     p.add_argument("--json", action="store_true", help="print the metrics JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=handle)
@@ -64,8 +97,9 @@ def _load_camera(path: str):
     except FileNotFoundError:
         raise BadInput(f"--camera {path}: no such file") from None
     except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
-        raise BadInput(f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({e})") \
-            from None
+        raise BadInput(
+            f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({e})"
+        ) from None
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -74,8 +108,9 @@ def handle(args: argparse.Namespace) -> int:
             raise BadInput("--record-dataset needs --out LOG.mcap")
         from bulletdrive.replay.from_dataset import record_dataset
 
-        summary = record_dataset(args.record_dataset, args.out, image_format=args.image_format,
-                                 progress=not args.quiet)
+        summary = record_dataset(
+            args.record_dataset, args.out, image_format=args.image_format, progress=not args.quiet
+        )
         print(dumps_json(summary) if args.json else f"wrote {summary['frames']} frames to {summary['path']}")
         return 0
     if not args.log:
@@ -90,11 +125,20 @@ def handle(args: argparse.Namespace) -> int:
 
     out = args.out or str(Path("runs") / "replay" / Path(args.log).stem)
     metrics = run_replay(
-        log=args.log, model=args.model, camera_topic=args.camera_topic, profile=args.profile,
-        labels=args.labels, out=out, controller=None if args.controller == "none" else args.controller,
-        runtime=args.runtime, camera=_load_camera(args.camera) if args.camera else None,
-        annotate=not args.no_annotate, progress=not args.quiet, camera_height_m=args.camera_height_m,
-        camera_pitch_deg=args.camera_pitch_deg)
+        log=args.log,
+        model=args.model,
+        camera_topic=args.camera_topic,
+        profile=args.profile,
+        labels=args.labels,
+        out=out,
+        controller=None if args.controller == "none" else args.controller,
+        runtime=args.runtime,
+        camera=_load_camera(args.camera) if args.camera else None,
+        annotate=not args.no_annotate,
+        progress=not args.quiet,
+        camera_height_m=args.camera_height_m,
+        camera_pitch_deg=args.camera_pitch_deg,
+    )
     if args.json:
         print(dumps_json(metrics))
     else:
@@ -107,18 +151,22 @@ def _ns(t: int | None) -> str:
 
 
 def format_info(info: dict[str, Any]) -> str:
-    lines = [f"{info['log']}: {info['bytes']} bytes, profile {info['profile'] or '-'}, "
-             f"{info['messages']} messages, {'indexed' if info['indexed'] else 'not indexed (read as a stream)'}",
-             f"time {_ns(info['start_ns'])} .. {_ns(info['end_ns'])} s"
-             + (f" ({info['duration_s']:.3f} s)" if info["duration_s"] is not None else "")]
+    lines = [
+        f"{info['log']}: {info['bytes']} bytes, profile {info['profile'] or '-'}, "
+        f"{info['messages']} messages, {'indexed' if info['indexed'] else 'not indexed (read as a stream)'}",
+        f"time {_ns(info['start_ns'])} .. {_ns(info['end_ns'])} s"
+        + (f" ({info['duration_s']:.3f} s)" if info["duration_s"] is not None else ""),
+    ]
     if info["fault"]:
         lines.append(f"FAULT: {info['fault']}")
     w = max([len(t["topic"]) for t in info["topics"]] + [5])
     s = max([len(t["schema"]) for t in info["topics"]] + [6])
     lines.append(f"{'topic':<{w}}  {'schema':<{s}}  {'encoding':<12}  {'count':>7}  first..last [s]")
     for t in info["topics"]:
-        lines.append(f"{t['topic']:<{w}}  {t['schema']:<{s}}  {t['message_encoding']:<12}  {t['count']:>7}  "
-                     f"{_ns(t['start_ns'])}..{_ns(t['end_ns'])}")
+        lines.append(
+            f"{t['topic']:<{w}}  {t['schema']:<{s}}  {t['message_encoding']:<12}  {t['count']:>7}  "
+            f"{_ns(t['start_ns'])}..{_ns(t['end_ns'])}"
+        )
     if info["metadata"]:
         lines.append("metadata: " + ", ".join(info["metadata"]))
     return "\n".join(lines)
@@ -127,34 +175,53 @@ def format_info(info: dict[str, Any]) -> str:
 def format_metrics(m: dict[str, Any]) -> str:
     def f(v: Any, fmt: str = ".4f") -> str:
         return "n/a" if v is None else format(v, fmt)
-    lines = [f"replay {m['log']}: {m['frames']} frames from {m['camera_topic']} ({m['camera_schema']}, "
-             f"{m['camera_encoding']}), model {m['model']}, profile {m['profile'] or '-'}",
-             f"camera: {m['camera_source']}"]
+
+    lines = [
+        f"replay {m['log']}: {m['frames']} frames from {m['camera_topic']} ({m['camera_schema']}, "
+        f"{m['camera_encoding']}), model {m['model']}, profile {m['profile'] or '-'}",
+        f"camera: {m['camera_source']}",
+    ]
     if m["ground_truth"]:
         lines.append(f"ground truth: {m['ground_truth_source']}")
-        lines.append(f"MAE offset {f(m['mae_offset_m'])} m ({m['offset_source']}), RoI {f(m['mae_offset_roi_m'])} m,"
-                     f" curvature {f(m['mae_curvature_1pm'], '.5f')} 1/m")
+        lines.append(
+            f"MAE offset {f(m['mae_offset_m'])} m ({m['offset_source']}), RoI {f(m['mae_offset_roi_m'])} m,"
+            f" curvature {f(m['mae_curvature_1pm'], '.5f')} 1/m"
+        )
     else:
         lines.append("no ground truth in this log: estimates, Avail and timing only")
-        lines.append(f"mean offset {f(m['offset_m_mean'])} m, mean curvature {f(m['curvature_1pm_mean'], '.5f')} 1/m")
-    lines.append(f"Avail offset {f(m['avail_offset_pct'], '.1f')} %, RoI {f(m['avail_offset_roi_pct'], '.1f')} %, "
-                 f"curvature {f(m['avail_curvature_pct'], '.1f')} %")
+        lines.append(
+            f"mean offset {f(m['offset_m_mean'])} m, mean curvature {f(m['curvature_1pm_mean'], '.5f')} 1/m"
+        )
+    lines.append(
+        f"Avail offset {f(m['avail_offset_pct'], '.1f')} %, RoI {f(m['avail_offset_roi_pct'], '.1f')} %, "
+        f"curvature {f(m['avail_curvature_pct'], '.1f')} %"
+    )
     for key in ("speed", "steering"):
         s = m.get(key)
-        lines.append(f"{key}: {s['topic']} ({s['count']} samples, mean {f(s['mean'])}, min {f(s['min'])}, "
-                     f"max {f(s['max'])})" if s else f"{key}: no topic")
+        lines.append(
+            f"{key}: {s['topic']} ({s['count']} samples, mean {f(s['mean'])}, min {f(s['min'])}, "
+            f"max {f(s['max'])})"
+            if s
+            else f"{key}: no topic"
+        )
     if m.get("steer_cmd_frames"):
-        lines.append(f"controller {m['controller']} vs logged steering: MAE {f(m['steer_cmd_mae_rad'])} rad over "
-                     f"{m['steer_cmd_frames']} frames")
+        lines.append(
+            f"controller {m['controller']} vs logged steering: MAE {f(m['steer_cmd_mae_rad'])} rad over "
+            f"{m['steer_cmd_frames']} frames"
+        )
     elif m.get("controller_note"):
         lines.append(f"controller: {m['controller_note']}")
     if "label_frames" in m:
-        lines.append(f"labels ({m['label_matching']}): {m['label_frames']} frames, RoI centre error "
-                     f"{f(m['label_offset_roi_px_mae'], '.2f')} px, path error {f(m['label_path_px_mae'], '.2f')} px")
-    lines.append(f"timing: {f(m['replay_fps'], '.2f')} frames/s, decode {f(m['decode_ms_median'], '.2f')} ms, "
-                 f"CNN {f(m['cnn_ms_median'], '.1f')} ms, PP {f(m['pp_ms_median'], '.1f')} ms, "
-                 f"write {f(m['write_ms_median'], '.2f')} ms (median); overhead "
-                 f"{f(m['overhead_pct_of_cnn'], '.1f')} % of CNN time")
+        lines.append(
+            f"labels ({m['label_matching']}): {m['label_frames']} frames, RoI centre error "
+            f"{f(m['label_offset_roi_px_mae'], '.2f')} px, path error {f(m['label_path_px_mae'], '.2f')} px"
+        )
+    lines.append(
+        f"timing: {f(m['replay_fps'], '.2f')} frames/s, decode {f(m['decode_ms_median'], '.2f')} ms, "
+        f"CNN {f(m['cnn_ms_median'], '.1f')} ms, PP {f(m['pp_ms_median'], '.1f')} ms, "
+        f"write {f(m['write_ms_median'], '.2f')} ms (median); overhead "
+        f"{f(m['overhead_pct_of_cnn'], '.1f')} % of CNN time"
+    )
     if m["frames_skipped"]:
         lines.append(f"skipped {m['frames_skipped']} frames: {'; '.join(m['skipped'][:3])}")
     return "\n".join(lines)

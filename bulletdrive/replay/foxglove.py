@@ -6,12 +6,14 @@ Writing: :func:`protobuf_schema` gives the serialized ``FileDescriptorSet`` MCAP
 ``FileDescriptorSet`` *in the log* (so logs from other writers decode by their own schema), and
 :func:`decode_json` parses JSON messages (``bytes`` fields base64, as Foxglove writes them).
 """
+
 from __future__ import annotations
 
 import base64
 import json
-from functools import lru_cache
-from typing import Any, Callable
+from collections.abc import Callable
+from functools import cache
+from typing import Any
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 from google.protobuf.json_format import MessageToDict
@@ -22,19 +24,31 @@ RAW_IMAGE = "foxglove.RawImage"
 _F = descriptor_pb2.FieldDescriptorProto
 # name -> [(field, number, type, type_name)] as in foxglove's CompressedImage.proto / RawImage.proto
 _FIELDS: dict[str, list[tuple[str, int, int, str]]] = {
-    "CompressedImage": [("timestamp", 1, _F.TYPE_MESSAGE, ".google.protobuf.Timestamp"),
-                        ("frame_id", 4, _F.TYPE_STRING, ""), ("data", 2, _F.TYPE_BYTES, ""),
-                        ("format", 3, _F.TYPE_STRING, "")],
-    "RawImage": [("timestamp", 1, _F.TYPE_MESSAGE, ".google.protobuf.Timestamp"),
-                 ("frame_id", 7, _F.TYPE_STRING, ""), ("width", 2, _F.TYPE_FIXED32, ""),
-                 ("height", 3, _F.TYPE_FIXED32, ""), ("encoding", 4, _F.TYPE_STRING, ""),
-                 ("step", 5, _F.TYPE_FIXED32, ""), ("data", 6, _F.TYPE_BYTES, "")],
+    "CompressedImage": [
+        ("timestamp", 1, _F.TYPE_MESSAGE, ".google.protobuf.Timestamp"),
+        ("frame_id", 4, _F.TYPE_STRING, ""),
+        ("data", 2, _F.TYPE_BYTES, ""),
+        ("format", 3, _F.TYPE_STRING, ""),
+    ],
+    "RawImage": [
+        ("timestamp", 1, _F.TYPE_MESSAGE, ".google.protobuf.Timestamp"),
+        ("frame_id", 7, _F.TYPE_STRING, ""),
+        ("width", 2, _F.TYPE_FIXED32, ""),
+        ("height", 3, _F.TYPE_FIXED32, ""),
+        ("encoding", 4, _F.TYPE_STRING, ""),
+        ("step", 5, _F.TYPE_FIXED32, ""),
+        ("data", 6, _F.TYPE_BYTES, ""),
+    ],
 }
 
 
 def _file_proto(short: str) -> descriptor_pb2.FileDescriptorProto:
-    fp = descriptor_pb2.FileDescriptorProto(name=f"foxglove/{short}.proto", package="foxglove", syntax="proto3",
-                                            dependency=["google/protobuf/timestamp.proto"])
+    fp = descriptor_pb2.FileDescriptorProto(
+        name=f"foxglove/{short}.proto",
+        package="foxglove",
+        syntax="proto3",
+        dependency=["google/protobuf/timestamp.proto"],
+    )
     msg = fp.message_type.add(name=short)
     for name, number, ftype, type_name in _FIELDS[short]:
         f = msg.field.add(name=name, number=number, type=ftype, label=_F.LABEL_OPTIONAL, json_name=name)
@@ -43,7 +57,7 @@ def _file_proto(short: str) -> descriptor_pb2.FileDescriptorProto:
     return fp
 
 
-@lru_cache(maxsize=None)
+@cache
 def protobuf_schema(name: str) -> bytes:
     """Serialized FileDescriptorSet (with google/protobuf/timestamp.proto) for ``foxglove.<Name>``."""
     short = name.split(".")[-1]
@@ -71,8 +85,10 @@ def protobuf_decoder(name: str, schema_data: bytes) -> Callable[[bytes], dict[st
                 pending.remove(fp)
                 progress = True
         if not progress:
-            raise ValueError(f"FileDescriptorSet of {name} misses dependencies "
-                             f"{sorted({d for fp in pending for d in fp.dependency} - added)}")
+            raise ValueError(
+                f"FileDescriptorSet of {name} misses dependencies "
+                f"{sorted({d for fp in pending for d in fp.dependency} - added)}"
+            )
     cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
     def decode(data: bytes) -> dict[str, Any]:
@@ -86,6 +102,7 @@ def protobuf_decoder(name: str, schema_data: bytes) -> Callable[[bytes], dict[st
                 v = MessageToDict(v, preserving_proto_field_name=True)
             out[fd.name] = v
         return out
+
     return decode
 
 
@@ -99,7 +116,7 @@ def encode_protobuf(name: str, msg: dict[str, Any]) -> bytes:
     return m.SerializeToString()
 
 
-@lru_cache(maxsize=None)
+@cache
 def _message_class(name: str) -> type:
     pool = descriptor_pool.DescriptorPool()
     for fp in descriptor_pb2.FileDescriptorSet.FromString(protobuf_schema(name)).file:
@@ -107,8 +124,14 @@ def _message_class(name: str) -> type:
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
-_TIME_JSON = {"type": "object", "title": "time", "properties": {
-    "sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
+_TIME_JSON = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+}
 
 
 def json_schema(name: str) -> bytes:
@@ -118,9 +141,13 @@ def json_schema(name: str) -> bytes:
     if short == "CompressedImage":
         props.update(data={"type": "string", "contentEncoding": "base64"}, format={"type": "string"})
     elif short == "RawImage":
-        props.update(width={"type": "integer", "minimum": 0}, height={"type": "integer", "minimum": 0},
-                     encoding={"type": "string"}, step={"type": "integer", "minimum": 0},
-                     data={"type": "string", "contentEncoding": "base64"})
+        props.update(
+            width={"type": "integer", "minimum": 0},
+            height={"type": "integer", "minimum": 0},
+            encoding={"type": "string"},
+            step={"type": "integer", "minimum": 0},
+            data={"type": "string", "contentEncoding": "base64"},
+        )
     else:
         raise KeyError(f"no JSON schema for {name}")
     return json.dumps({"title": name, "type": "object", "properties": props}).encode()

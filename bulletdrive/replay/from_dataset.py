@@ -1,5 +1,6 @@
 """Make a sim log without a drive: write a collected dataset's frames and ground truth as a bulletdrive MCAP
 (``bulletdrive replay --record-dataset DIR --out log.mcap``)."""
+
 from __future__ import annotations
 
 import math
@@ -18,7 +19,8 @@ def _times(frames: list[dict[str, Any]], rate_hz: float) -> list[float]:
     """Frame times [s]: the dataset's ``t`` when strictly increasing, else ``index / rate_hz``."""
     ts = [f.get("t") for f in frames]
     if all(isinstance(t, (int, float)) and math.isfinite(t) for t in ts) and all(
-            b > a for a, b in zip(ts, ts[1:])):
+        b > a for a, b in zip(ts, ts[1:])
+    ):
         return [float(t) for t in ts]
     return [i / rate_hz for i in range(len(frames))]
 
@@ -35,22 +37,39 @@ def _state(frame: dict[str, Any], t: float) -> VehicleState | None:
         x, y, yaw = pose[0], pose[1], pose[3]
     else:
         return None
-    return VehicleState(x=float(x), y=float(y), yaw=float(yaw), vx=float(frame.get("speed_mps", 0.0) or 0.0),
-                        steer=float(frame.get("steer_rad", 0.0) or 0.0), t=t)
+    return VehicleState(
+        x=float(x),
+        y=float(y),
+        yaw=float(yaw),
+        vx=float(frame.get("speed_mps", 0.0) or 0.0),
+        steer=float(frame.get("steer_rad", 0.0) or 0.0),
+        t=t,
+    )
 
 
 def _ground_truth(frame: dict[str, Any]) -> LaneGroundTruth | None:
     need = ("offset_m", "heading_rad", "curvature_1pm")
     if not all(isinstance(frame.get(k), (int, float)) for k in need):
         return None
-    return LaneGroundTruth(s_m=float(frame.get("s", math.nan)), lane=int(frame.get("lane", -1)),
-                           offset_m=float(frame["offset_m"]), heading_rad=float(frame["heading_rad"]),
-                           curvature_1pm=float(frame["curvature_1pm"]),
-                           lane_width_m=float(frame.get("lane_width_m", math.nan)))
+    return LaneGroundTruth(
+        s_m=float(frame.get("s", math.nan)),
+        lane=int(frame.get("lane", -1)),
+        offset_m=float(frame["offset_m"]),
+        heading_rad=float(frame["heading_rad"]),
+        curvature_1pm=float(frame["curvature_1pm"]),
+        lane_width_m=float(frame.get("lane_width_m", math.nan)),
+    )
 
 
-def record_dataset(dataset: Any, out_mcap: str | Path, image_format: str = "jpeg", jpeg_quality: int = 95,
-                   rate_hz: float = 10.0, limit: int | None = None, progress: bool = True) -> dict[str, Any]:
+def record_dataset(
+    dataset: Any,
+    out_mcap: str | Path,
+    image_format: str = "jpeg",
+    jpeg_quality: int = 95,
+    rate_hz: float = 10.0,
+    limit: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Write the frames of ``dataset`` (a folder for ``open_dataset`` or a LaneDataset) to ``out_mcap``.
 
     Per frame: the image (JPEG/PNG), CameraInfo (first frame), odometry (when the frame has a pose), speed and
@@ -60,8 +79,10 @@ def record_dataset(dataset: Any, out_mcap: str | Path, image_format: str = "jpeg
 
         dataset = open_dataset(dataset)
     if dataset.camera is None:
-        raise BadInput(f"{getattr(dataset, 'root', 'dataset')}: the dataset has no camera model "
-                       "(a TuSimple folder); record needs a bulletdrive dataset")
+        raise BadInput(
+            f"{getattr(dataset, 'root', 'dataset')}: the dataset has no camera model "
+            "(a TuSimple folder); record needs a bulletdrive dataset"
+        )
     n = len(dataset) if limit is None else min(limit, len(dataset))
     if n == 0:
         raise BadInput(f"{getattr(dataset, 'root', 'dataset')}: no frames to record")

@@ -1,5 +1,6 @@
 """Image payloads of camera messages: compressed (JPEG/PNG) and raw (ROS / Foxglove encodings) to RGB uint8,
 and RGB to JPEG/PNG for recording. All functions return/take (H, W, 3) uint8 RGB arrays."""
+
 from __future__ import annotations
 
 import cv2
@@ -12,15 +13,24 @@ class ImageDecodeError(ValueError):
 
 # raw encoding -> (channels, bytes per channel, cv2 conversion to RGB or None)
 _RAW: dict[str, tuple[int, int, int | None]] = {
-    "rgb8": (3, 1, None), "bgr8": (3, 1, cv2.COLOR_BGR2RGB), "8UC3": (3, 1, cv2.COLOR_BGR2RGB),
-    "rgba8": (4, 1, cv2.COLOR_RGBA2RGB), "bgra8": (4, 1, cv2.COLOR_BGRA2RGB),
-    "mono8": (1, 1, cv2.COLOR_GRAY2RGB), "8UC1": (1, 1, cv2.COLOR_GRAY2RGB),
-    "mono16": (1, 2, cv2.COLOR_GRAY2RGB), "16UC1": (1, 2, cv2.COLOR_GRAY2RGB),
+    "rgb8": (3, 1, None),
+    "bgr8": (3, 1, cv2.COLOR_BGR2RGB),
+    "8UC3": (3, 1, cv2.COLOR_BGR2RGB),
+    "rgba8": (4, 1, cv2.COLOR_RGBA2RGB),
+    "bgra8": (4, 1, cv2.COLOR_BGRA2RGB),
+    "mono8": (1, 1, cv2.COLOR_GRAY2RGB),
+    "8UC1": (1, 1, cv2.COLOR_GRAY2RGB),
+    "mono16": (1, 2, cv2.COLOR_GRAY2RGB),
+    "16UC1": (1, 2, cv2.COLOR_GRAY2RGB),
     # OpenCV names Bayer patterns by the second row; ROS by the first.
-    "bayer_rggb8": (1, 1, cv2.COLOR_BayerBG2RGB), "bayer_bggr8": (1, 1, cv2.COLOR_BayerRG2RGB),
-    "bayer_gbrg8": (1, 1, cv2.COLOR_BayerGR2RGB), "bayer_grbg8": (1, 1, cv2.COLOR_BayerGB2RGB),
-    "uyvy": (2, 1, cv2.COLOR_YUV2RGB_UYVY), "yuv422": (2, 1, cv2.COLOR_YUV2RGB_UYVY),
-    "yuyv": (2, 1, cv2.COLOR_YUV2RGB_YUYV), "yuv422_yuy2": (2, 1, cv2.COLOR_YUV2RGB_YUYV),
+    "bayer_rggb8": (1, 1, cv2.COLOR_BayerBG2RGB),
+    "bayer_bggr8": (1, 1, cv2.COLOR_BayerRG2RGB),
+    "bayer_gbrg8": (1, 1, cv2.COLOR_BayerGR2RGB),
+    "bayer_grbg8": (1, 1, cv2.COLOR_BayerGB2RGB),
+    "uyvy": (2, 1, cv2.COLOR_YUV2RGB_UYVY),
+    "yuv422": (2, 1, cv2.COLOR_YUV2RGB_UYVY),
+    "yuyv": (2, 1, cv2.COLOR_YUV2RGB_YUYV),
+    "yuv422_yuy2": (2, 1, cv2.COLOR_YUV2RGB_YUYV),
 }
 RAW_ENCODINGS = tuple(_RAW)
 COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
@@ -55,8 +65,9 @@ def decode_compressed(data: bytes, fmt: str = "") -> np.ndarray:
     return cv2.cvtColor(arr, cv2.COLOR_BGR2RGB)
 
 
-def decode_raw(data: bytes, width: int, height: int, encoding: str, step: int = 0,
-               big_endian: bool = False) -> np.ndarray:
+def decode_raw(
+    data: bytes, width: int, height: int, encoding: str, step: int = 0, big_endian: bool = False
+) -> np.ndarray:
     """Raw pixel buffer (ROS sensor_msgs/Image or foxglove.RawImage) -> RGB."""
     if encoding not in _RAW:
         raise ImageDecodeError(f"unsupported raw image encoding {encoding!r} (supported: {', '.join(_RAW)})")
@@ -64,8 +75,9 @@ def decode_raw(data: bytes, width: int, height: int, encoding: str, step: int = 
     row = width * ch * bpc
     step = step or row
     if width <= 0 or height <= 0 or step < row or len(data) < step * (height - 1) + row:
-        raise ImageDecodeError(f"{encoding} image {width}x{height} step {step} needs "
-                               f"{step * height} bytes, got {len(data)}")
+        raise ImageDecodeError(
+            f"{encoding} image {width}x{height} step {step} needs {step * height} bytes, got {len(data)}"
+        )
     buf = np.frombuffer(data, dtype=np.uint8, count=min(len(data), step * height))
     if len(buf) < step * height:
         buf = np.concatenate([buf, np.zeros(step * height - len(buf), np.uint8)])
@@ -98,8 +110,13 @@ def encode_rgb(rgb: np.ndarray, fmt: str = "jpeg", quality: int = 95) -> bytes:
 
 def encode_raw(rgb: np.ndarray, encoding: str) -> tuple[bytes, int]:
     """RGB -> raw buffer in ``encoding`` (rgb8, bgr8, mono8, rgba8, bgra8) and its row step [bytes]."""
-    conv = {"rgb8": None, "bgr8": cv2.COLOR_RGB2BGR, "mono8": cv2.COLOR_RGB2GRAY, "rgba8": cv2.COLOR_RGB2RGBA,
-            "bgra8": cv2.COLOR_RGB2BGRA}
+    conv = {
+        "rgb8": None,
+        "bgr8": cv2.COLOR_RGB2BGR,
+        "mono8": cv2.COLOR_RGB2GRAY,
+        "rgba8": cv2.COLOR_RGB2RGBA,
+        "bgra8": cv2.COLOR_RGB2BGRA,
+    }
     if encoding not in conv:
         raise ValueError(f"cannot write raw encoding {encoding!r} (one of {list(conv)})")
     img = rgb if conv[encoding] is None else cv2.cvtColor(rgb, conv[encoding])

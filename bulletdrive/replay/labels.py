@@ -12,6 +12,7 @@ on either side at the RoI row; the label lane centre is their mean. Two errors a
 when the estimate lies right of the label]: the paper's RoI lane centre (mean of the RoI centroids) and the
 fitted centre path projected into the image at the same row.
 """
+
 from __future__ import annotations
 
 import json
@@ -52,13 +53,22 @@ def load_labels(path: str | Path) -> list[LabelFrame]:
             lanes = [[float(x) for x in lane] for lane in d["lanes"]]
             h = [int(v) for v in d["h_samples"]]
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-            raise BadInput(f"--labels {p} line {i}: expected a TuSimple object with lanes and h_samples "
-                           f"({type(e).__name__}: {e})") from None
+            raise BadInput(
+                f"--labels {p} line {i}: expected a TuSimple object with lanes and h_samples "
+                f"({type(e).__name__}: {e})"
+            ) from None
         if any(len(lane) != len(h) for lane in lanes):
             raise BadInput(f"--labels {p} line {i}: every lane needs one x per h_samples row ({len(h)})")
         lt, fi = d.get("log_time_ns"), d.get("frame_index")
-        out.append(LabelFrame(lanes, h, str(d.get("raw_file", "")), int(lt) if lt is not None else None,
-                              int(fi) if fi is not None else None))
+        out.append(
+            LabelFrame(
+                lanes,
+                h,
+                str(d.get("raw_file", "")),
+                int(lt) if lt is not None else None,
+                int(fi) if fi is not None else None,
+            )
+        )
     if not out:
         raise BadInput(f"--labels {p}: no label lines")
     return out
@@ -76,7 +86,9 @@ def match_labels(labels: list[LabelFrame], frame_times_ns: list[int]) -> tuple[d
                     out[k] = lb
         return out, "log_time_ns"
     if all(lb.frame_index is not None for lb in labels):
-        return {lb.frame_index: lb for lb in labels if 0 <= lb.frame_index < len(frame_times_ns)}, "frame_index"
+        return {
+            lb.frame_index: lb for lb in labels if 0 <= lb.frame_index < len(frame_times_ns)
+        }, "frame_index"
     return {i: lb for i, lb in enumerate(labels) if i < len(frame_times_ns)}, "order"
 
 
@@ -137,6 +149,11 @@ def summarize(errors: list[tuple[float, float]]) -> dict[str, Any]:
     def mae(a: np.ndarray) -> float | None:
         a = a[np.isfinite(a)]
         return float(np.mean(np.abs(a))) if len(a) else None
-    return {"label_frames": len(errors), "label_offset_roi_px_mae": mae(roi),
-            "label_offset_roi_px_frames": int(np.isfinite(roi).sum()), "label_path_px_mae": mae(fit),
-            "label_path_px_frames": int(np.isfinite(fit).sum())}
+
+    return {
+        "label_frames": len(errors),
+        "label_offset_roi_px_mae": mae(roi),
+        "label_offset_roi_px_frames": int(np.isfinite(roi).sum()),
+        "label_path_px_mae": mae(fit),
+        "label_path_px_frames": int(np.isfinite(fit).sum()),
+    }

@@ -1,5 +1,6 @@
 """The annotated frame of a replay: the estimated ego lines (green) and centre path (blue) projected into
 the camera image, the RoI rows, and the figures of the frame as text. Used for the annotated MCAP."""
+
 from __future__ import annotations
 
 import math
@@ -21,12 +22,14 @@ def _polyline(img: np.ndarray, camera: Camera, line_xy: np.ndarray, color: tuple
         cv2.polylines(img, [np.round(uv[ok]).astype(np.int32)], False, color, 2, cv2.LINE_AA)
 
 
-def draw_overlay(rgb: np.ndarray, est: PathEstimate, camera: Camera, gt: LaneGroundTruth | None = None) -> np.ndarray:
+def draw_overlay(
+    rgb: np.ndarray, est: PathEstimate, camera: Camera, gt: LaneGroundTruth | None = None
+) -> np.ndarray:
     """A copy of ``rgb`` with the estimate drawn on it."""
     img = np.ascontiguousarray(rgb).copy()
     r0, r1 = getattr(est, "roi_rows_px", (-1, -1))
     if r0 >= 0:
-        band = img[r0:r1 + 1]
+        band = img[r0 : r1 + 1]
         band[:] = (0.6 * band + 0.4 * np.array([255, 200, 0])).astype(np.uint8)
     _polyline(img, camera, np.asarray(est.left_line), (0, 255, 0))
     _polyline(img, camera, np.asarray(est.right_line), (0, 255, 0))
@@ -34,8 +37,11 @@ def draw_overlay(rgb: np.ndarray, est: PathEstimate, camera: Camera, gt: LaneGro
 
     def f(v: float, scale: float, unit: str) -> str:
         return f"{v * scale:+.3f}{unit}" if math.isfinite(v) else "n/a"
-    lines = [f"offset {f(est.offset_m, 1, ' m')} ({est.offset_source or '-'})  "
-             f"curv {f(est.curvature_1pm, 1000, ' 1/km')}"]
+
+    lines = [
+        f"offset {f(est.offset_m, 1, ' m')} ({est.offset_source or '-'})  "
+        f"curv {f(est.curvature_1pm, 1000, ' 1/km')}"
+    ]
     if gt is not None:
         lines.append(f"gt     {f(gt.offset_m, 1, ' m')}        curv {f(gt.curvature_1pm, 1000, ' 1/km')}")
     if not est.valid and est.reason:

@@ -2,6 +2,7 @@
 and the camera calibration when the log does not carry it. One TOML each in the top-level ``replay/`` folder
 (``bulletdrive.toml``, ``comma2k19.toml``); ``--profile NAME|PATH`` picks one, otherwise the first shipped
 profile whose ``match_topics`` are all in the log is used. Unknown keys are errors (strict loading)."""
+
 from __future__ import annotations
 
 import math
@@ -61,16 +62,29 @@ class ProfileCamera:
     def mount(self, base: CameraMount) -> CameraMount:
         def pick(v: float, d: float) -> float:
             return d if math.isnan(v) else v
-        return CameraMount(x_m=pick(self.mount_x_m, base.x_m), y_m=pick(self.mount_y_m, base.y_m),
-                           z_m=pick(self.mount_z_m, base.z_m),
-                           pitch_rad=pick(math.radians(self.pitch_deg), base.pitch_rad),
-                           yaw_rad=pick(math.radians(self.yaw_deg), base.yaw_rad),
-                           roll_rad=pick(math.radians(self.roll_deg), base.roll_rad))
+
+        return CameraMount(
+            x_m=pick(self.mount_x_m, base.x_m),
+            y_m=pick(self.mount_y_m, base.y_m),
+            z_m=pick(self.mount_z_m, base.z_m),
+            pitch_rad=pick(math.radians(self.pitch_deg), base.pitch_rad),
+            yaw_rad=pick(math.radians(self.yaw_deg), base.yaw_rad),
+            roll_rad=pick(math.radians(self.roll_deg), base.roll_rad),
+        )
 
     @property
     def has_mount(self) -> bool:
-        return not all(math.isnan(v) for v in (self.mount_x_m, self.mount_y_m, self.mount_z_m, self.pitch_deg,
-                                                self.yaw_deg, self.roll_deg))
+        return not all(
+            math.isnan(v)
+            for v in (
+                self.mount_x_m,
+                self.mount_y_m,
+                self.mount_z_m,
+                self.pitch_deg,
+                self.yaw_deg,
+                self.roll_deg,
+            )
+        )
 
     def camera(self, base_mount: CameraMount) -> Camera | None:
         if self.width <= 0:
@@ -110,8 +124,10 @@ def load_profile(name_or_path: str) -> ReplayProfile:
     """A shipped profile by name (``replay/NAME.toml``) or a TOML file path."""
     p = resolve_named("replay", name_or_path, ".toml")
     if p is None or p.is_dir():
-        raise BadInput(f"--profile: {name_or_path!r} is neither a file nor a shipped profile "
-                       f"(shipped: {', '.join(list_named('replay', '.toml')) or 'none'})")
+        raise BadInput(
+            f"--profile: {name_or_path!r} is neither a file nor a shipped profile "
+            f"(shipped: {', '.join(list_named('replay', '.toml')) or 'none'})"
+        )
     data = load_toml(p)
     prof = from_dict(ReplayProfile, data, where=str(p))
     return prof if prof.name else ReplayProfile(**{**prof.__dict__, "name": Path(p).stem})

@@ -6,14 +6,15 @@ corrupted, is read as a stream up to the fault: everything before the fault is s
 fault is kept in :attr:`McapLog.fault` (raised as :class:`LogFault` once the good messages are consumed).
 Problems that leave nothing usable (empty file, not an MCAP) raise :class:`~bulletdrive.errors.BadInput`.
 """
+
 from __future__ import annotations
 
 import io
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, MessageIndex, Metadata, Schema
@@ -67,8 +68,10 @@ class McapLog:
         with open(self.path, "rb") as f:
             head = f.read(len(MAGIC))
         if head != MAGIC:
-            raise BadInput(f"{self.path}: not an MCAP log (starts with bytes {head.hex()}, expected the MCAP "
-                           f"magic {MAGIC.hex()})")
+            raise BadInput(
+                f"{self.path}: not an MCAP log (starts with bytes {head.hex()}, expected the MCAP "
+                f"magic {MAGIC.hex()})"
+            )
         self.size = size
         self.channels: dict[int, ChannelInfo] = {}
         self.metadata: dict[str, dict[str, str]] = {}
@@ -92,8 +95,14 @@ class McapLog:
                 for cid, ch in summary.channels.items():
                     sc = summary.schemas.get(ch.schema_id)
                     self.channels[cid] = ChannelInfo(
-                        cid, ch.topic, ch.message_encoding, sc.name if sc else "", sc.encoding if sc else "",
-                        sc.data if sc else b"", counts.get(cid, 0))
+                        cid,
+                        ch.topic,
+                        ch.message_encoding,
+                        sc.name if sc else "",
+                        sc.encoding if sc else "",
+                        sc.data if sc else b"",
+                        counts.get(cid, 0),
+                    )
                 self._channel_times(f, summary.chunk_indexes)
                 for mi in reader.iter_metadata():
                     self.metadata[mi.name] = dict(mi.metadata)
@@ -125,8 +134,11 @@ class McapLog:
             for cid in ci.message_index_offsets:
                 c = self.channels.get(cid)
                 if c is not None and cid not in exact:
-                    c.start_ns = ci.message_start_time if c.start_ns is None else min(c.start_ns,
-                                                                                      ci.message_start_time)
+                    c.start_ns = (
+                        ci.message_start_time
+                        if c.start_ns is None
+                        else min(c.start_ns, ci.message_start_time)
+                    )
                     c.end_ns = ci.message_end_time if c.end_ns is None else max(c.end_ns, ci.message_end_time)
 
     def _scan_stream(self) -> None:
@@ -140,9 +152,17 @@ class McapLog:
                         schemas[rec.id] = rec
                     elif isinstance(rec, Channel):
                         sc = schemas.get(rec.schema_id)
-                        self.channels.setdefault(rec.id, ChannelInfo(
-                            rec.id, rec.topic, rec.message_encoding, sc.name if sc else "",
-                            sc.encoding if sc else "", sc.data if sc else b""))
+                        self.channels.setdefault(
+                            rec.id,
+                            ChannelInfo(
+                                rec.id,
+                                rec.topic,
+                                rec.message_encoding,
+                                sc.name if sc else "",
+                                sc.encoding if sc else "",
+                                sc.data if sc else b"",
+                            ),
+                        )
                     elif isinstance(rec, Message):
                         ch = self.channels.get(rec.channel_id)
                         if ch is None:
@@ -155,8 +175,7 @@ class McapLog:
                         self.profile = rec.profile
         except Exception as e:  # noqa: BLE001 - any parse error is a fault at this point of the file
             n = len(self._buffer)
-            self.fault = (f"log is truncated or corrupt after {n} readable messages "
-                          f"({type(e).__name__}: {e})")
+            self.fault = f"log is truncated or corrupt after {n} readable messages ({type(e).__name__}: {e})"
         self._buffer.sort(key=lambda m: (m[0], m[1]))
 
     # ------------------------------------------------------------------ contents
@@ -168,7 +187,9 @@ class McapLog:
         """One line naming what the log holds: ``topics: /a [type/enc, N], ...``."""
         if not self.channels:
             return "the log holds no channels"
-        return "log contains " + ", ".join(c.label for c in sorted(self.channels.values(), key=lambda c: c.topic))
+        return "log contains " + ", ".join(
+            c.label for c in sorted(self.channels.values(), key=lambda c: c.topic)
+        )
 
     def time_range_ns(self) -> tuple[int | None, int | None]:
         starts = [c.start_ns for c in self.channels.values() if c.start_ns is not None]
@@ -178,15 +199,30 @@ class McapLog:
     def info(self) -> dict[str, Any]:
         """Topics, schemas, counts and time range (what ``replay --info`` prints)."""
         t0, t1 = self.time_range_ns()
-        return {"log": str(self.path), "bytes": self.size, "profile": self.profile, "indexed": self.indexed,
-                "fault": self.fault, "start_ns": t0, "end_ns": t1,
-                "duration_s": None if t0 is None else (t1 - t0) * 1e-9,
-                "messages": sum(c.count for c in self.channels.values()),
-                "topics": [{"topic": c.topic, "schema": c.schema_name, "schema_encoding": c.schema_encoding,
-                            "message_encoding": c.message_encoding, "count": c.count, "start_ns": c.start_ns,
-                            "end_ns": c.end_ns}
-                           for c in sorted(self.channels.values(), key=lambda c: c.topic)],
-                "metadata": sorted(self.metadata)}
+        return {
+            "log": str(self.path),
+            "bytes": self.size,
+            "profile": self.profile,
+            "indexed": self.indexed,
+            "fault": self.fault,
+            "start_ns": t0,
+            "end_ns": t1,
+            "duration_s": None if t0 is None else (t1 - t0) * 1e-9,
+            "messages": sum(c.count for c in self.channels.values()),
+            "topics": [
+                {
+                    "topic": c.topic,
+                    "schema": c.schema_name,
+                    "schema_encoding": c.schema_encoding,
+                    "message_encoding": c.message_encoding,
+                    "count": c.count,
+                    "start_ns": c.start_ns,
+                    "end_ns": c.end_ns,
+                }
+                for c in sorted(self.channels.values(), key=lambda c: c.topic)
+            ],
+            "metadata": sorted(self.metadata),
+        }
 
     # ------------------------------------------------------------------ messages
     def messages(self, topics: Iterable[str]) -> Iterator[tuple[ChannelInfo, int, bytes]]:
@@ -224,7 +260,7 @@ def _norm_ros(name: str) -> str:
 
 
 def image_kind(ch: ChannelInfo) -> str | None:
-    """"compressed" or "raw" when the channel carries camera images in a supported schema, else None."""
+    """ "compressed" or "raw" when the channel carries camera images in a supported schema, else None."""
     name = _norm_ros(ch.schema_name) if "/" in ch.schema_name else ch.schema_name
     if name in ("sensor_msgs/msg/CompressedImage", foxglove.COMPRESSED_IMAGE):
         return "compressed"
@@ -246,9 +282,13 @@ def make_decoder(ch: ChannelInfo) -> Callable[[bytes], dict[str, Any]]:
         if enc == "json":
             return foxglove.decode_json
     except (CdrError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
-        raise BadInput(f"{ch.topic}: cannot read schema {ch.schema_name!r} ({ch.schema_encoding}): {e}") from None
-    raise BadInput(f"{ch.topic}: unsupported message encoding {enc!r} with schema encoding "
-                   f"{ch.schema_encoding!r} (supported: cdr/ros2msg, protobuf/protobuf, json)")
+        raise BadInput(
+            f"{ch.topic}: cannot read schema {ch.schema_name!r} ({ch.schema_encoding}): {e}"
+        ) from None
+    raise BadInput(
+        f"{ch.topic}: unsupported message encoding {enc!r} with schema encoding "
+        f"{ch.schema_encoding!r} (supported: cdr/ros2msg, protobuf/protobuf, json)"
+    )
 
 
 def header_time_ns(msg: dict[str, Any]) -> int | None:

@@ -18,6 +18,7 @@ The camera mount (vehicle-frame pose) is not part of CameraInfo; it is stored as
 ``bulletdrive.camera`` (the :meth:`Camera.to_dict` JSON) so that replay rebuilds the exact camera model.
 The file is written under a temporary name and renamed on :meth:`McapRecorder.close`.
 """
+
 from __future__ import annotations
 
 import json
@@ -66,23 +67,45 @@ def camera_info_msg(camera: Camera, t: float, frame_id: str) -> dict[str, Any]:
     K = camera.K
     P = np.zeros((3, 4))
     P[:, :3] = K
-    return {"header": rs.header(t, frame_id), "height": camera.height, "width": camera.width,
-            "distortion_model": "plumb_bob", "d": np.zeros(5), "k": K.ravel(), "r": np.eye(3).ravel(),
-            "p": P.ravel(), "binning_x": 0, "binning_y": 0,
-            "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False}}
+    return {
+        "header": rs.header(t, frame_id),
+        "height": camera.height,
+        "width": camera.width,
+        "distortion_model": "plumb_bob",
+        "d": np.zeros(5),
+        "k": K.ravel(),
+        "r": np.eye(3).ravel(),
+        "p": P.ravel(),
+        "binning_x": 0,
+        "binning_y": 0,
+        "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False},
+    }
 
 
 def estimate_msg(t: float, est: PathEstimate, frame_id: str) -> dict[str, Any]:
     tm = est.timings_ms or {}
-    return {"header": rs.header(t, frame_id), "valid": bool(est.valid), "reason": est.reason or "",
-            "offset_m": est.offset_m, "offset_source": est.offset_source or "", "offset_roi_m": est.offset_roi_m,
-            "offset_roi_px": est.offset_roi_px, "offset_fit_m": est.offset_fit_m, "heading_rad": est.heading_rad,
-            "curvature_1pm": est.curvature_1pm, "curvature_raw_1pm": est.curvature_raw_1pm,
-            "lane_width_m": est.lane_width_m, "offset_available": bool(est.offset_available),
-            "curvature_available": bool(est.curvature_available), "coeffs": list(est.coeffs),
-            "center": list(est.center), "x_range_m": list(est.x_range_m),
-            "cnn_ms": float(tm.get("cnn", math.nan)), "pp_ms": float(tm.get("pp", math.nan)),
-            "total_ms": float(tm.get("total", math.nan))}
+    return {
+        "header": rs.header(t, frame_id),
+        "valid": bool(est.valid),
+        "reason": est.reason or "",
+        "offset_m": est.offset_m,
+        "offset_source": est.offset_source or "",
+        "offset_roi_m": est.offset_roi_m,
+        "offset_roi_px": est.offset_roi_px,
+        "offset_fit_m": est.offset_fit_m,
+        "heading_rad": est.heading_rad,
+        "curvature_1pm": est.curvature_1pm,
+        "curvature_raw_1pm": est.curvature_raw_1pm,
+        "lane_width_m": est.lane_width_m,
+        "offset_available": bool(est.offset_available),
+        "curvature_available": bool(est.curvature_available),
+        "coeffs": list(est.coeffs),
+        "center": list(est.center),
+        "x_range_m": list(est.x_range_m),
+        "cnn_ms": float(tm.get("cnn", math.nan)),
+        "pp_ms": float(tm.get("pp", math.nan)),
+        "total_ms": float(tm.get("total", math.nan)),
+    }
 
 
 class McapRecorder:
@@ -93,8 +116,16 @@ class McapRecorder:
     ...     rec.write_camera_info(0.0); rec.write_image(0.0, rgb)
     """
 
-    def __init__(self, path: str | Path, camera: Camera, image_format: str = "jpeg", jpeg_quality: int = 95,
-                 topics: Topics = Topics(), compression: str = "zstd", chunk_size: int = 1 << 20) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        camera: Camera,
+        image_format: str = "jpeg",
+        jpeg_quality: int = 95,
+        topics: Topics = Topics(),
+        compression: str = "zstd",
+        chunk_size: int = 1 << 20,
+    ) -> None:
         if image_format not in ("jpeg", "png"):
             raise ValueError(f"image_format must be 'jpeg' or 'png', got {image_format!r}")
         self.path = Path(path)
@@ -106,7 +137,9 @@ class McapRecorder:
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
         self._tmp = Path(tmp)
         self._file: BinaryIO = os.fdopen(fd, "wb")
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[
+            compression
+        ]
         self._writer = Writer(self._file, compression=comp, chunk_size=chunk_size)
         self._writer.start(profile="ros2", library=f"bulletdrive {__version__}")
         self._writer.add_metadata(CAMERA_METADATA, {"camera": json.dumps(camera.to_dict())})
@@ -123,38 +156,65 @@ class McapRecorder:
             raise ValueError(f"{self.path}: recorder is closed")
         if schema not in self._schemas:
             self._schemas[schema] = self._writer.register_schema(
-                name=schema, encoding="ros2msg", data=rs.schema_text(schema).encode())
+                name=schema, encoding="ros2msg", data=rs.schema_text(schema).encode()
+            )
         if topic not in self._channels:
             self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding="cdr", schema_id=self._schemas[schema])
+                topic=topic, message_encoding="cdr", schema_id=self._schemas[schema]
+            )
             self._seq[topic] = 0
         ns = seconds_to_ns(t)
-        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, publish_time=ns,
-                                 data=rs.codec(schema).encode(msg), sequence=self._seq[topic])
+        self._writer.add_message(
+            channel_id=self._channels[topic],
+            log_time=ns,
+            publish_time=ns,
+            data=rs.codec(schema).encode(msg),
+            sequence=self._seq[topic],
+        )
         self._seq[topic] += 1
         self.message_count += 1
 
     # ------------------------------------------------------------------ typed writers
-    def write_image(self, t: float, rgb: np.ndarray, topic: str | None = None,
-                    image_format: str | None = None) -> bytes:
+    def write_image(
+        self, t: float, rgb: np.ndarray, topic: str | None = None, image_format: str | None = None
+    ) -> bytes:
         """Compress an (H, W, 3) uint8 RGB frame (JPEG or PNG) and write it; returns the compressed bytes."""
         fmt = image_format or self.image_format
         data = encode_rgb(rgb, fmt, self.jpeg_quality)
-        self.write(topic or self.topics.image, rs.COMPRESSED_IMAGE, t,
-                   {"header": rs.header(t, self.topics.camera_frame), "format": fmt, "data": data})
+        self.write(
+            topic or self.topics.image,
+            rs.COMPRESSED_IMAGE,
+            t,
+            {"header": rs.header(t, self.topics.camera_frame), "format": fmt, "data": data},
+        )
         return data
 
     def write_camera_info(self, t: float) -> None:
-        self.write(self.topics.camera_info, rs.CAMERA_INFO, t,
-                   camera_info_msg(self.camera, t, self.topics.camera_frame))
+        self.write(
+            self.topics.camera_info,
+            rs.CAMERA_INFO,
+            t,
+            camera_info_msg(self.camera, t, self.topics.camera_frame),
+        )
 
     def write_odometry(self, t: float, state: VehicleState) -> None:
         """nav_msgs/Odometry: pose of the CG in the world frame, twist in the vehicle frame."""
-        msg = {"header": rs.header(t, self.topics.world_frame), "child_frame_id": self.topics.vehicle_frame,
-               "pose": {"pose": {"position": {"x": state.x, "y": state.y, "z": 0.0},
-                                 "orientation": rs.yaw_quaternion(state.yaw)}},
-               "twist": {"twist": {"linear": {"x": state.vx, "y": state.vy, "z": 0.0},
-                                   "angular": {"x": 0.0, "y": 0.0, "z": state.yaw_rate}}}}
+        msg = {
+            "header": rs.header(t, self.topics.world_frame),
+            "child_frame_id": self.topics.vehicle_frame,
+            "pose": {
+                "pose": {
+                    "position": {"x": state.x, "y": state.y, "z": 0.0},
+                    "orientation": rs.yaw_quaternion(state.yaw),
+                }
+            },
+            "twist": {
+                "twist": {
+                    "linear": {"x": state.vx, "y": state.vy, "z": 0.0},
+                    "angular": {"x": 0.0, "y": 0.0, "z": state.yaw_rate},
+                }
+            },
+        }
         self.write(self.topics.odometry, rs.ODOMETRY, t, msg)
 
     def write_vehicle(self, t: float, speed_mps: float, steer_rad: float) -> None:
@@ -163,14 +223,28 @@ class McapRecorder:
         self.write(self.topics.steering, rs.FLOAT64, t, {"data": float(steer_rad)})
 
     def write_ground_truth(self, t: float, gt: LaneGroundTruth) -> None:
-        self.write(self.topics.ground_truth, rs.LANE_GROUND_TRUTH, t,
-                   {"header": rs.header(t, self.topics.vehicle_frame), "s_m": gt.s_m, "lane": int(gt.lane),
-                    "offset_m": gt.offset_m, "heading_rad": gt.heading_rad, "curvature_1pm": gt.curvature_1pm,
-                    "lane_width_m": gt.lane_width_m})
+        self.write(
+            self.topics.ground_truth,
+            rs.LANE_GROUND_TRUTH,
+            t,
+            {
+                "header": rs.header(t, self.topics.vehicle_frame),
+                "s_m": gt.s_m,
+                "lane": int(gt.lane),
+                "offset_m": gt.offset_m,
+                "heading_rad": gt.heading_rad,
+                "curvature_1pm": gt.curvature_1pm,
+                "lane_width_m": gt.lane_width_m,
+            },
+        )
 
     def write_estimate(self, t: float, est: PathEstimate, topic: str | None = None) -> None:
-        self.write(topic or self.topics.estimate, rs.PATH_ESTIMATE, t,
-                   estimate_msg(t, est, self.topics.vehicle_frame))
+        self.write(
+            topic or self.topics.estimate,
+            rs.PATH_ESTIMATE,
+            t,
+            estimate_msg(t, est, self.topics.vehicle_frame),
+        )
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> Path:
@@ -192,10 +266,10 @@ class McapRecorder:
             self._file.close()
             self._tmp.unlink(missing_ok=True)
 
-    def __enter__(self) -> "McapRecorder":
+    def __enter__(self) -> McapRecorder:
         return self
 
-    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
         if exc_type is None:
             self.close()
         else:

@@ -6,10 +6,11 @@ Humble definitions; ``bulletdrive_msgs/msg/LaneGroundTruth`` and ``bulletdrive_m
 bulletdrive's own (documented in docs/formats.md). :func:`codec` returns a cached
 :class:`~bulletdrive.replay.cdr.MessageCodec` per type.
 """
+
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 from bulletdrive.replay.cdr import MessageCodec, parse_schema
 
@@ -28,15 +29,15 @@ _DEFS: dict[str, str] = {
     "geometry_msgs/Twist": "Vector3  linear\nVector3  angular",
     "geometry_msgs/TwistWithCovariance": "Twist twist\nfloat64[36] covariance",
     "nav_msgs/Odometry": "std_msgs/Header header\nstring child_frame_id\n"
-                         "geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist",
+    "geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist",
     "sensor_msgs/CompressedImage": "std_msgs/Header header\nstring format\nuint8[] data",
     "sensor_msgs/Image": "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n"
-                         "uint8 is_bigendian\nuint32 step\nuint8[] data",
+    "uint8 is_bigendian\nuint32 step\nuint8[] data",
     "sensor_msgs/RegionOfInterest": "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\n"
-                                    "bool do_rectify",
+    "bool do_rectify",
     "sensor_msgs/CameraInfo": "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\n"
-                              "float64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\n"
-                              "uint32 binning_y\nsensor_msgs/RegionOfInterest roi",
+    "float64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\n"
+    "uint32 binning_y\nsensor_msgs/RegionOfInterest roi",
     "bulletdrive_msgs/LaneGroundTruth": (
         "# Exact lane-relative state of the host (bulletdrive design §3 sign conventions)\n"
         "std_msgs/Header header\n"
@@ -45,7 +46,8 @@ _DEFS: dict[str, str] = {
         "float64 offset_m       # lateral offset, positive when the vehicle is left of the lane centre [m]\n"
         "float64 heading_rad    # vehicle yaw minus lane tangent [rad]\n"
         "float64 curvature_1pm  # lane-centre curvature, positive left [1/m]\n"
-        "float64 lane_width_m   # ego lane width [m]"),
+        "float64 lane_width_m   # ego lane width [m]"
+    ),
     "bulletdrive_msgs/PathEstimate": (
         "# CNN-PP perception output for one camera frame (vehicle frame ISO 8855; NaN = not estimated)\n"
         "std_msgs/Header header\n"
@@ -58,7 +60,8 @@ _DEFS: dict[str, str] = {
         "float64[4] coeffs          # parallel fit a, b, c_left, c_right: y = a x^2 + b x + c\n"
         "float64[3] center          # centre path a, b, c\n"
         "float64[2] x_range_m\n"
-        "float64 cnn_ms\nfloat64 pp_ms\nfloat64 total_ms"),
+        "float64 cnn_ms\nfloat64 pp_ms\nfloat64 total_ms"
+    ),
 }
 
 _DEPS: dict[str, tuple[str, ...]] = {
@@ -67,8 +70,11 @@ _DEPS: dict[str, tuple[str, ...]] = {
     "geometry_msgs/PoseWithCovariance": ("geometry_msgs/Pose",),
     "geometry_msgs/Twist": ("geometry_msgs/Vector3",),
     "geometry_msgs/TwistWithCovariance": ("geometry_msgs/Twist",),
-    "nav_msgs/Odometry": ("std_msgs/Header", "geometry_msgs/PoseWithCovariance",
-                          "geometry_msgs/TwistWithCovariance"),
+    "nav_msgs/Odometry": (
+        "std_msgs/Header",
+        "geometry_msgs/PoseWithCovariance",
+        "geometry_msgs/TwistWithCovariance",
+    ),
     "sensor_msgs/CompressedImage": ("std_msgs/Header",),
     "sensor_msgs/Image": ("std_msgs/Header",),
     "sensor_msgs/CameraInfo": ("std_msgs/Header", "sensor_msgs/RegionOfInterest"),
@@ -98,6 +104,7 @@ def _closure(name: str) -> list[str]:
             if d not in out:
                 out.append(d)
                 visit(d)
+
     visit(name)
     return out
 
@@ -113,7 +120,7 @@ def schema_text(name: str) -> str:
     return "\n".join(parts) + "\n"
 
 
-@lru_cache(maxsize=None)
+@cache
 def codec(name: str) -> MessageCodec:
     """CDR codec for one of bulletdrive's known message types."""
     return parse_schema(name, schema_text(name))

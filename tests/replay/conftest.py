@@ -1,5 +1,6 @@
 """Fixtures for the replay tests: synthetic road frames drawn through the camera model, a cheap threshold
 segmenter for the real CNN-PP pipeline, and a tiny fake perception for plumbing tests."""
+
 from __future__ import annotations
 
 import math
@@ -12,8 +13,14 @@ from bulletdrive.sim.camera import Camera
 from bulletdrive.types import LaneGroundTruth, PathEstimate
 
 
-def road_frame(camera: Camera, offset_m: float, heading_rad: float, curvature_1pm: float,
-               lane_width_m: float = 3.6, seed: int = 0) -> np.ndarray:
+def road_frame(
+    camera: Camera,
+    offset_m: float,
+    heading_rad: float,
+    curvature_1pm: float,
+    lane_width_m: float = 3.6,
+    seed: int = 0,
+) -> np.ndarray:
     """A flat road seen by ``camera``: noisy asphalt, the two solid ego lane lines (0.15 m) of a lane of
     curvature κ, the vehicle at lateral offset Δ and heading error ψ (design §3 signs)."""
     rng = np.random.default_rng(seed)
@@ -59,7 +66,7 @@ class FakePerception:
 
     def process(self, rgb: np.ndarray, t: float = math.nan) -> PathEstimate:
         self.frames += 1
-        g = rgb[rgb.shape[0] // 2:].astype(float).mean(axis=2)
+        g = rgb[rgb.shape[0] // 2 :].astype(float).mean(axis=2)
         cols = np.arange(g.shape[1])
         u = float((g * cols).sum() / max(g.sum(), 1e-9))
         off = (self.camera.cx - u) / self.camera.width
@@ -89,9 +96,16 @@ def sequence(n: int = 12) -> list[LaneGroundTruth]:
     out = []
     for i in range(n):
         s = i / max(n - 1, 1)
-        out.append(LaneGroundTruth(s_m=2.0 * i, lane=1, offset_m=0.3 * math.sin(math.pi * s),
-                                   heading_rad=-0.005 * math.cos(math.pi * s), curvature_1pm=s / 200.0,
-                                   lane_width_m=3.6))
+        out.append(
+            LaneGroundTruth(
+                s_m=2.0 * i,
+                lane=1,
+                offset_m=0.3 * math.sin(math.pi * s),
+                heading_rad=-0.005 * math.cos(math.pi * s),
+                curvature_1pm=s / 200.0,
+                lane_width_m=3.6,
+            )
+        )
     return out
 
 
@@ -101,12 +115,27 @@ def gt_sequence():
 
 
 # ---------------------------------------------------------------------------------------------- log writers
-ENCODINGS = ("ros2-jpeg", "ros2-png", "ros2-rgb8", "ros2-bgr8", "ros2-mono8", "foxglove-compressed-protobuf",
-             "foxglove-compressed-json", "foxglove-raw-protobuf", "foxglove-raw-json")
+ENCODINGS = (
+    "ros2-jpeg",
+    "ros2-png",
+    "ros2-rgb8",
+    "ros2-bgr8",
+    "ros2-mono8",
+    "foxglove-compressed-protobuf",
+    "foxglove-compressed-json",
+    "foxglove-raw-protobuf",
+    "foxglove-raw-json",
+)
 
 
-def write_image_log(path, frames: list[np.ndarray], kind: str, topic: str = "/cam/image",
-                    times_s: list[float] | None = None, extra: bool = True) -> None:
+def write_image_log(
+    path,
+    frames: list[np.ndarray],
+    kind: str,
+    topic: str = "/cam/image",
+    times_s: list[float] | None = None,
+    extra: bool = True,
+) -> None:
     """An MCAP with ``frames`` on ``topic`` in one of :data:`ENCODINGS` (plus, if ``extra``, an unrelated
     Float64 topic, so camera detection must go by schema)."""
     from mcap.writer import Writer
@@ -132,33 +161,62 @@ def write_image_log(path, frames: list[np.ndarray], kind: str, topic: str = "/ca
                 sid = w.register_schema(name, "jsonschema", fx.json_schema(name))
                 cid = w.register_channel(topic, "json", sid)
         if extra:
-            fid = w.register_channel("/other/value", "cdr",
-                                     w.register_schema(rs.FLOAT64, "ros2msg", rs.schema_text(rs.FLOAT64).encode()))
+            fid = w.register_channel(
+                "/other/value",
+                "cdr",
+                w.register_schema(rs.FLOAT64, "ros2msg", rs.schema_text(rs.FLOAT64).encode()),
+            )
         for i, (img, t) in enumerate(zip(frames, times_s)):
             ns = int(round(t * 1e9))
             h, wd = img.shape[:2]
             if kind in ("ros2-jpeg", "ros2-png"):
                 fmt = kind.split("-")[1]
-                data = rs.codec(name).encode({"header": rs.header(t, "cam"), "format": fmt,
-                                              "data": encode_rgb(img, fmt)})
+                data = rs.codec(name).encode(
+                    {"header": rs.header(t, "cam"), "format": fmt, "data": encode_rgb(img, fmt)}
+                )
             elif kind.startswith("ros2"):
                 enc = kind.split("-")[1]
                 raw, step = encode_raw(img, enc)
-                data = rs.codec(name).encode({"header": rs.header(t, "cam"), "height": h, "width": wd,
-                                              "encoding": enc, "is_bigendian": 0, "step": step, "data": raw})
+                data = rs.codec(name).encode(
+                    {
+                        "header": rs.header(t, "cam"),
+                        "height": h,
+                        "width": wd,
+                        "encoding": enc,
+                        "is_bigendian": 0,
+                        "step": step,
+                        "data": raw,
+                    }
+                )
             else:
                 ts = {"sec": ns // 10**9, "nsec": ns % 10**9}
                 if "compressed" in kind:
-                    msg = {"timestamp": ts, "frame_id": "cam", "data": encode_rgb(img, "png"), "format": "png"}
+                    msg = {
+                        "timestamp": ts,
+                        "frame_id": "cam",
+                        "data": encode_rgb(img, "png"),
+                        "format": "png",
+                    }
                 else:
                     raw, step = encode_raw(img, "rgb8")
-                    msg = {"timestamp": ts, "frame_id": "cam", "width": wd, "height": h, "encoding": "rgb8",
-                           "step": step, "data": raw}
+                    msg = {
+                        "timestamp": ts,
+                        "frame_id": "cam",
+                        "width": wd,
+                        "height": h,
+                        "encoding": "rgb8",
+                        "step": step,
+                        "data": raw,
+                    }
                 data = fx.encode_protobuf(name, msg) if kind.endswith("protobuf") else fx.encode_json(msg)
             w.add_message(cid, log_time=ns, data=data, publish_time=ns, sequence=i)
             if extra:
-                w.add_message(fid, log_time=ns + 1, data=rs.codec(rs.FLOAT64).encode({"data": float(i)}),
-                              publish_time=ns + 1)
+                w.add_message(
+                    fid,
+                    log_time=ns + 1,
+                    data=rs.codec(rs.FLOAT64).encode({"data": float(i)}),
+                    publish_time=ns + 1,
+                )
         w.finish()
 
 
@@ -189,6 +247,7 @@ def recording_perception():
     def factory(camera: Camera) -> RecordingPerception:
         made.append(RecordingPerception(camera))
         return made[-1]
+
     factory.made = made
     return factory
 
@@ -205,6 +264,9 @@ def tiny_checkpoint(tmp_path_factory):
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "tiny-dsunet.safetensors"
-    save_checkpoint(path, create_model("dsunet"), {"architecture": "dsunet",
-                                                   "transform": InputTransform(height=32, width=64)})
+    save_checkpoint(
+        path,
+        create_model("dsunet"),
+        {"architecture": "dsunet", "transform": InputTransform(height=32, width=64)},
+    )
     return path

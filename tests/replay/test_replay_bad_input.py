@@ -1,4 +1,5 @@
 """Bad logs exit 2 with one line naming what the log does contain; frames before a fault are kept."""
+
 from __future__ import annotations
 
 import json
@@ -65,10 +66,16 @@ def test_no_image_topic_names_contents(tmp_path, capsys) -> None:
 
 
 def test_camera_topic_that_does_not_exist(tmp_path, capsys, make_road, write_log) -> None:
-    write_log(tmp_path / "c.mcap", [make_road(Camera(width=64, height=48), 0, 0, 0)], "ros2-png", topic="/cam")
+    write_log(
+        tmp_path / "c.mcap", [make_road(Camera(width=64, height=48), 0, 0, 0)], "ros2-png", topic="/cam"
+    )
     code, _, err = _run(["replay", str(tmp_path / "c.mcap"), "--camera-topic", "/front"], capsys)
     line = _one_line(err)
-    assert code == 2 and "--camera-topic /front: no such topic" in line and "/cam [sensor_msgs/msg/CompressedImage" in line
+    assert (
+        code == 2
+        and "--camera-topic /front: no such topic" in line
+        and "/cam [sensor_msgs/msg/CompressedImage" in line
+    )
     code, _, err = _run(["replay", str(tmp_path / "c.mcap"), "--camera-topic", "/other/value"], capsys)
     assert code == 2 and "is not an image" in _one_line(err)
 
@@ -79,8 +86,16 @@ def _raw_log(path, encoding: str, message_encoding: str = "cdr") -> None:
         w.start(profile="ros2", library="test")
         sid = w.register_schema(rs.IMAGE, "ros2msg", rs.schema_text(rs.IMAGE).encode())
         cid = w.register_channel("/cam/raw", message_encoding, sid)
-        data = rs.codec(rs.IMAGE).encode({"header": rs.header(0.0, "c"), "height": 4, "width": 4,
-                                          "encoding": encoding, "step": 6, "data": b"\x00" * 24})
+        data = rs.codec(rs.IMAGE).encode(
+            {
+                "header": rs.header(0.0, "c"),
+                "height": 4,
+                "width": 4,
+                "encoding": encoding,
+                "step": 6,
+                "data": b"\x00" * 24,
+            }
+        )
         w.add_message(cid, log_time=0, data=data, publish_time=0)
         w.finish()
 
@@ -89,7 +104,11 @@ def test_unsupported_pixel_encoding(tmp_path, capsys) -> None:
     _raw_log(tmp_path / "u.mcap", "nv21")
     code, _, err = _run(["replay", str(tmp_path / "u.mcap"), "--out", str(tmp_path / "o")], capsys)
     line = _one_line(err)
-    assert code == 2 and "unsupported raw image encoding 'nv21'" in line and "/cam/raw [sensor_msgs/msg/Image" in line
+    assert (
+        code == 2
+        and "unsupported raw image encoding 'nv21'" in line
+        and "/cam/raw [sensor_msgs/msg/Image" in line
+    )
     assert not (tmp_path / "o").exists()
 
 
@@ -99,7 +118,9 @@ def test_unsupported_message_encoding(tmp_path, capsys) -> None:
     assert code == 2 and "unsupported message encoding 'cbor'" in _one_line(err)
 
 
-def test_log_cut_at_half_keeps_frames_before_the_fault(tmp_path, capsys, make_road, recording_perception) -> None:
+def test_log_cut_at_half_keeps_frames_before_the_fault(
+    tmp_path, capsys, make_road, recording_perception
+) -> None:
     cam = Camera(width=160, height=120)
     full = tmp_path / "full.mcap"
     with McapRecorder(full, cam, chunk_size=16 * 1024) as rec:
@@ -128,6 +149,7 @@ def test_log_cut_at_half_keeps_frames_before_the_fault(tmp_path, capsys, make_ro
     assert m["complete"] is False and m["frames"] == n_readable and "truncated" in m["error"]
     assert len((o / "frames.csv").read_text().splitlines()) == n_readable + 1
     from bulletdrive.replay.reader import McapLog
+
     assert McapLog(o / "annotated.mcap").topics["/replay/overlay/compressed"].count == n_readable
 
 
@@ -136,8 +158,12 @@ def test_corrupt_frame_is_skipped_and_counted(tmp_path, make_road, recording_per
     path = tmp_path / "c.mcap"
     with McapRecorder(path, cam) as rec:
         rec.write_image(0.0, make_road(cam, 0, 0, 0))
-        rec.write(rec.topics.image, rs.COMPRESSED_IMAGE, 0.1,
-                  {"header": rs.header(0.1, "c"), "format": "jpeg", "data": b"garbage"})
+        rec.write(
+            rec.topics.image,
+            rs.COMPRESSED_IMAGE,
+            0.1,
+            {"header": rs.header(0.1, "c"), "format": "jpeg", "data": b"garbage"},
+        )
         rec.write_image(0.2, make_road(cam, 0, 0, 0))
     m = run_replay(path, controller=None, perception_factory=recording_perception, progress=False)
     assert m["frames"] == 2 and m["frames_skipped"] == 1 and "corrupt jpeg" in m["skipped"][0]
@@ -155,7 +181,7 @@ def test_corrupted_bytes_inside_the_log(tmp_path, make_road, recording_perceptio
             rec.write_vehicle(0.1 * i, 20.0, 0.0)
     data = bytearray(full.read_bytes())
     pos = int(len(data) * where)
-    data[pos: pos + 200] = bytes(b ^ 0x5A for b in data[pos: pos + 200])
+    data[pos : pos + 200] = bytes(b ^ 0x5A for b in data[pos : pos + 200])
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     out = tmp_path / "o"

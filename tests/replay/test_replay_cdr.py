@@ -1,4 +1,6 @@
-"""CDR (XCDR1 little endian) and ros2msg schema handling, checked byte by byte and against a real ROS 2 log."""
+"""CDR (XCDR1 little endian) and ros2msg schema handling, checked byte by byte and against a real ROS 2
+log."""
+
 from __future__ import annotations
 
 import math
@@ -19,9 +21,17 @@ def test_float64_wire_bytes() -> None:
 
 
 def test_header_alignment_bytes() -> None:
-    # LaneGroundTruth: stamp (int32, uint32), frame_id "ab" (uint32 len 3 + 'ab\0'), pad to 8, then s_m float64.
-    msg = {"header": {"stamp": {"sec": 7, "nanosec": 9}, "frame_id": "ab"}, "s_m": 2.5, "lane": 3,
-           "offset_m": -0.25, "heading_rad": 0.125, "curvature_1pm": 0.01, "lane_width_m": 3.5}
+    # LaneGroundTruth: stamp (int32, uint32), frame_id "ab" (uint32 len 3 + 'ab\0'), pad to 8,
+    # then s_m float64.
+    msg = {
+        "header": {"stamp": {"sec": 7, "nanosec": 9}, "frame_id": "ab"},
+        "s_m": 2.5,
+        "lane": 3,
+        "offset_m": -0.25,
+        "heading_rad": 0.125,
+        "curvature_1pm": 0.01,
+        "lane_width_m": 3.5,
+    }
     data = rs.codec(rs.LANE_GROUND_TRUTH).encode(msg)
     body = data[4:]
     assert body[:15] == struct.pack("<iiI", 7, 9, 3) + b"ab\x00"
@@ -33,7 +43,9 @@ def test_header_alignment_bytes() -> None:
     assert rs.codec(rs.LANE_GROUND_TRUTH).decode(data) == msg
 
 
-@pytest.mark.parametrize("name", [rs.COMPRESSED_IMAGE, rs.IMAGE, rs.CAMERA_INFO, rs.ODOMETRY, rs.PATH_ESTIMATE])
+@pytest.mark.parametrize(
+    "name", [rs.COMPRESSED_IMAGE, rs.IMAGE, rs.CAMERA_INFO, rs.ODOMETRY, rs.PATH_ESTIMATE]
+)
 def test_round_trip(name: str) -> None:
     codec = rs.codec(name)
     rng = np.random.default_rng(1)
@@ -58,6 +70,7 @@ def test_round_trip(name: str) -> None:
                 val = fill(f.type)
             out[f.name] = val
         return out
+
     msg = fill(codec.root)
     back = codec.decode(codec.encode(msg))
 
@@ -72,35 +85,52 @@ def test_round_trip(name: str) -> None:
             assert a == b or (math.isnan(a) and math.isnan(b))
         else:
             assert a == b
+
     same(msg, back)
 
 
 def test_schema_text_has_dependencies_for_foxglove() -> None:
     text = rs.schema_text(rs.ODOMETRY)
-    for dep in ("MSG: std_msgs/Header", "MSG: builtin_interfaces/Time", "MSG: geometry_msgs/PoseWithCovariance",
-                "MSG: geometry_msgs/Pose", "MSG: geometry_msgs/Point", "MSG: geometry_msgs/Quaternion",
-                "MSG: geometry_msgs/TwistWithCovariance", "MSG: geometry_msgs/Twist", "MSG: geometry_msgs/Vector3"):
+    for dep in (
+        "MSG: std_msgs/Header",
+        "MSG: builtin_interfaces/Time",
+        "MSG: geometry_msgs/PoseWithCovariance",
+        "MSG: geometry_msgs/Pose",
+        "MSG: geometry_msgs/Point",
+        "MSG: geometry_msgs/Quaternion",
+        "MSG: geometry_msgs/TwistWithCovariance",
+        "MSG: geometry_msgs/Twist",
+        "MSG: geometry_msgs/Vector3",
+    ):
         assert text.count(dep + "\n") == 1, dep
     assert "=" * 80 + "\nMSG: std_msgs/Header" in text
 
 
 def test_parser_skips_constants_defaults_comments_and_bounds() -> None:
-    text = ("# a comment\nuint8 MODE_A=1\nstring NAME = \"x\"\nfloat64 x 0.5  # default\n"
-            "int32[<=4] bounded\nstring<=8 short\nfloat32[3] fixed\nPoint p\n"
-            "================================================================================\n"
-            "MSG: pkg/Point\nfloat64 x\nfloat64 y\n")
+    text = (
+        '# a comment\nuint8 MODE_A=1\nstring NAME = "x"\nfloat64 x 0.5  # default\n'
+        "int32[<=4] bounded\nstring<=8 short\nfloat32[3] fixed\nPoint p\n"
+        "================================================================================\n"
+        "MSG: pkg/Point\nfloat64 x\nfloat64 y\n"
+    )
     codec = parse_schema("pkg/msg/Thing", text)
     assert [f.name for f in codec.defs["pkg/Thing"]] == ["x", "bounded", "short", "fixed", "p"]
-    msg = {"x": 0.5, "bounded": np.array([1, 2], np.int32), "short": "hi", "fixed": np.ones(3, np.float32),
-           "p": {"x": 1.0, "y": 2.0}}
+    msg = {
+        "x": 0.5,
+        "bounded": np.array([1, 2], np.int32),
+        "short": "hi",
+        "fixed": np.ones(3, np.float32),
+        "p": {"x": 1.0, "y": 2.0},
+    }
     back = codec.decode(codec.encode(msg))
     np.testing.assert_array_equal(back["bounded"], [1, 2])
     assert back["p"] == {"x": 1.0, "y": 2.0} and back["short"] == "hi"
 
 
 def test_truncated_payload_and_missing_definition() -> None:
-    data = rs.codec(rs.COMPRESSED_IMAGE).encode({"header": rs.header(1.0, "c"), "format": "png",
-                                                  "data": b"\x01" * 100})
+    data = rs.codec(rs.COMPRESSED_IMAGE).encode(
+        {"header": rs.header(1.0, "c"), "format": "png", "data": b"\x01" * 100}
+    )
     with pytest.raises(CdrError, match="truncated"):
         rs.codec(rs.COMPRESSED_IMAGE).decode(data[:60])
     with pytest.raises(CdrError, match="lacks the definition"):

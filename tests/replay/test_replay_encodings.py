@@ -1,5 +1,6 @@
 """Every supported camera encoding: a small log is written, its camera topic found by schema, every frame
 decoded (exactly for lossless encodings) and processed in log-time order."""
+
 from __future__ import annotations
 
 import json
@@ -21,8 +22,9 @@ def test_replay_each_encoding(tmp_path, kind, make_road, write_log, recording_pe
     log = tmp_path / f"{kind}.mcap"
     # written out of order: replay must sort by log time
     write_log(log, frames, kind, times_s=[0.2, 0.0, 0.1])
-    m = run_replay(log, out=tmp_path / "out", controller=None, perception_factory=recording_perception,
-                   progress=False)
+    m = run_replay(
+        log, out=tmp_path / "out", controller=None, perception_factory=recording_perception, progress=False
+    )
     assert m["frames"] == 3 and m["complete"] and m["camera_topic"] == "/cam/image"
     assert m["ground_truth"] is False and m["mae_offset_m"] is None
     p = recording_perception.made[0]
@@ -46,8 +48,9 @@ def test_camera_topic_choice_and_default_camera(tmp_path, make_road, write_log, 
     cam = Camera(width=160, height=120)
     log = tmp_path / "a.mcap"
     write_log(log, [make_road(cam, 0.0, 0.0, 0.0)], "ros2-png", topic="/front")
-    m = run_replay(log, camera_topic="/front", controller=None, perception_factory=recording_perception,
-                   progress=False)
+    m = run_replay(
+        log, camera_topic="/front", controller=None, perception_factory=recording_perception, progress=False
+    )
     assert m["camera_topic"] == "/front" and m["camera_source"].startswith("default camera")
     used = recording_perception.made[0].camera
     assert (used.width, used.height) == (160, 120)

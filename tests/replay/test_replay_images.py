@@ -1,12 +1,19 @@
 """Image payload decoding: every raw encoding, row padding, 16-bit, JPEG/PNG, and clear errors."""
+
 from __future__ import annotations
 
 import cv2
 import numpy as np
 import pytest
 
-from bulletdrive.replay.images import (ImageDecodeError, compressed_kind, decode_compressed, decode_raw,
-                                       encode_raw, encode_rgb)
+from bulletdrive.replay.images import (
+    ImageDecodeError,
+    compressed_kind,
+    decode_compressed,
+    decode_raw,
+    encode_raw,
+    encode_rgb,
+)
 
 
 @pytest.fixture
@@ -31,7 +38,10 @@ def test_mono8_and_row_padding(rgb: np.ndarray) -> None:
 def test_mono16_big_and_little_endian() -> None:
     px = np.array([[0x1234, 0xFF00]], np.uint16)
     assert decode_raw(px.astype("<u2").tobytes(), 2, 1, "mono16")[0, :, 0].tolist() == [0x12, 0xFF]
-    assert decode_raw(px.astype(">u2").tobytes(), 2, 1, "mono16", big_endian=True)[0, :, 0].tolist() == [0x12, 0xFF]
+    assert decode_raw(px.astype(">u2").tobytes(), 2, 1, "mono16", big_endian=True)[0, :, 0].tolist() == [
+        0x12,
+        0xFF,
+    ]
 
 
 def test_bayer_rggb_uniform_red() -> None:

@@ -1,4 +1,5 @@
 """``--labels``: TuSimple lane labels give the image-space lateral error [px] on the frames they cover."""
+
 from __future__ import annotations
 
 import json
@@ -20,7 +21,9 @@ from .conftest import ThresholdSegmenter
 H_SAMPLES = list(range(240, 480, 10))
 
 
-def _tusimple_lanes(cam: Camera, offset_m: float, curvature_1pm: float, width: float = 3.6) -> list[list[int]]:
+def _tusimple_lanes(
+    cam: Camera, offset_m: float, curvature_1pm: float, width: float = 3.6
+) -> list[list[int]]:
     """The two ego lines of road_frame() in TuSimple form (x per h_samples row, -2 where absent)."""
     x = np.linspace(1.0, 80.0, 4000)
     yc = -offset_m + 0.5 * curvature_1pm * x**2
@@ -50,10 +53,21 @@ def test_labels_give_pixel_error_on_covered_frames(tmp_path, make_road) -> None:
     lanes = _tusimple_lanes(cam, 0.25, 0.002)
     lab = tmp_path / "label_data.json"
     # frames 1 and 3 only, matched by frame_index
-    lab.write_text("".join(json.dumps({"lanes": lanes, "h_samples": H_SAMPLES, "raw_file": f"f{i}.png",
-                                       "frame_index": i}) + "\n" for i in (1, 3)))
-    m = run_replay(log, labels=lab, out=tmp_path / "o", controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
+    lab.write_text(
+        "".join(
+            json.dumps({"lanes": lanes, "h_samples": H_SAMPLES, "raw_file": f"f{i}.png", "frame_index": i})
+            + "\n"
+            for i in (1, 3)
+        )
+    )
+    m = run_replay(
+        log,
+        labels=lab,
+        out=tmp_path / "o",
+        controller=None,
+        progress=False,
+        perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)),
+    )
     assert m["label_matching"] == "frame_index" and m["label_frames"] == 2 and m["labels_unmatched"] == 0
     assert m["label_offset_roi_px_frames"] == 2 and m["label_offset_roi_px_mae"] < 2.0
     assert m["label_path_px_frames"] == 2 and m["label_path_px_mae"] < 3.0
@@ -69,10 +83,18 @@ def test_a_wrong_label_shows_as_error(tmp_path, make_road) -> None:
     log = _log(tmp_path, make_road, cam, n=3)
     lanes = _tusimple_lanes(cam, 0.25 - 0.5, 0.002)
     lab = tmp_path / "label_data.json"
-    lab.write_text("".join(json.dumps({"lanes": lanes, "h_samples": H_SAMPLES, "raw_file": "x"}) + "\n"
-                           for _ in range(3)))
-    m = run_replay(log, labels=lab, controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
+    lab.write_text(
+        "".join(
+            json.dumps({"lanes": lanes, "h_samples": H_SAMPLES, "raw_file": "x"}) + "\n" for _ in range(3)
+        )
+    )
+    m = run_replay(
+        log,
+        labels=lab,
+        controller=None,
+        progress=False,
+        perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)),
+    )
     assert m["label_matching"] == "order" and m["label_frames"] == 3
     v = 340.0
     ground = cam.pixel_to_ground(np.array([[cam.cx, v]]))[0]
@@ -95,15 +117,22 @@ def test_match_rules() -> None:
 def test_real_tusimple_labels(real_data, tmp_path) -> None:
     """The six real TuSimple frames in a log, labels matched by order: every frame is covered."""
     root = real_data / "tusimple_0601"
-    labels = [json.loads(line) for line in (root / "label_data.json").read_text().splitlines() if line.strip()]
+    labels = [
+        json.loads(line) for line in (root / "label_data.json").read_text().splitlines() if line.strip()
+    ]
     cam = Camera().scaled(1280, 720)
     log = tmp_path / "tusimple.mcap"
     with McapRecorder(log, cam, image_format="png") as rec:
         for i, lb in enumerate(labels):
             rgb = cv2.cvtColor(cv2.imread(str(root / lb["raw_file"])), cv2.COLOR_BGR2RGB)
             rec.write_image(0.1 * i, rgb)
-    m = run_replay(log, labels=root / "label_data.json", controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c, low=150.0, span=30.0)))
+    m = run_replay(
+        log,
+        labels=root / "label_data.json",
+        controller=None,
+        progress=False,
+        perception_factory=lambda c: Perception(c, ThresholdSegmenter(c, low=150.0, span=30.0)),
+    )
     assert m["frames"] == 6 and m["label_frames"] == 6 and m["label_matching"] == "order"
     assert m["ground_truth"] is False
     assert m["label_path_px_frames"] >= 4 and m["label_path_px_mae"] > 0  # uncalibrated camera: plumbing only

@@ -1,5 +1,6 @@
 """Profiles and calibration sources: shipped profiles load strictly, a profile maps ground truth and vehicle
 signals from arbitrary topics, CameraInfo gives the intrinsics, flags override the mount."""
+
 from __future__ import annotations
 
 import math
@@ -23,7 +24,9 @@ def test_shipped_profiles_load_and_match() -> None:
     comma = load_profile("comma2k19")
     assert comma.camera.width == 1164 and comma.camera.fx == 910.0
     assert comma.steering.scale == pytest.approx(math.radians(1) / 16.88)
-    assert match_profile({"/camera/road/compressed", "/vehicle/steering_angle_deg", "/imu"}).name == "comma2k19"
+    assert (
+        match_profile({"/camera/road/compressed", "/vehicle/steering_angle_deg", "/imu"}).name == "comma2k19"
+    )
     assert match_profile({"/camera/front/image/compressed", "/ground_truth/lane"}).name == "bulletdrive"
     assert match_profile({"/x"}) is None
 
@@ -43,20 +46,38 @@ def _custom_log(path, cam: Camera, frames, offsets, with_info: bool) -> None:
     with open(path, "wb") as f:
         w = Writer(f)
         w.start(profile="ros2", library="test")
-        img = w.register_channel("/cam", "cdr", w.register_schema(
-            rs.COMPRESSED_IMAGE, "ros2msg", rs.schema_text(rs.COMPRESSED_IMAGE).encode()))
+        img = w.register_channel(
+            "/cam",
+            "cdr",
+            w.register_schema(rs.COMPRESSED_IMAGE, "ros2msg", rs.schema_text(rs.COMPRESSED_IMAGE).encode()),
+        )
         f64 = w.register_schema(rs.FLOAT64, "ros2msg", rs.schema_text(rs.FLOAT64).encode())
         off = w.register_channel("/truth/offset_cm", "cdr", f64)
         kph = w.register_channel("/car/kph", "cdr", f64)
-        info = w.register_channel("/cam/info", "cdr", w.register_schema(
-            rs.CAMERA_INFO, "ros2msg", rs.schema_text(rs.CAMERA_INFO).encode())) if with_info else None
+        info = (
+            w.register_channel(
+                "/cam/info",
+                "cdr",
+                w.register_schema(rs.CAMERA_INFO, "ros2msg", rs.schema_text(rs.CAMERA_INFO).encode()),
+            )
+            if with_info
+            else None
+        )
         for i, (rgb, o) in enumerate(zip(frames, offsets)):
             ns = i * 100_000_000
             if info is not None and i == 0:
                 w.add_message(info, ns, rs.codec(rs.CAMERA_INFO).encode(camera_info_msg(cam, 0.0, "c")), ns)
-            w.add_message(img, ns, rs.codec(rs.COMPRESSED_IMAGE).encode(
-                {"header": rs.header(i * 0.1, "c"), "format": "png", "data": encode_rgb(rgb, "png")}), ns)
-            w.add_message(off, ns + 2_000_000, rs.codec(rs.FLOAT64).encode({"data": 100.0 * o}), ns + 2_000_000)
+            w.add_message(
+                img,
+                ns,
+                rs.codec(rs.COMPRESSED_IMAGE).encode(
+                    {"header": rs.header(i * 0.1, "c"), "format": "png", "data": encode_rgb(rgb, "png")}
+                ),
+                ns,
+            )
+            w.add_message(
+                off, ns + 2_000_000, rs.codec(rs.FLOAT64).encode({"data": 100.0 * o}), ns + 2_000_000
+            )
             w.add_message(kph, ns + 1_000_000, rs.codec(rs.FLOAT64).encode({"data": 72.0}), ns + 1_000_000)
         w.finish()
 
@@ -68,16 +89,26 @@ def test_profile_maps_ground_truth_and_speed(tmp_path, make_road, recording_perc
     log = tmp_path / "c.mcap"
     _custom_log(log, cam, frames, offsets, with_info=True)
     prof = tmp_path / "custom.toml"
-    prof.write_text('name = "custom"\ncamera_topic = "/cam"\ngt_tolerance_s = 0.01\n'
-                    '[gt_offset]\ntopic = "/truth/offset_cm"\nscale = 0.01\n'
-                    '[speed]\ntopic = "/car/kph"\nscale = 0.2777777777777778\n')
-    m = run_replay(log, profile=str(prof), controller=None, progress=False,
-                   perception_factory=recording_perception)
+    prof.write_text(
+        'name = "custom"\ncamera_topic = "/cam"\ngt_tolerance_s = 0.01\n'
+        '[gt_offset]\ntopic = "/truth/offset_cm"\nscale = 0.01\n'
+        '[speed]\ntopic = "/car/kph"\nscale = 0.2777777777777778\n'
+    )
+    m = run_replay(
+        log, profile=str(prof), controller=None, progress=False, perception_factory=recording_perception
+    )
     assert m["profile"] == "custom" and m["ground_truth"] is True
     assert m["ground_truth_source"] == "profile custom: /truth/offset_cm"
     per = recording_perception.made[0]  # FakePerception: Δ from the brightness-weighted column
-    fake = [(per.camera.cx - (g := rgb[rgb.shape[0] // 2:].astype(float).mean(axis=2)).dot(
-        np.arange(g.shape[1])).sum() / g.sum()) / per.camera.width for rgb in per.seen]
+    fake = [
+        (
+            per.camera.cx
+            - (g := rgb[rgb.shape[0] // 2 :].astype(float).mean(axis=2)).dot(np.arange(g.shape[1])).sum()
+            / g.sum()
+        )
+        / per.camera.width
+        for rgb in per.seen
+    ]
     assert m["mae_offset_m"] == pytest.approx(np.mean(np.abs(np.array(fake) - offsets)), abs=1e-9)
     assert m["mae_curvature_1pm"] is None  # the profile maps no curvature truth
     assert m["speed"]["mean"] == pytest.approx(20.0) and m["steering"] is None
@@ -90,8 +121,14 @@ def test_mount_flags_override(tmp_path, make_road, recording_perception) -> None
     cam = Camera(width=200, height=150)
     log = tmp_path / "c.mcap"
     _custom_log(log, cam, [make_road(cam, 0.0, 0.0, 0.0)], [0.0], with_info=False)
-    m = run_replay(log, controller=None, progress=False, perception_factory=recording_perception,
-                   camera_height_m=1.6, camera_pitch_deg=2.0)
+    m = run_replay(
+        log,
+        controller=None,
+        progress=False,
+        perception_factory=recording_perception,
+        camera_height_m=1.6,
+        camera_pitch_deg=2.0,
+    )
     used = recording_perception.made[0].camera
     assert used.mount.z_m == 1.6 and used.mount.pitch_rad == pytest.approx(math.radians(2.0))
     assert m["camera_source"].endswith("+ mount flags") and m["ground_truth"] is False

@@ -1,13 +1,13 @@
 """The real comma2k19 ROS 2 log (../shared/data/real) replays to completion: camera topic found by the
 profile, its PNG frame decoded (identical to the segment's preview.png) and processed, CAN speed and
 steering reported, and "no ground truth" stated rather than an error."""
+
 from __future__ import annotations
 
 import json
 
 import cv2
 import numpy as np
-import pytest
 
 from bulletdrive.cli import main
 from bulletdrive.perception.pipeline import Perception
@@ -26,8 +26,12 @@ def test_comma2k19_replays_to_completion(real_data, tmp_path) -> None:
             seen.append(rgb)
             return super().process(rgb, t)
 
-    m = run_replay(real_data / LOG, out=tmp_path, progress=False,
-                   perception_factory=lambda cam: Spy(cam, ThresholdSegmenter(cam)))
+    m = run_replay(
+        real_data / LOG,
+        out=tmp_path,
+        progress=False,
+        perception_factory=lambda cam: Spy(cam, ThresholdSegmenter(cam)),
+    )
     assert m["complete"] and m["frames"] == 1 and m["profile"] == "comma2k19"
     assert m["camera_topic"] == "/camera/road/compressed" and m["camera_source"] == "profile comma2k19"
     preview = cv2.cvtColor(cv2.imread(str(real_data / "comma2k19_seg40" / "preview.png")), cv2.COLOR_BGR2RGB)
@@ -46,12 +50,16 @@ def test_comma2k19_replays_to_completion(real_data, tmp_path) -> None:
 
 
 def test_comma2k19_cli_with_a_model_file(real_data, tmp_path, capsys, tiny_checkpoint) -> None:
-    code = main(["replay", str(real_data / LOG), "--model", str(tiny_checkpoint), "--out", str(tmp_path),
-                 "--quiet"])
+    code = main(
+        ["replay", str(real_data / LOG), "--model", str(tiny_checkpoint), "--out", str(tmp_path), "--quiet"]
+    )
     cap = capsys.readouterr()
     assert code == 0, cap.err
     assert "no ground truth in this log" in cap.err
-    assert "speed: /vehicle/speed_mps (4974 samples" in cap.err and "steering: /vehicle/steering_angle_deg" in cap.err
+    assert (
+        "speed: /vehicle/speed_mps (4974 samples" in cap.err
+        and "steering: /vehicle/steering_angle_deg" in cap.err
+    )
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["frames"] == 1 and m["model"] == str(tiny_checkpoint) and m["cnn_ms_median"] > 0
 

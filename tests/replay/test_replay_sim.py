@@ -4,6 +4,7 @@ error against the recorded ground truth matches the live run's own figure.
 The frames are drawn through the camera model (a flat road with the ground-truth lane lines), the
 perception is the real CNN-PP pipeline (:class:`bulletdrive.perception.pipeline.Perception`) with a cheap
 brightness segmenter in place of the CNN: live on the raw frames, in replay on the decoded JPEGs."""
+
 from __future__ import annotations
 
 import csv
@@ -14,8 +15,8 @@ import pytest
 from mcap.reader import make_reader
 
 from bulletdrive.perception.pipeline import Perception
-from bulletdrive.replay.replay import run_replay
 from bulletdrive.replay.record import McapRecorder
+from bulletdrive.replay.replay import run_replay
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import VehicleState
 
@@ -51,8 +52,13 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
     assert np.isfinite(live_off).sum() >= 12  # the pipeline really measured something
 
     out = tmp_path / "replay"
-    m = run_replay(log, out=out, controller=None, progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
+    m = run_replay(
+        log,
+        out=out,
+        controller=None,
+        progress=False,
+        perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)),
+    )
     assert m["profile"] == "bulletdrive" and m["camera_source"] == "log metadata bulletdrive.camera"
     assert m["frames"] == 16 and m["ground_truth"] and m["complete"]
     with open(out / "frames.csv") as f:
@@ -73,16 +79,22 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
     with open(out / "annotated.mcap", "rb") as f:
         counts: dict[str, int] = {}
         from bulletdrive.replay.ros2_schemas import codec
+
         est_off = []
         for schema, ch, msg in make_reader(f).iter_messages(log_time_order=True):
             counts[ch.topic] = counts.get(ch.topic, 0) + 1
             if ch.topic == "/replay/estimate":
                 d = codec(schema.name).decode(msg.data)
                 est_off.append(d["offset_m"])
-    assert counts == {"/replay/camera_info": 1, "/replay/overlay/compressed": 16, "/replay/estimate": 16,
-                      "/replay/ground_truth": 16}
-    np.testing.assert_allclose(est_off, [float(r["offset_m"]) if r["offset_m"] else math.nan for r in rows],
-                               equal_nan=True)
+    assert counts == {
+        "/replay/camera_info": 1,
+        "/replay/overlay/compressed": 16,
+        "/replay/estimate": 16,
+        "/replay/ground_truth": 16,
+    }
+    np.testing.assert_allclose(
+        est_off, [float(r["offset_m"]) if r["offset_m"] else math.nan for r in rows], equal_nan=True
+    )
 
 
 @pytest.mark.slow
@@ -94,8 +106,17 @@ def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
     from bulletdrive.data.dataset import open_dataset
     from bulletdrive.replay.from_dataset import record_dataset
 
-    data = run_collect("highway", 24, tmp_path / "ds", renderer="tiny", agents=0, progress=False,
-                       contact_sheet=False, frames_per_unit=24, frame_interval_s=0.1)
+    data = run_collect(
+        "highway",
+        24,
+        tmp_path / "ds",
+        renderer="tiny",
+        agents=0,
+        progress=False,
+        contact_sheet=False,
+        frames_per_unit=24,
+        frame_interval_s=0.1,
+    )
     ds = open_dataset(data)
     live = Perception(ds.camera, ThresholdSegmenter(ds.camera))
     live_off, live_k = [], []
@@ -105,8 +126,13 @@ def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
         live_k.append(est.curvature_1pm if est.curvature_available else math.nan)
     log = tmp_path / "sim.mcap"
     assert record_dataset(data, log, image_format="jpeg", progress=False)["frames"] == 24
-    m = run_replay(log, out=tmp_path / "rep", controller="mpc", progress=False,
-                   perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)))
+    m = run_replay(
+        log,
+        out=tmp_path / "rep",
+        controller="mpc",
+        progress=False,
+        perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)),
+    )
     assert m["camera_source"] == "log metadata bulletdrive.camera" and m["ground_truth"]
     with open(tmp_path / "rep" / "frames.csv") as f:
         rows = list(csv.DictReader(f))
