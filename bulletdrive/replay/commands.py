@@ -49,7 +49,12 @@ def register(subparsers: Any) -> None:
         help="image compression for --record-dataset (default jpeg)",
     )
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
-    p.add_argument("--runtime", choices=("torch", "onnxruntime"), default="torch", help="CNN runtime")
+    p.add_argument(
+        "--runtime",
+        choices=("torch", "torch-fused", "torch-bf16", "onnxruntime"),
+        default="torch",
+        help="CNN runtime",
+    )
     p.add_argument("--camera-topic", metavar="T", help="camera topic (default: found by schema)")
     p.add_argument(
         "--profile",

@@ -352,6 +352,11 @@ def run_replay(
     ``controller``: a preset for ``make_controller`` compared with the logged steering (None: off).
     ``camera_height_m`` / ``camera_pitch_deg`` override the mount of whatever camera model was resolved.
     """
+    if perception_factory is None and str(model) == "oracle":
+        raise BadInput(
+            "--model oracle: a log has no ground-truth lane masks to feed the oracle; use a CNN "
+            "(dsunet, unet or a checkpoint)"
+        )
     mlog = McapLog(log)
     if profile:
         prof = load_profile(profile)

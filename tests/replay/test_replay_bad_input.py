@@ -195,3 +195,12 @@ def test_corrupted_bytes_inside_the_log(tmp_path, make_road, recording_perceptio
             assert m["complete"] is False and m["frames"] == len(recording_perception.made[0].seen)
     else:
         assert m["frames"] + m["frames_skipped"] == 12 and m["frames_skipped"] > 0
+
+
+def test_oracle_is_refused_before_anything_is_written(tmp_path, capsys) -> None:
+    _vehicle_only_log(tmp_path / "v.mcap")
+    code, _, err = _run(
+        ["replay", str(tmp_path / "v.mcap"), "--model", "oracle", "--out", str(tmp_path / "o")], capsys
+    )
+    assert code == 2 and "--model oracle: a log has no ground-truth lane masks" in _one_line(err)
+    assert not (tmp_path / "o").exists()
