@@ -195,6 +195,9 @@ class TrafficSnapshot:
     """IDM desired speed of each vehicle (host: its maximum) [m/s]."""
     headway: np.ndarray
     """IDM time headway of each vehicle [s]."""
+    claim: np.ndarray | None = None
+    """Lane each vehicle announced it is moving into (-1: none), e.g. the host during a commanded lane
+    change; the lane counts as occupied by that vehicle."""
 
 
 class AgentTraffic:
@@ -270,6 +273,9 @@ class AgentTraffic:
         ai = self.vehicle_index
         track = self.track
         occ = lane_occupancy(snap.d, snap.half_width, track, c.lane_margin_m)
+        if snap.claim is not None and (snap.claim >= 0).any():
+            who = np.flatnonzero(snap.claim >= 0)
+            occ[who, snap.claim[who]] = True
         ds = signed_gap_s(snap.s, track.length_m, track.closed)
         np.fill_diagonal(ds, np.nan)
         # Agents claim their target lane during a lane change.

@@ -149,13 +149,19 @@ class GroundTruthDriver:
             lane = int(track.lane_at(s, d))
             self.set_lane(lane if lane >= 0 else int(np.argmin([abs(track.lane_center_d(k) - d)
                                                                  for k in range(track.n_lanes)])))
-        X = world._X
+        # Announce the target lane while a lane change is under way, so that agents make room.
+        ld = self._lane_d
+        changing = ld is not None and ld.a != ld.b and t < ld.t0 + ld.T
+        world.claim_lane(vehicle, self.lane if changing else None)
+        X = world.state_array()
         v = max(float(X[i, VX]), 0.0)
         steer = self._lateral(X[i], s, d, t)
 
         # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
         half_w = np.array([0.5 * veh.params.width_m for veh in world.vehicles])
         occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m)
+        tr = world.traffic
+        occ[tr.vehicle_index, tr.lane] = True  # agents count in the lane they keep or are moving into
         uses = occ[i].copy()
         uses[self.lane] = True
         mask = (occ[:, uses].any(axis=1))

@@ -152,6 +152,7 @@ class World:
         self._length = np.zeros(0)
         self._half_width = np.zeros(0)
         self._reach = np.zeros(0)
+        self._claim = np.zeros(0, dtype=int)
         self._traffic = AgentTraffic(track, config.agents, config.agent_max_speed_mps)
         self._control_every = max(1, round(config.agents.control_period_s / config.dt_s))
         self._touching: set[tuple[int, int]] = set()
@@ -201,6 +202,7 @@ class World:
         self._s_valid = np.append(self._s_valid, True)
         self._length = np.append(self._length, params.length_m)
         self._half_width = np.append(self._half_width, 0.5 * params.width_m)
+        self._claim = np.append(self._claim, -1)
         # Radius of the circle around the CG that contains the body (contact pre-filter).
         self._reach = np.append(self._reach, math.hypot(0.5 * params.length_m + abs(body_center_x(params)),
                                                         0.5 * params.width_m))
@@ -316,7 +318,12 @@ class World:
         v0[ai] = self._traffic.v0
         headway[ai] = self._traffic.headway
         return TrafficSnapshot(s=s, d=d, v=self._X[:, VX].copy(), length=self._length,
-                               half_width=self._half_width, v0=v0, headway=headway)
+                               half_width=self._half_width, v0=v0, headway=headway, claim=self._claim.copy())
+
+    def claim_lane(self, vehicle: Vehicle, lane: int | None) -> None:
+        """Announce that ``vehicle`` (typically the host) is moving into ``lane`` (None: no claim); agents
+        then treat it as occupying that lane too (they yield behind it and do not merge next to it)."""
+        self._claim[vehicle.index] = -1 if lane is None else int(lane)
 
     def lane_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
         """Centerline arc length s [m] and lateral offset d [m] of every car's CG now (index = vehicle id).
@@ -475,6 +482,10 @@ class World:
         return LaneGroundTruth(s_m=s, lane=lane, offset_m=d - dc,
                                heading_rad=float(wrap_angle(row[YAW] - float(track.heading(s)))),
                                curvature_1pm=float(track.curvature_at(s, dc)), lane_width_m=track.lane_width_m)
+
+    def state_array(self) -> np.ndarray:
+        """(N, 7) copy of all car states, columns ``sim.vehicle.STATE_COLUMNS`` (index = vehicle id)."""
+        return self._X.copy()
 
     def speeds(self) -> np.ndarray:
         """Longitudinal speed of every car [m/s] (index = vehicle id)."""

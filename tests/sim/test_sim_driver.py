@@ -91,3 +91,16 @@ def test_ground_truth_driver_laps_track7_among_six_agents(track7) -> None:
         assert w.contact_events == []
         assert max_speed <= 70.0 / 3.6 + 1e-6
         assert w.lane_changes >= 1  # the agents were really interacting around the host
+
+
+def test_host_lane_change_is_announced_to_agents(track7) -> None:
+    with World(track7, WorldConfig(renderer="tiny", scenery=False, n_agents=0)) as w:
+        host = w.spawn_host(1000.0, 0, speed_mps=12.0)
+        drv = GroundTruthDriver(track7, host.params, target_speed_mps=12.0)
+        host.command(*drv.update(w, host, CONTROL_DT))
+        assert w.snapshot().claim[host.id] == -1
+        drv.set_lane(1)
+        host.command(*drv.update(w, host, CONTROL_DT))
+        assert w.snapshot().claim[host.id] == 1  # claimed while moving over
+        _drive(w, host, drv, 6.0)
+        assert w.snapshot().claim[host.id] == -1  # released once in the new lane

@@ -190,6 +190,6 @@ def test_too_many_agents_is_a_bad_input() -> None:
     from bulletdrive.errors import BadInput
 
     small = generate_track(TrackSpec(seed=2, length_m=600.0, lanes=1, min_radius_m=50.0))
-    with World(small, WorldConfig(renderer="tiny", scenery=False)) as w:
-        with pytest.raises(BadInput, match="agents: only 18 of 30"):
-            w.spawn_agents(30)
+    with World(small, WorldConfig(renderer="tiny", scenery=False)) as w, \
+            pytest.raises(BadInput, match="agents: only 18 of 30"):
+        w.spawn_agents(30)
