@@ -3,17 +3,20 @@ through the one camera model (:class:`bulletdrive.sim.camera.Camera` supplies th
 
 Two back ends: ``egl`` (PyBullet's EGL plugin, loaded per physics client by :func:`prepare_client` before
 any body exists; on a machine without a GPU it runs on Mesa's llvmpipe) and ``tiny`` (TinyRenderer, pure
-CPU). ``auto`` resolves to EGL when EGL is preferred (``BULLETDRIVE_RENDERER=egl``) and the plugin loads,
-falling back to TinyRenderer with a log line when it cannot; without that preference it resolves to
-``tiny``, because on the CPU-only machines this project runs on TinyRenderer is the faster of the two on a
-real track scene (measured, docs/benchmarks.md).
+CPU). ``auto`` tries EGL and falls back to TinyRenderer with a log line when the plugin cannot load
+(``BULLETDRIVE_RENDERER=tiny`` makes it pick TinyRenderer directly). EGL is the faster of the two on a real
+track scene here, even on llvmpipe (docs/benchmarks.md). Both render through the same camera matrices and
+agree with ``Camera.project_world`` to well under a pixel (TinyRenderer's half-pixel offset is compensated).
 Do not mix renderers inside one dataset: they differ in colour and shading.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import pkgutil
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -79,19 +82,51 @@ def _egl_plugin_path() -> str:
     return loader.get_filename()  # type: ignore[union-attr]
 
 
+@contextlib.contextmanager
+def _quiet_fds() -> Iterator[None]:
+    """Silence the C-level stdout/stderr of the EGL plugin (it prints its GL vendor/version on load and a
+    line on unload), so that ``--json`` output on stdout stays clean."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, ValueError):
+            pass
+    saved: list[tuple[int, int]] = []
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        yield
+        return
+    try:
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+                os.dup2(devnull, fd)
+            except OSError:
+                pass
+        yield
+    finally:
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+
+
 def _load_egl_plugin(client: int) -> int:
     """Load the EGL plugin into ``client``; returns the plugin id (raises RendererUnavailable on failure)."""
-    plugin = p.loadPlugin(_egl_plugin_path(), "_eglRendererPlugin", physicsClientId=client)
+    path = _egl_plugin_path()
+    with _quiet_fds():
+        plugin = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=client)
     if plugin < 0:
         raise RendererUnavailable("pybullet could not load the eglRenderer plugin (no EGL display?)")
     return plugin
 
 
 def default_auto_kind() -> str:
-    """What ``auto`` prefers before trying: ``BULLETDRIVE_RENDERER`` when set to egl/tiny, else ``tiny``
-    (measured faster than EGL-on-llvmpipe on the CPU-only machines this project targets)."""
+    """What ``auto`` tries first: ``BULLETDRIVE_RENDERER`` when set to egl/tiny, else ``egl`` (measured
+    faster than TinyRenderer on a track scene even on Mesa llvmpipe, docs/benchmarks.md)."""
     env = os.environ.get("BULLETDRIVE_RENDERER", "").strip().lower()
-    return env if env in ("egl", "tiny") else "tiny"
+    return env if env in ("egl", "tiny") else "egl"
 
 
 # EGL plugin id per prepared physics client. Keyed by client id, so worlds never share state; an entry is
@@ -104,8 +139,8 @@ def prepare_client(client: int, kind: RendererKind | str = "auto") -> str:
 
     Call right after ``p.connect`` and before creating any body: PyBullet's EGL plugin only sees bodies
     created after it is loaded. ``egl`` raises RendererUnavailable when the plugin cannot load; ``auto``
-    tries EGL only when preferred (``BULLETDRIVE_RENDERER=egl``) and falls back to TinyRenderer with a log
-    line when it cannot load."""
+    tries EGL (unless ``BULLETDRIVE_RENDERER=tiny``) and falls back to TinyRenderer with a log line when it
+    cannot load."""
     if kind not in RENDERER_KINDS:
         raise ValueError(f"renderer must be one of {', '.join(RENDERER_KINDS)}, got {kind!r}")
     if kind == "tiny":
@@ -113,8 +148,7 @@ def prepare_client(client: int, kind: RendererKind | str = "auto") -> str:
     if client in _EGL_PLUGINS:
         return "egl"
     if kind == "auto" and default_auto_kind() == "tiny":
-        log.info("renderer auto -> tiny (TinyRenderer is faster than EGL on a CPU-only machine; "
-                 "set BULLETDRIVE_RENDERER=egl to prefer EGL)")
+        log.debug("renderer auto -> tiny (BULLETDRIVE_RENDERER=tiny)")
         return "tiny"
     try:
         _EGL_PLUGINS[client] = _load_egl_plugin(client)
@@ -123,7 +157,7 @@ def prepare_client(client: int, kind: RendererKind | str = "auto") -> str:
             raise RendererUnavailable(f"EGL renderer unavailable: {e}") from e
         log.warning("renderer auto: EGL unavailable (%s); falling back to TinyRenderer", e)
         return "tiny"
-    log.info("renderer %s -> egl", kind)
+    log.debug("renderer %s -> egl", kind)
     return "egl"
 
 
@@ -131,10 +165,11 @@ def release_client(client: int) -> None:
     """Unload the EGL plugin of ``client`` (no-op when none is loaded or the client is gone)."""
     plugin = _EGL_PLUGINS.pop(client, None)
     if plugin is not None:
-        try:
-            p.unloadPlugin(plugin, physicsClientId=client)
-        except p.error:
-            pass
+        with _quiet_fds():
+            try:
+                p.unloadPlugin(plugin, physicsClientId=client)
+            except p.error:
+                pass
 
 
 class Renderer:
@@ -163,7 +198,7 @@ class Renderer:
             prepare_client(self.client, "egl")
             prepared = True
         if kind == "auto" and not prepared:
-            log.info("renderer auto -> tiny (client %d not prepared for EGL)", self.client)
+            log.debug("renderer auto -> tiny (client %d not prepared for EGL)", self.client)
         self.kind: str = "egl" if kind != "tiny" and prepared else "tiny"
 
     def render(self, T_world_vehicle: np.ndarray, camera: Camera | None = None,
@@ -176,13 +211,15 @@ class Renderer:
         # TinyRenderer samples pixel corners, not centres: measured +0.5 px in u and -0.5 px in v against the
         # camera model (tests/sim/test_sim_camera.py); shifting the principal point cancels it.
         proj_cam = replace(cam, cx=cam.cx - 0.5, cy=cam.cy + 0.5) if self.kind == "tiny" else cam
-        _, _, rgba, _, seg = p.getCameraImage(
-            w, h, viewMatrix=cam.view_matrix(T_world_vehicle), projectionMatrix=proj_cam.projection_matrix(),
-            renderer=p.ER_BULLET_HARDWARE_OPENGL if self.kind == "egl" else p.ER_TINY_RENDERER,
-            lightDirection=list(light.direction), lightColor=list(light.color),
-            lightDistance=light.distance_m, shadow=int(light.shadow), lightAmbientCoeff=light.ambient,
-            lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular,
-            physicsClientId=self.client)
+        quiet = _quiet_fds() if self.kind == "egl" else contextlib.nullcontext()
+        with quiet:  # the EGL plugin prints its GL vendor on every render
+            _, _, rgba, _, seg = p.getCameraImage(
+                w, h, viewMatrix=cam.view_matrix(T_world_vehicle), projectionMatrix=proj_cam.projection_matrix(),
+                renderer=p.ER_BULLET_HARDWARE_OPENGL if self.kind == "egl" else p.ER_TINY_RENDERER,
+                lightDirection=list(light.direction), lightColor=list(light.color),
+                lightDistance=light.distance_m, shadow=int(light.shadow), lightAmbientCoeff=light.ambient,
+                lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular,
+                physicsClientId=self.client)
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
         seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
         return RenderResult(rgb=np.ascontiguousarray(rgba[:, :, :3]), seg=decode_segmentation(seg))

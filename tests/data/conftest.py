@@ -9,7 +9,7 @@ from bulletdrive.data.collect import run_collect
 
 #: One small configuration used throughout (so runs can be compared byte for byte).
 SMALL = dict(tracks="train-1,train-2", frames=8, resolution=(160, 120), agents=2, frames_per_unit=2,
-             renderer="tiny", seed=7, progress=False)
+             renderer="auto", seed=7, progress=False)
 
 
 def collect_small(out: Path, **kw) -> Path:

@@ -29,7 +29,7 @@ def _tree(root: Path) -> dict[str, bytes]:
 
 def test_dataset_layout_and_records(small_dataset: Path) -> None:
     meta = json.loads((small_dataset / "dataset.json").read_text())
-    assert meta["format"] == "bulletdrive-lanes" and meta["frames"] == 8 and meta["renderer"] == "tiny"
+    assert meta["format"] == "bulletdrive-lanes" and meta["frames"] == 8 and meta["renderer"] == "egl"
     assert meta["camera"]["width"] == 160 and meta["split"] == {"train": 8}
     lines = (small_dataset / "frames.jsonl").read_text().splitlines()
     assert len(lines) == 8
@@ -101,7 +101,7 @@ def test_interrupt_and_rerun_gives_exactly_n_frames(case: Interrupt, small_datas
     out = tmp_path / "ds"
     cmd = [sys.executable, "-m", "bulletdrive", "collect", "--tracks", SMALL["tracks"], "--frames",
            str(SMALL["frames"]), "--resolution", "160x120", "--agents", str(SMALL["agents"]),
-           "--frames-per-unit", str(SMALL["frames_per_unit"]), "--renderer", "tiny", "--seed", str(SMALL["seed"]),
+           "--frames-per-unit", str(SMALL["frames_per_unit"]), "--renderer", SMALL["renderer"], "--seed", str(SMALL["seed"]),
            "--out", str(out), "--workers", str(case.workers), "--quiet"]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -154,7 +154,7 @@ def test_bad_arguments_exit_2_and_write_nothing(args, message, tmp_path: Path, c
 def test_folder_with_a_different_dataset_is_refused(small_dataset: Path, capsys) -> None:
     before = _tree(small_dataset)
     code, line = _cli(["--tracks", SMALL["tracks"], "--frames", "8", "--resolution", "160x120", "--agents", "2",
-                       "--frames-per-unit", "2", "--renderer", "tiny", "--seed", "8", "--quiet", "--out",
+                       "--frames-per-unit", "2", "--renderer", "auto", "--seed", "8", "--quiet", "--out",
                        str(small_dataset)], capsys)
     assert code == 2 and "different dataset" in line
     assert _tree(small_dataset) == before
@@ -187,9 +187,9 @@ def test_cli_json_summary_on_a_finished_dataset(small_dataset: Path, capsys) -> 
     """Rerunning the same command on a finished dataset produces nothing new and reports it as JSON."""
     before = _tree(small_dataset)
     code = main(["collect", "--tracks", SMALL["tracks"], "--frames", "8", "--resolution", "160x120", "--agents",
-                 "2", "--frames-per-unit", "2", "--renderer", "tiny", "--seed", "7", "--out", str(small_dataset),
+                 "2", "--frames-per-unit", "2", "--renderer", "auto", "--seed", "7", "--out", str(small_dataset),
                  "--quiet", "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["frames"] == 8 and summary["produced"] == 0 and summary["renderer"] == "tiny"
+    assert summary["frames"] == 8 and summary["produced"] == 0 and summary["renderer"] == "egl"
     assert _tree(small_dataset) == before

@@ -76,11 +76,13 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max(1, (a | b).sum()))
 
 
-@pytest.fixture(scope="module")
-def world(track):
+@pytest.fixture(scope="module", params=["tiny", "egl"])
+def world(track, request):
+    """An agent-free world prepared for each renderer (labels must be exact with both)."""
     from bulletdrive.sim.world import World, WorldConfig
 
-    w = World(track, WorldConfig(renderer="tiny", n_agents=0, seed=3))
+    w = World(track, WorldConfig(renderer=request.param, n_agents=0, seed=3))
+    assert w.render_kind == request.param
     yield w
     w.close()
 
@@ -106,7 +108,7 @@ def test_ego_mask_matches_projected_geometry(world, track, case: str) -> None:
     host = _place(world, track, s, lane, offset, yaw_err)
     cam = Camera()
     T = host.pose_matrix()
-    res = Renderer(world, cam, "tiny").render(T)
+    res = Renderer(world, cam, world.render_kind).render(T)
     labels = make_labels(world, host, cam, res.seg)
     gt = world.ground_truth(host)
     assert gt.lane == lane and abs(gt.offset_m - offset) < 1e-3

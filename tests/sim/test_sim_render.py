@@ -57,8 +57,12 @@ def test_tiny_and_egl_segment_the_same_pixels(client: int) -> None:
     assert np.mean(seg_egl != seg_tiny) < 0.01
 
 
-def test_auto_falls_back_to_tiny_when_egl_cannot_load(client: int, monkeypatch, caplog) -> None:
-    monkeypatch.setenv("BULLETDRIVE_RENDERER", "egl")
+@pytest.mark.parametrize("preference", [None, "egl"])
+def test_auto_falls_back_to_tiny_when_egl_cannot_load(client: int, monkeypatch, caplog, preference) -> None:
+    if preference is None:
+        monkeypatch.delenv("BULLETDRIVE_RENDERER", raising=False)
+    else:
+        monkeypatch.setenv("BULLETDRIVE_RENDERER", preference)
 
     def broken(_client: int) -> int:
         raise RendererUnavailable("no EGL display (test)")
@@ -75,17 +79,30 @@ def test_auto_falls_back_to_tiny_when_egl_cannot_load(client: int, monkeypatch, 
         render.prepare_client(client, "egl")
 
 
-def test_auto_uses_egl_when_preferred_and_loadable(client: int, monkeypatch) -> None:
-    monkeypatch.setenv("BULLETDRIVE_RENDERER", "egl")
+def test_auto_prefers_egl(client: int, monkeypatch) -> None:
+    monkeypatch.delenv("BULLETDRIVE_RENDERER", raising=False)
     assert render.prepare_client(client, "auto") == "egl"
     _scene(client)
     assert Renderer(client, CAM, "auto").kind == "egl"
 
 
-def test_auto_default_is_tiny(client: int, monkeypatch) -> None:
-    monkeypatch.delenv("BULLETDRIVE_RENDERER", raising=False)
+def test_auto_can_be_told_to_use_tiny(client: int, monkeypatch) -> None:
+    monkeypatch.setenv("BULLETDRIVE_RENDERER", "tiny")
     assert render.prepare_client(client, "auto") == "tiny"
     assert Renderer(client, CAM, "auto").kind == "tiny"
+
+
+def test_egl_plugin_output_is_silenced(capfd) -> None:
+    c = p.connect(p.DIRECT)
+    try:
+        assert render.prepare_client(c, "egl") == "egl"
+        _scene(c)
+        Renderer(c, CAM, "egl").render(np.eye(4))
+    finally:
+        render.release_client(c)
+        p.disconnect(c)
+    out, err = capfd.readouterr()
+    assert "GL_VENDOR" not in out and "EGL" not in out and "ven =" not in out
 
 
 def test_egl_on_an_unprepared_populated_client_is_refused(client: int) -> None:
