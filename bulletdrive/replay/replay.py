@@ -45,6 +45,7 @@ from bulletdrive.types import LaneGroundTruth, PathEstimate, VehicleParams, Vehi
 
 log = logging.getLogger(__name__)
 GT_SCHEMA = "bulletdrive_msgs/msg/LaneGroundTruth"
+ESTIMATE_SCHEMA = "bulletdrive_msgs/msg/PathEstimate"
 CAMERA_INFO_SCHEMA = "sensor_msgs/msg/CameraInfo"
 ANNOTATED_TOPICS = Topics(
     image="/replay/overlay/compressed",
@@ -78,6 +79,8 @@ CSV_COLUMNS = (
     "steer_cmd_rad",
     "label_roi_px",
     "label_path_px",
+    "rec_offset_m",
+    "rec_curvature_1pm",
     "decode_ms",
     "cnn_ms",
     "pp_ms",
@@ -106,6 +109,16 @@ class Series:
         j = min(max(k, 0), len(self.t_ns) - 1)
         cand = [i for i in (j - 1, j) if 0 <= i < len(self.t_ns)]
         i = min(cand, key=lambda i: abs(int(self.t_ns[i]) - t_ns))
+        return float(self.values[i]) if abs(int(self.t_ns[i]) - t_ns) <= tol_ns else math.nan
+
+    def nearest(self, t_ns: int, tol_ns: int) -> float:
+        """The sample nearest to ``t_ns`` if within ``tol_ns`` (no interpolation), else NaN."""
+        if not len(self.t_ns):
+            return math.nan
+        k = int(np.clip(np.searchsorted(self.t_ns, t_ns), 0, len(self.t_ns) - 1))
+        i = min(
+            (j for j in (k - 1, k) if 0 <= j < len(self.t_ns)), key=lambda j: abs(int(self.t_ns[j]) - t_ns)
+        )
         return float(self.values[i]) if abs(int(self.t_ns[i]) - t_ns) <= tol_ns else math.nan
 
     def stats(self) -> dict[str, Any]:
@@ -152,6 +165,9 @@ class _Aux:
             if prof.camera_info_topic in topics
             else next((c.topic for c in mlog.channels.values() if c.schema_name == CAMERA_INFO_SCHEMA), "")
         )
+        self.estimate_topic = next(
+            (c.topic for c in mlog.channels.values() if c.schema_name == ESTIMATE_SCHEMA and c.count), ""
+        )
         self.signals: dict[str, Signal] = {
             k: s
             for k, s in (
@@ -179,7 +195,9 @@ class _Aux:
         self._read(mlog)
 
     def _read(self, mlog: McapLog) -> None:
-        wanted = {s.topic for s in self.signals.values()} | {t for t in (self.gt_topic, self.info_topic) if t}
+        wanted = {s.topic for s in self.signals.values()} | {
+            t for t in (self.gt_topic, self.info_topic, self.estimate_topic) if t
+        }
         if not wanted:
             return
         decoders = {}
@@ -193,6 +211,8 @@ class _Aux:
         if not wanted:
             return
         raw: dict[str, tuple[list[int], list[float]]] = {k: ([], []) for k in self.signals}
+        if self.estimate_topic:
+            raw["rec_offset"], raw["rec_curvature"] = ([], []), ([], [])
         try:
             for ch, t_ns, data in mlog.messages(wanted):
                 try:
@@ -215,6 +235,13 @@ class _Aux:
                             ),
                         )
                     )
+                if ch.topic == self.estimate_topic:
+                    raw["rec_offset"][0].append(t_ns)
+                    raw["rec_offset"][1].append(msg["offset_m"] if msg["offset_available"] else math.nan)
+                    raw["rec_curvature"][0].append(t_ns)
+                    raw["rec_curvature"][1].append(
+                        msg["curvature_1pm"] if msg["curvature_available"] else math.nan
+                    )
                 for k, s in self.signals.items():
                     if ch.topic == s.topic:
                         raw[k][0].append(t_ns)
@@ -223,9 +250,8 @@ class _Aux:
             self.fault = str(e)
         for k, (ts, vs) in raw.items():
             order = np.argsort(np.asarray(ts, np.int64), kind="stable")
-            self.series[k] = Series(
-                self.signals[k].topic, np.asarray(ts, np.int64)[order], np.asarray(vs)[order]
-            )
+            topic = self.signals[k].topic if k in self.signals else self.estimate_topic
+            self.series[k] = Series(topic, np.asarray(ts, np.int64)[order], np.asarray(vs, float)[order])
         self.gt.sort(key=lambda g: g[0])
         self._gt_t = np.asarray([g[0] for g in self.gt], np.int64)
 
@@ -485,6 +511,12 @@ def run_replay(
                     "steer_cmd_rad": steer_cmd,
                     "label_roi_px": math.nan,
                     "label_path_px": math.nan,
+                    "rec_offset_m": aux.series["rec_offset"].nearest(t_ns, tol_ns)
+                    if "rec_offset" in aux.series
+                    else math.nan,
+                    "rec_curvature_1pm": aux.series["rec_curvature"].nearest(t_ns, tol_ns)
+                    if "rec_curvature" in aux.series
+                    else math.nan,
                     "decode_ms": 1e3 * (t1 - t_read),
                     "cnn_ms": float(tm.get("cnn", math.nan)),
                     "pp_ms": float(tm.get("pp", math.nan)),
@@ -633,6 +665,17 @@ def _metrics(
         "mae_curvature_1pm": _mae(est_k, col("gt_curvature_1pm")) if has_gt else None,
         "mae_offset_roi_m": _mae(col("offset_roi_m"), col("gt_offset_m")) if has_gt else None,
         "mae_heading_rad": _mae(col("heading_rad"), col("gt_heading_rad")) if has_gt else None,
+        "recorded_estimate_topic": aux.estimate_topic or None,
+        "recorded_offset_diff_mae_m": _mae(est_off, col("rec_offset_m")) if aux.estimate_topic else None,
+        "recorded_curvature_diff_mae_1pm": _mae(est_k, col("rec_curvature_1pm"))
+        if aux.estimate_topic
+        else None,
+        "recorded_mae_offset_m": _mae(col("rec_offset_m"), col("gt_offset_m"))
+        if aux.estimate_topic and has_gt
+        else None,
+        "recorded_mae_curvature_1pm": _mae(col("rec_curvature_1pm"), col("gt_curvature_1pm"))
+        if aux.estimate_topic and has_gt
+        else None,
         "avail_offset_pct": _pct([bool(r["offset_available"]) for r in rows]),
         "avail_curvature_pct": _pct([bool(r["curvature_available"]) for r in rows]),
         "avail_offset_roi_pct": _pct([math.isfinite(r["offset_roi_m"]) for r in rows]),

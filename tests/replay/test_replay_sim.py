@@ -72,6 +72,11 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
     # replay's figure against the recorded ground truth = the live run's own dMAE-style figure
     assert m["mae_offset_m"] == pytest.approx(_mae(live_off, [g.offset_m for g in gts]), abs=0.01)
     assert m["mae_curvature_1pm"] == pytest.approx(_mae(live_k, [g.curvature_1pm for g in gts]), abs=5e-4)
+    # the same comparison made by replay itself against the estimates the live run recorded in the log
+    assert m["recorded_estimate_topic"] == "/perception/estimate"
+    assert m["recorded_offset_diff_mae_m"] == pytest.approx(_mae(rep_off, live_off), abs=1e-12)
+    assert m["recorded_curvature_diff_mae_1pm"] == pytest.approx(_mae(rep_k, live_k), abs=1e-12)
+    assert m["recorded_mae_offset_m"] == pytest.approx(_mae(live_off, [g.offset_m for g in gts]), abs=1e-12)
     if image_format == "png":  # lossless: identical frames, identical estimates
         np.testing.assert_allclose(rep_off, live_off, atol=1e-9)
 
