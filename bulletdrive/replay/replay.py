@@ -524,7 +524,8 @@ def run_replay(
                     "write_ms": 1e3 * (t3 - t2),
                 }
             )
-            estimates.append(est)
+            if label_frames:  # kept only for the label comparison (estimates carry point arrays)
+                estimates.append(est)
             bar.update(1)
     except KeyboardInterrupt:
         fault = "interrupted"
