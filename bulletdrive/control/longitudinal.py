@@ -26,7 +26,7 @@ class LongitudinalConfig:
 
     target_speed_mps: float = 70.0 / 3.6
     """Free-road speed target [m/s] (the paper's host maximum, 70 km/h)."""
-    lat_accel_max_mps2: float = 4.0
+    lat_accel_max_mps2: float = 3.0
     """Lateral acceleration allowed in curves [m/s^2]."""
     curve_decel_mps2: float = 2.0
     """Deceleration assumed to reach the speed limit of a curve seen ahead [m/s^2]."""

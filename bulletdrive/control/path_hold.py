@@ -34,15 +34,24 @@ class PathHoldConfig:
     """Beyond the fitted range, the held curvature decays to zero with this distance constant [m]."""
     fresh_s: float = 0.5
     """A valid path older than this (image time to now) counts as ``held`` even if the input is valid [s]."""
-    curvature_source: Literal["filtered", "quadratic"] = "filtered"
-    """``filtered``: the Kalman-filtered κ of the estimate, constant over the seen range (the centre line's
-    offset and heading with it); ``quadratic``: the raw centre quadratic (a, b, c) and its curvature."""
+    curvature_source: Literal["filtered", "quadratic"] = "quadratic"
+    """``quadratic``: the centre quadratic (a, b, c) as fitted, fused over frames like the offset and heading
+    (no filter lag: the Kalman-filtered κ lags a clothoid by about a second at the paper's noise settings);
+    ``filtered``: the estimate's Kalman-filtered κ, constant over the seen range."""
     preview_m: float = 60.0
     """Length of the sampled path ahead of the vehicle [m]."""
     step_m: float = 1.0
     """Spacing of the sampled path [m]."""
     history_s: float = 4.0
     """Odometry history kept for latency compensation [s]."""
+    fusion_gain: float = 0.4
+    """Weight of a new measurement's offset and heading against the previous path moved by odometry into the
+    new image's frame (1: no fusion). The road does not move, so this averages perception noise without
+    lagging the car's own motion."""
+    outlier_gate_m: float = 0.6
+    """A measurement whose offset differs from the predicted one by more than this is ignored [m] ..."""
+    outlier_reset: int = 3
+    """... unless this many come in a row: then the tracker starts over from the measurement."""
     lost_steer_tau_s: float = 1.0
     """Once the path is lost, the steering command relaxes to zero with this time constant [s]."""
 
@@ -110,6 +119,9 @@ class PathTracker:
         self._path_t = math.nan
         self._last_input: PathEstimate | None = None
         self._input_ok = False
+        self._outlier_run = 0
+        self.outliers = 0
+        """Measurements ignored because they disagreed with the held path by more than the gate."""
         self.rejected = 0
         """Number of distinct estimates that were invalid or non-finite."""
 
@@ -143,14 +155,8 @@ class PathTracker:
             if quad is None:
                 self.rejected += 1
             else:
-                self._quad = quad
-                k = float(path.curvature_1pm)
-                self._kappa = k if cfg.curvature_source == "filtered" and math.isfinite(k) else math.nan
-                x_end = float(path.x_range_m[1])
-                self._x_end = x_end if math.isfinite(x_end) else 30.0
                 t_img = float(path.t) if math.isfinite(path.t) else state.t
-                self._path_t = min(t_img, state.t)
-                self._pose = self._pose_at(self._path_t)
+                self._accept(quad, float(path.curvature_1pm), path.x_range_m, min(t_img, state.t))
         if self._quad is None:
             return LocalPath("none", math.nan, math.nan, math.nan, np.zeros(1), np.zeros((1, 2)), np.zeros(1),
                              math.inf)
@@ -162,6 +168,53 @@ class PathTracker:
         else:
             status = "held"
         return self._local(state, status, age)
+
+    def _accept(self, quad: tuple[float, float, float], kappa: float, x_range: tuple[float, float],
+                t_img: float) -> None:
+        """Take a new measurement of the path, fused with the previous one moved into the new image frame."""
+        cfg = self.config
+        pose = self._pose_at(t_img)
+        x_end = float(x_range[1]) if math.isfinite(x_range[1]) else 30.0
+        x_start = float(x_range[0]) if math.isfinite(x_range[0]) else 0.0
+        a, b, c = quad
+        w = cfg.fusion_gain
+        if w < 1.0 and self._quad is not None and t_img - self._path_t <= cfg.hold_s:
+            pred = self._moved(pose, max(0.0, min(x_start, 5.0)), max(x_end, 10.0))
+            if abs(pred[2] - c) > cfg.outlier_gate_m:
+                self.outliers += 1
+                self._outlier_run += 1
+                if self._outlier_run < cfg.outlier_reset:
+                    return  # an outlier: keep the held path
+            else:
+                self._outlier_run = 0
+                b = w * b + (1.0 - w) * pred[1]
+                c = w * c + (1.0 - w) * pred[2]
+                if cfg.curvature_source == "quadratic":
+                    a = w * a + (1.0 - w) * pred[0]
+        self._outlier_run = 0
+        self._quad = (a, b, c)
+        self._kappa = kappa if cfg.curvature_source == "filtered" and math.isfinite(kappa) else math.nan
+        self._x_end = x_end
+        self._path_t = t_img
+        self._pose = pose
+
+    def _moved(self, pose: tuple[float, float, float], x0: float, x1: float) -> tuple[float, float, float]:
+        """The held quadratic expressed in the frame of ``pose`` (least-squares refit over [x0, x1])."""
+        a, b, c = self._quad  # type: ignore[misc]
+        px, py, pyaw = self._pose
+        qx, qy, qyaw = pose
+        cp, sp = math.cos(pyaw), math.sin(pyaw)
+        dx = cp * (qx - px) + sp * (qy - py)
+        dy = -sp * (qx - px) + cp * (qy - py)
+        dyaw = qyaw - pyaw
+        xs = dx + np.linspace(x0, x1, 12)
+        ys = a * xs**2 + b * xs + c
+        cy, sy = math.cos(dyaw), math.sin(dyaw)
+        rx, ry = xs - dx, ys - dy
+        xn, yn = cy * rx + sy * ry, -sy * rx + cy * ry
+        A = np.stack([xn**2, xn, np.ones_like(xn)], axis=1)
+        sol = np.linalg.lstsq(A, yn, rcond=None)[0]
+        return float(sol[0]), float(sol[1]), float(sol[2])
 
     def _local(self, state: VehicleState, status: PathStatus, age: float) -> LocalPath:
         cfg = self.config

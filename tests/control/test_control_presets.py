@@ -17,7 +17,7 @@ def test_control_shipped_presets_load():
         pre = load_preset(name)
         assert pre.type == name and pre.rate_hz == 50.0
         assert pre.longitudinal.target_speed_mps == pytest.approx(70 / 3.6, abs=1e-3)
-    assert make_longitudinal("mpc", VehicleParams()).config.lat_accel_max_mps2 == 4.0
+    assert make_longitudinal("mpc", VehicleParams()).config.lat_accel_max_mps2 == 3.0
 
 
 def test_control_user_preset_file(tmp_path):
