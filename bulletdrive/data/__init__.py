@@ -2,6 +2,7 @@
 
 ``open_dataset(dir)`` opens a bulletdrive dataset or a TuSimple folder; ``run_collect(...)`` writes one
 (``bulletdrive collect``). Formats: docs/formats.md."""
+
 from __future__ import annotations
 
 from bulletdrive.data.dataset import LaneDataset, NativeDataset, TorchLaneDataset, open_dataset

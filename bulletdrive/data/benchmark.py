@@ -1,9 +1,10 @@
-"""Timing of rendering and collection on a real track scene (for docs/benchmarks.md and ``bulletdrive bench``).
+"""Timing of rendering and collection on a real track scene (docs/benchmarks.md, ``bulletdrive bench``).
 
 ``python -m bulletdrive.data.benchmark [--renderers tiny,egl] [--sizes 640x480,320x240] [--frames N]`` prints
 JSON: ``render_ms`` (median ms per labelled render, keys like ``tiny_640x480``) and, with ``--collect``,
 ``collect_fps`` (labelled frames per second of a ``run_collect`` with the given workers).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,9 +19,14 @@ from typing import Any
 import numpy as np
 
 
-def bench_render(track: str = "train-1", kinds: tuple[str, ...] = ("tiny", "egl"),
-                 sizes: tuple[tuple[int, int], ...] = ((640, 480),), n: int = 10, agents: int = 6,
-                 seed: int = 0) -> dict[str, dict[str, float]]:
+def bench_render(
+    track: str = "train-1",
+    kinds: tuple[str, ...] = ("tiny", "egl"),
+    sizes: tuple[tuple[int, int], ...] = ((640, 480),),
+    n: int = 10,
+    agents: int = 6,
+    seed: int = 0,
+) -> dict[str, dict[str, float]]:
     """Median/min wall time [ms] of ``Renderer.render`` (RGB + segmentation) and of ``make_labels`` on a track
     scene with agents, per renderer and size. Renderers that cannot load are reported as null."""
     from bulletdrive.sim.camera import Camera
@@ -55,29 +61,53 @@ def bench_render(track: str = "train-1", kinds: tuple[str, ...] = ("tiny", "egl"
                     make_labels(world, host, cam, res.seg)
                     lt.append(time.perf_counter() - t1)
                     rt.append(t1 - t0)
-                out[f"{kind}_{w}x{h}"] = {"render_ms_median": 1e3 * statistics.median(rt),
-                                         "render_ms_min": 1e3 * min(rt),
-                                         "labels_ms_median": 1e3 * statistics.median(lt)}
+                out[f"{kind}_{w}x{h}"] = {
+                    "render_ms_median": 1e3 * statistics.median(rt),
+                    "render_ms_min": 1e3 * min(rt),
+                    "labels_ms_median": 1e3 * statistics.median(lt),
+                }
     return out
 
 
-def bench_collect(frames: int = 120, workers: int = 2, tracks: str = "train-1,train-2,train-3,train-4,train-5,"
-                  "train-6", resolution: tuple[int, int] = (640, 480), image_format: str = "png",
-                  renderer: str = "tiny", out: Path | None = None) -> dict[str, Any]:
+def bench_collect(
+    frames: int = 120,
+    workers: int = 2,
+    tracks: str = "train-1,train-2,train-3,train-4,train-5,train-6",
+    resolution: tuple[int, int] = (640, 480),
+    image_format: str = "png",
+    renderer: str = "tiny",
+    out: Path | None = None,
+) -> dict[str, Any]:
     """Labelled frames per second of a fresh ``run_collect`` (world creation and file writing included)."""
     from bulletdrive.data.collect import run_collect
 
     tmp = Path(tempfile.mkdtemp(prefix="bulletdrive-bench-")) if out is None else Path(out)
     try:
         t0 = time.perf_counter()
-        run_collect(tracks=tracks, frames=frames, out=tmp / "ds", workers=workers, renderer=renderer,
-                    resolution=resolution, image_format=image_format, progress=False, contact_sheet=False)
+        run_collect(
+            tracks=tracks,
+            frames=frames,
+            out=tmp / "ds",
+            workers=workers,
+            renderer=renderer,
+            resolution=resolution,
+            image_format=image_format,
+            progress=False,
+            contact_sheet=False,
+        )
         elapsed = time.perf_counter() - t0
     finally:
         if out is None:
             shutil.rmtree(tmp, ignore_errors=True)
-    return {"frames": frames, "workers": workers, "elapsed_s": elapsed, "collect_fps": frames / elapsed,
-            "resolution": f"{resolution[0]}x{resolution[1]}", "image_format": image_format, "renderer": renderer}
+    return {
+        "frames": frames,
+        "workers": workers,
+        "elapsed_s": elapsed,
+        "collect_fps": frames / elapsed,
+        "resolution": f"{resolution[0]}x{resolution[1]}",
+        "image_format": image_format,
+        "renderer": renderer,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,10 +121,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--image-format", default="png")
     args = ap.parse_args(argv)
     sizes = tuple(tuple(int(v) for v in s.split("x")) for s in args.sizes.split(","))
-    result: dict[str, Any] = {"render_ms": bench_render(kinds=tuple(args.renderers.split(",")), sizes=sizes,
-                                                        n=args.renders)}
+    result: dict[str, Any] = {
+        "render_ms": bench_render(kinds=tuple(args.renderers.split(",")), sizes=sizes, n=args.renders)
+    }
     if args.collect:
-        result["collect"] = bench_collect(frames=args.frames, workers=args.workers, image_format=args.image_format)
+        result["collect"] = bench_collect(
+            frames=args.frames, workers=args.workers, image_format=args.image_format
+        )
     print(json.dumps(result, indent=2, sort_keys=True))
     return 0
 

@@ -9,6 +9,7 @@ assembled from the manifests at the end. So any number of workers gives the same
 (SIGINT/SIGTERM: workers stop, finished units stay) resumes by redoing only units without a manifest, and
 no file is ever seen half written.
 """
+
 from __future__ import annotations
 
 import json
@@ -90,8 +91,9 @@ def check_disk_space(out: Path, need: int) -> None:
         probe = probe.parent
     free = shutil.disk_usage(probe).free
     if free < need:
-        raise BadInput(f"{out}: not enough disk space: about {need / 1e6:.0f} MB needed, "
-                       f"{free / 1e6:.0f} MB free")
+        raise BadInput(
+            f"{out}: not enough disk space: about {need / 1e6:.0f} MB needed, {free / 1e6:.0f} MB free"
+        )
 
 
 def resolve_renderer(kind: str) -> str:
@@ -115,8 +117,11 @@ def resolve_renderer(kind: str) -> str:
 
 
 def _identity(cfg: CollectConfig, tracks: list[Any], renderer: str) -> dict[str, Any]:
-    return {"config": cfg.to_dict(), "renderer": renderer,
-            "track_digests": {n: track_digest(t) for n, t in zip(cfg.tracks, tracks)}}
+    return {
+        "config": cfg.to_dict(),
+        "renderer": renderer,
+        "track_digests": {n: track_digest(t) for n, t in zip(cfg.tracks, tracks)},
+    }
 
 
 def _check_output(out: Path, identity: dict[str, Any]) -> None:
@@ -135,7 +140,9 @@ def _check_output(out: Path, identity: dict[str, Any]) -> None:
             raise BadInput(f"--out {out}: holds a different dataset (other config); choose another folder")
         return
     if any(out.iterdir()):
-        raise BadInput(f"--out {out}: folder is not empty and holds no bulletdrive collection; choose another")
+        raise BadInput(
+            f"--out {out}: folder is not empty and holds no bulletdrive collection; choose another"
+        )
 
 
 # ---------------------------------------------------------------------------------------------- the run
@@ -172,11 +179,23 @@ class _StopFlag:
             signal.signal(s, h)
 
 
-def run_collect(tracks: list[str] | tuple[str, ...] | str, frames: int, out: str | Path, workers: int = 1,
-                seed: int = 0, renderer: str = "auto", resolution: tuple[int, int] | str = (640, 480),
-                agents: int = 6, format: str = "native", progress: bool = True, image_format: str = "png",
-                frames_per_unit: int = 50, frame_interval_s: float = 0.2, split: str = "train",
-                contact_sheet: bool = True) -> Path:
+def run_collect(
+    tracks: list[str] | tuple[str, ...] | str,
+    frames: int,
+    out: str | Path,
+    workers: int = 1,
+    seed: int = 0,
+    renderer: str = "auto",
+    resolution: tuple[int, int] | str = (640, 480),
+    agents: int = 6,
+    format: str = "native",
+    progress: bool = True,
+    image_format: str = "png",
+    frames_per_unit: int = 50,
+    frame_interval_s: float = 0.2,
+    split: str = "train",
+    contact_sheet: bool = True,
+) -> Path:
     """Collect ``frames`` labelled frames from ``tracks`` into ``out`` (resumable; see module docstring).
 
     Returns the output folder. Raises BadInput for user mistakes before writing anything, KeyboardInterrupt
@@ -200,17 +219,29 @@ def run_collect(tracks: list[str] | tuple[str, ...] | str, frames: int, out: str
     if image_format not in IMAGE_FORMATS:
         raise BadInput(f"--image-format: expected one of {', '.join(IMAGE_FORMATS)}, got {image_format!r}")
     w, h = parse_resolution(resolution)
-    cfg = CollectConfig(tracks=tracks, frames=int(frames), seed=int(seed), renderer=renderer, width=w, height=h,
-                        agents=int(agents), format=format, image_format=image_format,
-                        frames_per_unit=int(frames_per_unit), frame_interval_s=float(frame_interval_s),
-                        split=split)
+    cfg = CollectConfig(
+        tracks=tracks,
+        frames=int(frames),
+        seed=int(seed),
+        renderer=renderer,
+        width=w,
+        height=h,
+        agents=int(agents),
+        format=format,
+        image_format=image_format,
+        frames_per_unit=int(frames_per_unit),
+        frame_interval_s=float(frame_interval_s),
+        split=split,
+    )
     track_objs = load_tracks(tracks)
     kind = resolve_renderer(renderer)
     out = Path(out)
     identity = _identity(cfg, track_objs, kind)
     _check_output(out, identity)
     units = plan_units(cfg)
-    done = {u.index: recs for u in units if (recs := load_manifest(out, u)) is not None} if out.exists() else {}
+    done = (
+        {u.index: recs for u in units if (recs := load_manifest(out, u)) is not None} if out.exists() else {}
+    )
     remaining = [u for u in units if u.index not in done]
     check_disk_space(out, estimate_bytes(cfg) * sum(u.n_frames for u in remaining) // cfg.frames)
 
@@ -218,19 +249,33 @@ def run_collect(tracks: list[str] | tuple[str, ...] | str, frames: int, out: str
     write_json(out / STATE_DIR / "identity.json", identity)
     _clean_temp_files(out)
     n_done = sum(len(r) for r in done.values())
-    log.info("collect: %d frames in %d units (%d already done), renderer %s, %d worker(s)", cfg.frames,
-             len(units), n_done, kind, workers)
+    log.info(
+        "collect: %d frames in %d units (%d already done), renderer %s, %d worker(s)",
+        cfg.frames,
+        len(units),
+        n_done,
+        kind,
+        workers,
+    )
     from tqdm import tqdm
 
-    bar = tqdm(total=cfg.frames, initial=n_done, unit="frame", desc="collect", disable=not progress,
-               file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        total=cfg.frames,
+        initial=n_done,
+        unit="frame",
+        desc="collect",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
     try:
         with _StopFlag() as flag:
             if workers == 1 or len(remaining) <= 1:
                 for u in remaining:
                     try:
-                        done[u.index] = run_unit(cfg, u, out, kind, should_stop=lambda: flag.stop,
-                                                 on_frame=lambda: bar.update(1))
+                        done[u.index] = run_unit(
+                            cfg, u, out, kind, should_stop=lambda: flag.stop, on_frame=lambda: bar.update(1)
+                        )
                     except Stopped:
                         break
                     except (BadInput, WorkFailed, KeyboardInterrupt):
@@ -240,8 +285,12 @@ def run_collect(tracks: list[str] | tuple[str, ...] | str, frames: int, out: str
             else:
                 _run_pool(cfg, remaining, out, kind, min(workers, len(remaining)), flag, bar, done)
             if flag.stop:
-                log.warning("collect: stopped by signal %s; %d of %d frames kept, rerun the same command to "
-                            "finish", flag.signum, sum(len(r) for r in done.values()), cfg.frames)
+                log.warning(
+                    "collect: stopped by signal %s; %d of %d frames kept, rerun the same command to finish",
+                    flag.signum,
+                    sum(len(r) for r in done.values()),
+                    cfg.frames,
+                )
                 raise KeyboardInterrupt
     finally:
         bar.close()
@@ -258,15 +307,29 @@ def run_collect(tracks: list[str] | tuple[str, ...] | str, frames: int, out: str
         write_contact_sheet(out, out / "contact_sheet.png")
     elapsed = time.perf_counter() - t0
     produced = cfg.frames - n_done
-    run_info = {"frames": cfg.frames, "produced": produced, "elapsed_s": elapsed, "workers": workers,
-                "fps": produced / elapsed if elapsed > 0 else math.nan, "renderer": kind}
+    run_info = {
+        "frames": cfg.frames,
+        "produced": produced,
+        "elapsed_s": elapsed,
+        "workers": workers,
+        "fps": produced / elapsed if elapsed > 0 else math.nan,
+        "renderer": kind,
+    }
     write_json(out / STATE_DIR / "last_run.json", run_info)
     log.info("collect: %d frames in %s (%.1f new frames/s)", cfg.frames, out, run_info["fps"])
     return out
 
 
-def _run_pool(cfg: CollectConfig, remaining: list[WorkUnit], out: Path, kind: str, workers: int,
-              flag: _StopFlag, bar: Any, done: dict[int, list[dict[str, Any]]]) -> None:
+def _run_pool(
+    cfg: CollectConfig,
+    remaining: list[WorkUnit],
+    out: Path,
+    kind: str,
+    workers: int,
+    flag: _StopFlag,
+    bar: Any,
+    done: dict[int, list[dict[str, Any]]],
+) -> None:
     ctx = mp.get_context("spawn")
     progress = ctx.Queue()
     pool = ctx.Pool(workers, initializer=worker_init, initargs=(progress,))
@@ -304,23 +367,48 @@ def _run_pool(cfg: CollectConfig, remaining: list[WorkUnit], out: Path, kind: st
         progress.close()
 
 
-def dataset_meta(cfg: CollectConfig, tracks: list[Any], renderer: str, records: list[dict[str, Any]]
-                 ) -> dict[str, Any]:
+def dataset_meta(
+    cfg: CollectConfig, tracks: list[Any], renderer: str, records: list[dict[str, Any]]
+) -> dict[str, Any]:
     """The dataset.json object (design §7)."""
     camera = Camera().scaled(cfg.width, cfg.height)
     splits: dict[str, int] = {}
     for r in records:
         splits[r["split"]] = splits.get(r["split"], 0) + 1
     return {
-        "format": FORMAT_NAME, "version": FORMAT_VERSION, "camera": camera.to_dict(), "renderer": renderer,
-        "tracks": [{"name": n, "digest": track_digest(t), "spec": t.spec.to_dict(), "length_m": t.length_m,
-                    "lanes": t.n_lanes, "lane_width_m": t.lane_width_m} for n, t in zip(cfg.tracks, tracks)],
-        "seed": cfg.seed, "config": cfg.to_dict(), "frames": len(records), "split": splits,
-        "h_samples": default_h_samples(camera), "image_format": cfg.image_format, "format_variant": cfg.format,
-        "label_legend": {"mask": {"0": "background", "1": "ego-lane lines (ego-left and ego-right)"},
-                         "lanes": {str(k): v for k, v in LANE_ID_LEGEND.items()},
-                         "tusimple": "x [px] per h_samples row, -2 where the line is not visible"},
-        "files": {"frames": FRAMES_JSONL, "images": "images/NNNNNN." + cfg.image_format
-                  if cfg.format == "native" else "clips/TRACK/UUUU/NNNNNN." + cfg.image_format,
-                  "masks": "masks/NNNNNN.png (0/255)", "lanes": "lanes/NNNNNN.png (line ids)"},
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "camera": camera.to_dict(),
+        "renderer": renderer,
+        "tracks": [
+            {
+                "name": n,
+                "digest": track_digest(t),
+                "spec": t.spec.to_dict(),
+                "length_m": t.length_m,
+                "lanes": t.n_lanes,
+                "lane_width_m": t.lane_width_m,
+            }
+            for n, t in zip(cfg.tracks, tracks)
+        ],
+        "seed": cfg.seed,
+        "config": cfg.to_dict(),
+        "frames": len(records),
+        "split": splits,
+        "h_samples": default_h_samples(camera),
+        "image_format": cfg.image_format,
+        "format_variant": cfg.format,
+        "label_legend": {
+            "mask": {"0": "background", "1": "ego-lane lines (ego-left and ego-right)"},
+            "lanes": {str(k): v for k, v in LANE_ID_LEGEND.items()},
+            "tusimple": "x [px] per h_samples row, -2 where the line is not visible",
+        },
+        "files": {
+            "frames": FRAMES_JSONL,
+            "images": "images/NNNNNN." + cfg.image_format
+            if cfg.format == "native"
+            else "clips/TRACK/UUUU/NNNNNN." + cfg.image_format,
+            "masks": "masks/NNNNNN.png (0/255)",
+            "lanes": "lanes/NNNNNN.png (line ids)",
+        },
     }

@@ -1,4 +1,5 @@
 """CLI: ``bulletdrive collect`` (thin: parses arguments and calls :func:`run_collect`)."""
+
 from __future__ import annotations
 
 import argparse
@@ -12,14 +13,19 @@ from bulletdrive.errors import BadInput
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
-        "collect", help="drive on track presets and write an exactly labelled lane dataset",
+        "collect",
+        help="drive on track presets and write an exactly labelled lane dataset",
         description="Drive a host car (ground-truth driver with random offsets, heading pulses and lane "
         "changes) among agent cars, render the ego camera and write RGB frames with exact lane labels "
         "(ego-lane mask, per-line ids, TuSimple lanes, ground truth). Deterministic for a seed whatever the "
         "worker count; resumable: rerun the same command after an interruption.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--tracks", default="train-1,train-2,train-3,train-4,train-5,train-6",
-                   help="comma-separated track presets or track.json paths")
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--tracks",
+        default="train-1,train-2,train-3,train-4,train-5,train-6",
+        help="comma-separated track presets or track.json paths",
+    )
     p.add_argument("--frames", type=int, required=True, help="total number of frames (split over the tracks)")
     p.add_argument("--out", type=Path, required=True, help="output dataset folder")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one PyBullet client each)")
@@ -27,8 +33,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"], help="rendering back end")
     p.add_argument("--resolution", default="640x480", help="image size WIDTHxHEIGHT")
     p.add_argument("--agents", type=int, default=6, help="agent cars around the host")
-    p.add_argument("--format", default="native", choices=["native", "tusimple"],
-                   help="tusimple also writes label_data.json with the images under clips/")
+    p.add_argument(
+        "--format",
+        default="native",
+        choices=["native", "tusimple"],
+        help="tusimple also writes label_data.json with the images under clips/",
+    )
     p.add_argument("--image-format", default="png", choices=["png", "jpg"], help="image file type")
     p.add_argument("--frames-per-unit", type=int, default=50, help="frames per work unit (one World each)")
     p.add_argument("--interval", type=float, default=0.2, help="simulated seconds between frames")
@@ -45,17 +55,38 @@ def handle_collect(args: argparse.Namespace) -> int:
         raise BadInput("--frames-per-unit: expected a positive number")
     if not args.interval > 0:
         raise BadInput("--interval: expected a positive number of seconds")
-    out = run_collect(tracks=args.tracks, frames=args.frames, out=args.out, workers=args.workers, seed=args.seed,
-                      renderer=args.renderer, resolution=args.resolution, agents=args.agents, format=args.format,
-                      progress=not args.quiet, image_format=args.image_format,
-                      frames_per_unit=args.frames_per_unit, frame_interval_s=args.interval, split=args.split)
+    out = run_collect(
+        tracks=args.tracks,
+        frames=args.frames,
+        out=args.out,
+        workers=args.workers,
+        seed=args.seed,
+        renderer=args.renderer,
+        resolution=args.resolution,
+        agents=args.agents,
+        format=args.format,
+        progress=not args.quiet,
+        image_format=args.image_format,
+        frames_per_unit=args.frames_per_unit,
+        frame_interval_s=args.interval,
+        split=args.split,
+    )
     info = json.loads((out / STATE_DIR / "last_run.json").read_text())
-    summary = {"out": str(out), "frames": info["frames"], "produced": info["produced"],
-               "collect_fps": info["fps"], "elapsed_s": info["elapsed_s"], "workers": info["workers"],
-               "renderer": info["renderer"]}
+    summary = {
+        "out": str(out),
+        "frames": info["frames"],
+        "produced": info["produced"],
+        "collect_fps": info["fps"],
+        "elapsed_s": info["elapsed_s"],
+        "workers": info["workers"],
+        "renderer": info["renderer"],
+    }
     if args.json:
         print(json.dumps(summary, sort_keys=True))
     elif not args.quiet:
-        print(f"collected {summary['frames']} frames into {out} ({summary['produced']} new, "
-              f"{summary['collect_fps']:.1f} frames/s, renderer {summary['renderer']})", file=sys.stderr)
+        print(
+            f"collected {summary['frames']} frames into {out} ({summary['produced']} new, "
+            f"{summary['collect_fps']:.1f} frames/s, renderer {summary['renderer']})",
+            file=sys.stderr,
+        )
     return 0

@@ -1,5 +1,6 @@
 """Contact sheet: a grid of sample frames with their lane labels overlaid (ego-left green, ego-right red,
 other lines blue), so a user sees at a glance what was collected."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -52,7 +53,7 @@ def contact_sheet(data: LaneDataset, n: int = 16, cols: int = 4, thumb_width: in
     sheet = np.zeros((rows * th, min(cols, len(tiles)) * thumb_width, 3), dtype=np.uint8)
     for k, t in enumerate(tiles):
         r, c = divmod(k, cols)
-        sheet[r * th:r * th + t.shape[0], c * thumb_width:(c + 1) * thumb_width] = t
+        sheet[r * th : r * th + t.shape[0], c * thumb_width : (c + 1) * thumb_width] = t
     return sheet
 
 

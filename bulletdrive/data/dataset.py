@@ -1,7 +1,7 @@
 """The bulletdrive lane dataset on disk (design §7, docs/formats.md) and its reader.
 
 ```
-DIR/dataset.json      format version, camera model, renderer, tracks, seed, config, label legend, frames, split
+DIR/dataset.json      format version, camera model, renderer, tracks, seed, config, label legend, split
 DIR/frames.jsonl      one JSON object per frame (ground truth, TuSimple lanes, randomisation, file names)
 DIR/images/NNNNNN.png DIR/masks/NNNNNN.png DIR/lanes/NNNNNN.png
 ```
@@ -9,6 +9,7 @@ DIR/images/NNNNNN.png DIR/masks/NNNNNN.png DIR/lanes/NNNNNN.png
 :func:`open_dataset` opens such a folder or a TuSimple folder (``label_data.json`` + clips) behind one
 :class:`LaneDataset` interface; :class:`TorchLaneDataset` wraps either for PyTorch training.
 """
+
 from __future__ import annotations
 
 import json
@@ -102,13 +103,16 @@ class NativeDataset(LaneDataset):
         if self.meta.get("format") != FORMAT_NAME:
             raise BadInput(f"{meta_path}: format: expected {FORMAT_NAME!r}, got {self.meta.get('format')!r}")
         if int(self.meta.get("version", 0)) > FORMAT_VERSION:
-            raise BadInput(f"{meta_path}: version {self.meta.get('version')} is newer than supported "
-                           f"({FORMAT_VERSION})")
+            raise BadInput(
+                f"{meta_path}: version {self.meta.get('version')} is newer than supported ({FORMAT_VERSION})"
+            )
         self.camera = Camera.from_dict(self.meta["camera"])
         self.frames = read_frames(self.root / FRAMES_JSONL)
         expected = int(self.meta.get("frames", len(self.frames)))
         if len(self.frames) != expected:
-            raise BadInput(f"{self.root / FRAMES_JSONL}: {len(self.frames)} frames, dataset.json says {expected}")
+            raise BadInput(
+                f"{self.root / FRAMES_JSONL}: {len(self.frames)} frames, dataset.json says {expected}"
+            )
 
     @cached_property
     def renderer(self) -> str:
@@ -136,8 +140,22 @@ class NativeDataset(LaneDataset):
 
 
 #: Ground-truth keys of a frame record (design §7).
-GT_KEYS = ("id", "track", "split", "t", "s", "lane", "offset_m", "heading_rad", "curvature_1pm", "lane_width_m",
-           "speed_mps", "steer_rad", "pose", "T_world_vehicle")
+GT_KEYS = (
+    "id",
+    "track",
+    "split",
+    "t",
+    "s",
+    "lane",
+    "offset_m",
+    "heading_rad",
+    "curvature_1pm",
+    "lane_width_m",
+    "speed_mps",
+    "steer_rad",
+    "pose",
+    "T_world_vehicle",
+)
 
 
 def read_frames(path: Path) -> list[dict[str, Any]]:
@@ -176,7 +194,9 @@ def open_dataset(path: str | Path, line_thickness_px: int | None = None) -> Lane
         return TuSimpleDataset(path, line_thickness_px=line_thickness_px)
     if not path.exists():
         raise BadInput(f"{path}: no such dataset folder")
-    raise BadInput(f"{path}: expected a bulletdrive dataset (dataset.json) or a TuSimple folder (label_data.json)")
+    raise BadInput(
+        f"{path}: expected a bulletdrive dataset (dataset.json) or a TuSimple folder (label_data.json)"
+    )
 
 
 def _peek(path: Path) -> dict[str, Any]:
@@ -192,8 +212,9 @@ class TorchLaneDataset:
     float32 (3, H, W) in [0, 1] and mask float32 (1, H, W) in {0, 1}. ``transform(rgb, mask) -> (rgb, mask)``
     (numpy, applied first) can crop/resize/augment; ``indices`` selects a subset."""
 
-    def __init__(self, data: LaneDataset | str | Path, transform: Any = None,
-                 indices: list[int] | None = None) -> None:
+    def __init__(
+        self, data: LaneDataset | str | Path, transform: Any = None, indices: list[int] | None = None
+    ) -> None:
         self.data = data if isinstance(data, LaneDataset) else open_dataset(data)
         self.transform = transform
         self.indices = list(range(len(self.data))) if indices is None else list(indices)

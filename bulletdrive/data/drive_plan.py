@@ -1,6 +1,7 @@
 """How the host drives during collection: the ground-truth driver plus a seeded schedule of lateral-offset
 targets, lane changes and short steering pulses (heading perturbations), so that the dataset covers
 off-centre and yawed poses, not only a car glued to the lane centre."""
+
 from __future__ import annotations
 
 import math
@@ -94,7 +95,7 @@ class HostManoeuvres:
             self._next += 1
 
     def steer_bias(self, t: float) -> float:
-        """Steering added to the driver's command at time ``t`` [rad]: a half-sine pulse when one is active."""
+        """Steering added to the driver's command at time ``t`` [rad]: a half-sine while a pulse is on."""
         for pl in self.pulses:
             if pl.t0 <= t < pl.t1:
                 return pl.steer_rad * math.sin(math.pi * (t - pl.t0) / (pl.t1 - pl.t0))
@@ -102,5 +103,8 @@ class HostManoeuvres:
 
     def state(self, t: float) -> dict[str, Any]:
         """What the host was asked to do at time ``t`` (recorded per frame)."""
-        return {"target_lane": self._lane, "target_offset_m": self._offset,
-                "steer_bias_rad": self.steer_bias(t)}
+        return {
+            "target_lane": self._lane,
+            "target_offset_m": self._offset,
+            "steer_bias_rad": self.steer_bias(t),
+        }

@@ -1,6 +1,7 @@
 """Seeded domain randomisation for collection: per work unit (asphalt tone, paint width and wear) and per
 frame (light direction/colour/intensities, camera mount jitter). Every draw comes from a Generator seeded
 from the run seed, and what was drawn is recorded in each frame record."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,24 +42,37 @@ class DomainRandomization:
 
     def draw_unit(self, rng: np.random.Generator, track: Any) -> UnitRandomization:
         width = float(self.paint_widths_m[int(rng.integers(len(self.paint_widths_m)))])
-        return UnitRandomization(asphalt_tone=float(rng.uniform(*self.asphalt_tone)), paint_width_m=width,
-                                 paint_brightness=float(rng.uniform(*self.paint_brightness)),
-                                 paint_yellow=float(rng.uniform(*self.paint_yellow)))
+        return UnitRandomization(
+            asphalt_tone=float(rng.uniform(*self.asphalt_tone)),
+            paint_width_m=width,
+            paint_brightness=float(rng.uniform(*self.paint_brightness)),
+            paint_yellow=float(rng.uniform(*self.paint_yellow)),
+        )
 
     def draw_frame(self, rng: np.random.Generator, camera: Camera) -> FrameRandomization:
         az = rng.uniform(0.0, 2 * math.pi)
         el = math.radians(rng.uniform(*self.light_elevation_deg))
         direction = (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el))
         color = tuple(float(1.0 - rng.uniform(0.0, self.light_tint)) for _ in range(3))
-        light = Lighting(direction=tuple(round(float(v), 9) for v in direction), color=color,
-                         ambient=float(rng.uniform(*self.ambient)), diffuse=float(rng.uniform(*self.diffuse)),
-                         specular=float(rng.uniform(*self.specular)))
+        light = Lighting(
+            direction=tuple(round(float(v), 9) for v in direction),
+            color=color,
+            ambient=float(rng.uniform(*self.ambient)),
+            diffuse=float(rng.uniform(*self.diffuse)),
+            specular=float(rng.uniform(*self.specular)),
+        )
         j, a = self.mount_jitter_m, self.mount_jitter_rad
         m = camera.mount
         d = rng.uniform(-1.0, 1.0, size=6)
-        mount = dataclasses.replace(m, x_m=m.x_m + j * d[0], y_m=m.y_m + j * d[1], z_m=m.z_m + j * d[2],
-                                    pitch_rad=m.pitch_rad + a * d[3], yaw_rad=m.yaw_rad + a * d[4],
-                                    roll_rad=m.roll_rad + 0.5 * a * d[5])
+        mount = dataclasses.replace(
+            m,
+            x_m=m.x_m + j * d[0],
+            y_m=m.y_m + j * d[1],
+            z_m=m.z_m + j * d[2],
+            pitch_rad=m.pitch_rad + a * d[3],
+            yaw_rad=m.yaw_rad + a * d[4],
+            roll_rad=m.roll_rad + 0.5 * a * d[5],
+        )
         return FrameRandomization(lighting=light, camera=camera.with_mount(mount))
 
 

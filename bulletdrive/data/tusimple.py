@@ -7,6 +7,7 @@ folder). Lanes carry no ego/side information, so the reader assigns line ids the
 lanes crossing the bottom image row left of the image centre are the left lines (nearest first: ids 1, 3,
 5, ...), the others the right lines (2, 4, 6, ...); the binary mask holds ids 1 and 2.
 """
+
 from __future__ import annotations
 
 import json
@@ -95,8 +96,9 @@ def lane_ids(lanes: list[list[int]], h_samples: list[int], width: int, height: i
     return ids
 
 
-def rasterise_lanes(lanes: list[list[int]], h_samples: list[int], ids: list[int], width: int, height: int,
-                    thickness_px: int) -> np.ndarray:
+def rasterise_lanes(
+    lanes: list[list[int]], h_samples: list[int], ids: list[int], width: int, height: int, thickness_px: int
+) -> np.ndarray:
     """Per-pixel id image (H, W) uint8: each lane's points joined by ``thickness_px`` wide polylines."""
     img = np.zeros((height, width), dtype=np.uint8)
     for lane, i in zip(lanes, ids):
@@ -157,8 +159,13 @@ class TuSimpleDataset(LaneDataset):
         gt = self.frames[i].get("bulletdrive")
         if gt:
             return dict(gt)
-        return {"id": i, "raw_file": self.frames[i]["raw_file"], "offset_m": math.nan, "heading_rad": math.nan,
-                "curvature_1pm": math.nan}
+        return {
+            "id": i,
+            "raw_file": self.frames[i]["raw_file"],
+            "offset_m": math.nan,
+            "heading_rad": math.nan,
+            "curvature_1pm": math.nan,
+        }
 
 
 def _native_meta(root: Path) -> dict[str, Any] | None:
@@ -178,10 +185,16 @@ def tusimple_record(frame: dict[str, Any]) -> dict[str, Any]:
     from bulletdrive.data.dataset import GT_KEYS
 
     ts = frame["tusimple"]
-    return {"lanes": ts["lanes"], "h_samples": ts["h_samples"], "raw_file": frame["files"]["image"],
-            "bulletdrive": {k: frame[k] for k in GT_KEYS if k in frame}}
+    return {
+        "lanes": ts["lanes"],
+        "h_samples": ts["h_samples"],
+        "raw_file": frame["files"]["image"],
+        "bulletdrive": {k: frame[k] for k in GT_KEYS if k in frame},
+    }
 
 
 def label_data_text(frames: Iterable[dict[str, Any]]) -> str:
     """The whole ``label_data.json`` (one compact JSON object per line) for bulletdrive frame records."""
-    return "".join(json.dumps(tusimple_record(f), sort_keys=True, separators=(",", ":")) + "\n" for f in frames)
+    return "".join(
+        json.dumps(tusimple_record(f), sort_keys=True, separators=(",", ":")) + "\n" for f in frames
+    )

@@ -1,6 +1,7 @@
 """Work units of a collection: the config that fixes a dataset's bytes, the split of its frames into units
 with their own seeds, and the execution of one unit (fresh World, drive, render, label, write files, then
 the unit manifest). Used by :mod:`bulletdrive.data.collect` in-process or in worker processes."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -130,9 +131,14 @@ def _file_names(cfg: CollectConfig, unit: WorkUnit, fid: int) -> dict[str, str]:
     return {"image": image, "mask": f"masks/{fid:06d}.png", "lanes": f"lanes/{fid:06d}.png"}
 
 
-def run_unit(cfg: CollectConfig, unit: WorkUnit, out: Path, renderer: str,
-             should_stop: Callable[[], bool] = lambda: False, on_frame: Callable[[], None] = lambda: None
-             ) -> list[dict[str, Any]]:
+def run_unit(
+    cfg: CollectConfig,
+    unit: WorkUnit,
+    out: Path,
+    renderer: str,
+    should_stop: Callable[[], bool] = lambda: False,
+    on_frame: Callable[[], None] = lambda: None,
+) -> list[dict[str, Any]]:
     """Drive, render, label and write the frames of one unit; returns their records (also written to the
     unit manifest)."""
     from bulletdrive.data.drive_plan import HostManoeuvres
@@ -208,15 +214,24 @@ def run_unit(cfg: CollectConfig, unit: WorkUnit, out: Path, renderer: str,
             atomic_write_bytes(out / files["mask"], encode_image(labels.mask * np.uint8(255), ".png"))
             atomic_write_bytes(out / files["lanes"], encode_image(labels.lanes, ".png"))
             rec = ground_truth_record(labels.gt, host)
-            rec.update({
-                "id": fid, "track": unit.track, "split": cfg.split, "unit": unit.index, "files": files,
-                "tusimple": {"lanes": labels.tusimple_lanes, "h_samples": labels.h_samples,
-                             "ids": labels.tusimple_ids},
-                "camera_mount": dataclasses.asdict(cam.mount),
-                "randomization": {**unit_dr.to_dict(), **fr.to_dict()},
-                "manoeuvre": plan.state(world.t),
-                "agents_visible": int(sum(1 for v in world.agents if (res.seg == v.body_id).any())),
-            })
+            rec.update(
+                {
+                    "id": fid,
+                    "track": unit.track,
+                    "split": cfg.split,
+                    "unit": unit.index,
+                    "files": files,
+                    "tusimple": {
+                        "lanes": labels.tusimple_lanes,
+                        "h_samples": labels.h_samples,
+                        "ids": labels.tusimple_ids,
+                    },
+                    "camera_mount": dataclasses.asdict(cam.mount),
+                    "randomization": {**unit_dr.to_dict(), **fr.to_dict()},
+                    "manoeuvre": plan.state(world.t),
+                    "agents_visible": int(sum(1 for v in world.agents if (res.seg == v.body_id).any())),
+                }
+            )
             records.append(json.loads(dumps_json(rec)))
             on_frame()
         renderer_obj.close()
@@ -264,5 +279,3 @@ def load_manifest(out: Path, unit: WorkUnit) -> list[dict[str, Any]] | None:
     if not all((out / f).is_file() for r in recs for f in r["files"].values()):
         return None
     return recs
-
-

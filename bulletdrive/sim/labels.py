@@ -11,6 +11,7 @@ never labelled. From that:
   (-2 where the row shows none of it), lines ordered left to right.
 - ``gt``: the host's exact lane-relative state from the track geometry (``World.ground_truth``).
 """
+
 from __future__ import annotations
 
 import math
@@ -23,9 +24,17 @@ from bulletdrive.sim.camera import Camera
 from bulletdrive.types import LaneGroundTruth
 
 #: Label legend written into datasets (id -> meaning).
-LANE_ID_LEGEND: dict[int, str] = {0: "background", 1: "ego-left line", 2: "ego-right line",
-                                  3: "next left line", 4: "next right line", 5: "second left line",
-                                  6: "second right line", 7: "third left line", 8: "third right line"}
+LANE_ID_LEGEND: dict[int, str] = {
+    0: "background",
+    1: "ego-left line",
+    2: "ego-right line",
+    3: "next left line",
+    4: "next right line",
+    5: "second left line",
+    6: "second right line",
+    7: "third left line",
+    8: "third right line",
+}
 
 
 @dataclass
@@ -74,8 +83,9 @@ def lane_id_image(seg: np.ndarray, line_bodies: dict[int, int], lane: int) -> np
     return lut[np.clip(seg, -1, top - 2) + 1]
 
 
-def tusimple_from_lanes(lanes: np.ndarray, h_samples: list[int], line_order: list[int] | None = None,
-                        min_points: int = 2) -> tuple[list[list[int]], list[int]]:
+def tusimple_from_lanes(
+    lanes: np.ndarray, h_samples: list[int], line_order: list[int] | None = None, min_points: int = 2
+) -> tuple[list[list[int]], list[int]]:
     """TuSimple x-per-row lists from a per-pixel id image: for each id, the rounded centroid column of its
     pixels in each ``h_samples`` row, -2 where the row has none. Ids with fewer than ``min_points`` visible
     samples are dropped. Returns (lanes, ids); ``line_order`` fixes the id order (default: left to right
@@ -99,8 +109,9 @@ def tusimple_from_lanes(lanes: np.ndarray, h_samples: list[int], line_order: lis
     return [out[i] for i in order], order
 
 
-def make_labels(world: Any, host: Any, camera: Camera, seg: np.ndarray,
-                h_samples: list[int] | None = None) -> FrameLabels:
+def make_labels(
+    world: Any, host: Any, camera: Camera, seg: np.ndarray, h_samples: list[int] | None = None
+) -> FrameLabels:
     """Labels for ``host`` from ``seg`` (the body-id segmentation of the render of ``camera`` on ``host``).
 
     ``world`` provides ``line_bodies`` (body id -> line j), ``track`` and ``ground_truth(host)``."""
@@ -121,8 +132,16 @@ def ground_truth_record(gt: LaneGroundTruth, host: Any) -> dict[str, Any]:
     st = host.state
     T = host.pose_matrix()
     yaw = math.atan2(T[1, 0], T[0, 0])
-    return {"s": gt.s_m, "lane": int(gt.lane), "offset_m": gt.offset_m, "heading_rad": gt.heading_rad,
-            "curvature_1pm": gt.curvature_1pm, "lane_width_m": gt.lane_width_m, "speed_mps": st.speed,
-            "steer_rad": st.steer, "t": st.t,
-            "pose": {"x": float(T[0, 3]), "y": float(T[1, 3]), "z": float(T[2, 3]), "yaw": yaw},
-            "T_world_vehicle": np.asarray(T, dtype=float).round(9).tolist()}
+    return {
+        "s": gt.s_m,
+        "lane": int(gt.lane),
+        "offset_m": gt.offset_m,
+        "heading_rad": gt.heading_rad,
+        "curvature_1pm": gt.curvature_1pm,
+        "lane_width_m": gt.lane_width_m,
+        "speed_mps": st.speed,
+        "steer_rad": st.steer,
+        "t": st.t,
+        "pose": {"x": float(T[0, 3]), "y": float(T[1, 3]), "z": float(T[2, 3]), "yaw": yaw},
+        "T_world_vehicle": np.asarray(T, dtype=float).round(9).tolist(),
+    }

@@ -9,6 +9,7 @@ track scene here, even on llvmpipe (docs/benchmarks.md). Both render through the
 agree with ``Camera.project_world`` to well under a pixel (TinyRenderer's half-pixel offset is compensated).
 Do not mix renderers inside one dataset: they differ in colour and shading.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -51,15 +52,27 @@ class Lighting:
     """Cast shadows (slower)."""
 
     def to_dict(self) -> dict[str, Any]:
-        return {"direction": list(self.direction), "color": list(self.color), "distance_m": self.distance_m,
-                "ambient": self.ambient, "diffuse": self.diffuse, "specular": self.specular,
-                "shadow": self.shadow}
+        return {
+            "direction": list(self.direction),
+            "color": list(self.color),
+            "distance_m": self.distance_m,
+            "ambient": self.ambient,
+            "diffuse": self.diffuse,
+            "specular": self.specular,
+            "shadow": self.shadow,
+        }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Lighting:
-        return cls(direction=tuple(d["direction"]), color=tuple(d["color"]), distance_m=float(d["distance_m"]),
-                   ambient=float(d["ambient"]), diffuse=float(d["diffuse"]), specular=float(d["specular"]),
-                   shadow=bool(d["shadow"]))
+        return cls(
+            direction=tuple(d["direction"]),
+            color=tuple(d["color"]),
+            distance_m=float(d["distance_m"]),
+            ambient=float(d["ambient"]),
+            diffuse=float(d["diffuse"]),
+            specular=float(d["specular"]),
+            shadow=bool(d["shadow"]),
+        )
 
 
 @dataclass
@@ -181,8 +194,13 @@ class Renderer:
     TinyRenderer). ``.kind`` is the resolved back end.
     """
 
-    def __init__(self, world_or_client: Any, camera: Camera, kind: RendererKind | str = "auto",
-                 lighting: Lighting | None = None) -> None:
+    def __init__(
+        self,
+        world_or_client: Any,
+        camera: Camera,
+        kind: RendererKind | str = "auto",
+        lighting: Lighting | None = None,
+    ) -> None:
         if kind not in RENDERER_KINDS:
             raise ValueError(f"renderer must be one of {', '.join(RENDERER_KINDS)}, got {kind!r}")
         self.client: int = int(getattr(world_or_client, "client", world_or_client))
@@ -194,15 +212,17 @@ class Renderer:
             if n_bodies:
                 raise RendererUnavailable(
                     f"EGL needs prepare_client() before bodies are created; client {self.client} already has "
-                    f"{n_bodies} bodies")
+                    f"{n_bodies} bodies"
+                )
             prepare_client(self.client, "egl")
             prepared = True
         if kind == "auto" and not prepared:
             log.debug("renderer auto -> tiny (client %d not prepared for EGL)", self.client)
         self.kind: str = "egl" if kind != "tiny" and prepared else "tiny"
 
-    def render(self, T_world_vehicle: np.ndarray, camera: Camera | None = None,
-               lighting: Lighting | None = None) -> RenderResult:
+    def render(
+        self, T_world_vehicle: np.ndarray, camera: Camera | None = None, lighting: Lighting | None = None
+    ) -> RenderResult:
         """Render the view of ``camera`` (default: the renderer's) mounted on a vehicle at ``T_world_vehicle``
         (4x4). Returns RGB and body-id segmentation from the same render."""
         cam = camera or self.camera
@@ -214,12 +234,20 @@ class Renderer:
         quiet = _quiet_fds() if self.kind == "egl" else contextlib.nullcontext()
         with quiet:  # the EGL plugin prints its GL vendor on every render
             _, _, rgba, _, seg = p.getCameraImage(
-                w, h, viewMatrix=cam.view_matrix(T_world_vehicle), projectionMatrix=proj_cam.projection_matrix(),
+                w,
+                h,
+                viewMatrix=cam.view_matrix(T_world_vehicle),
+                projectionMatrix=proj_cam.projection_matrix(),
                 renderer=p.ER_BULLET_HARDWARE_OPENGL if self.kind == "egl" else p.ER_TINY_RENDERER,
-                lightDirection=list(light.direction), lightColor=list(light.color),
-                lightDistance=light.distance_m, shadow=int(light.shadow), lightAmbientCoeff=light.ambient,
-                lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular,
-                physicsClientId=self.client)
+                lightDirection=list(light.direction),
+                lightColor=list(light.color),
+                lightDistance=light.distance_m,
+                shadow=int(light.shadow),
+                lightAmbientCoeff=light.ambient,
+                lightDiffuseCoeff=light.diffuse,
+                lightSpecularCoeff=light.specular,
+                physicsClientId=self.client,
+            )
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
         seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
         return RenderResult(rgb=np.ascontiguousarray(rgba[:, :, :3]), seg=decode_segmentation(seg))

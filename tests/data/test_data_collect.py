@@ -1,5 +1,6 @@
 """``bulletdrive collect``: determinism (reruns, worker counts), exact ground truth in the records,
 interruption + resume, and bad input (exit 2, one line, nothing overwritten)."""
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,11 @@ from tests.data.conftest import SMALL, collect_small
 
 def _tree(root: Path) -> dict[str, bytes]:
     """Every dataset file (the run-log in .collect/last_run.json excluded) -> bytes."""
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.name != "last_run.json"}
+    return {
+        str(p.relative_to(root)): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.name != "last_run.json"
+    }
 
 
 def test_dataset_layout_and_records(small_dataset: Path) -> None:
@@ -37,8 +41,22 @@ def test_dataset_layout_and_records(small_dataset: Path) -> None:
     assert [r["id"] for r in recs] == list(range(8))
     assert [r["track"] for r in recs] == ["train-1"] * 4 + ["train-2"] * 4
     for r in recs:
-        for key in ("t", "s", "lane", "offset_m", "heading_rad", "curvature_1pm", "lane_width_m", "speed_mps",
-                    "steer_rad", "pose", "tusimple", "files", "randomization", "camera_mount"):
+        for key in (
+            "t",
+            "s",
+            "lane",
+            "offset_m",
+            "heading_rad",
+            "curvature_1pm",
+            "lane_width_m",
+            "speed_mps",
+            "steer_rad",
+            "pose",
+            "tusimple",
+            "files",
+            "randomization",
+            "camera_mount",
+        ):
             assert key in r, key
         for f in r["files"].values():
             assert (small_dataset / f).is_file()
@@ -62,8 +80,9 @@ def test_ground_truth_equals_track_frenet(small_dataset: Path) -> None:
         s, d = tr.frenet(np.array([[gt["pose"]["x"], gt["pose"]["y"]]]))
         assert abs(gt["offset_m"] - (d[0] - tr.lane_center_d(gt["lane"]))) < 1e-3
         assert abs((gt["s"] - s[0] + tr.length_m / 2) % tr.length_m - tr.length_m / 2) < 1e-3
-        assert gt["curvature_1pm"] == pytest.approx(float(tr.curvature_at(s[0], tr.lane_center_d(gt["lane"]))),
-                                                    abs=1e-9)
+        assert gt["curvature_1pm"] == pytest.approx(
+            float(tr.curvature_at(s[0], tr.lane_center_d(gt["lane"]))), abs=1e-9
+        )
         assert gt["lane_width_m"] == tr.lane_width_m
         # The ego mask holds the ego lines only: ids 1/2 of the lanes image.
         lanes, mask = data.lanes(i), data.mask(i)
@@ -87,7 +106,11 @@ def test_units_are_fixed_by_the_config() -> None:
     units = plan_units(cfg)
     # 10 frames over 3 tracks: 4 + 3 + 3, cut into units of at most 3 consecutive ids.
     assert [(u.track, u.first_id, u.n_frames, u.chunk) for u in units] == [
-        ("a", 0, 3, 0), ("a", 3, 1, 1), ("b", 4, 3, 0), ("c", 7, 3, 0)]
+        ("a", 0, 3, 0),
+        ("a", 3, 1, 1),
+        ("b", 4, 3, 0),
+        ("c", 7, 3, 0),
+    ]
     assert [u.index for u in units] == [0, 1, 2, 3]
 
 
@@ -95,14 +118,40 @@ Interrupt = namedtuple("Interrupt", "sig workers")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", [Interrupt(signal.SIGINT, 1), Interrupt(signal.SIGTERM, 2)],
-                         ids=["sigint-1-worker", "sigterm-2-workers"])
-def test_interrupt_and_rerun_gives_exactly_n_frames(case: Interrupt, small_dataset: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "case",
+    [Interrupt(signal.SIGINT, 1), Interrupt(signal.SIGTERM, 2)],
+    ids=["sigint-1-worker", "sigterm-2-workers"],
+)
+def test_interrupt_and_rerun_gives_exactly_n_frames(
+    case: Interrupt, small_dataset: Path, tmp_path: Path
+) -> None:
     out = tmp_path / "ds"
-    cmd = [sys.executable, "-m", "bulletdrive", "collect", "--tracks", SMALL["tracks"], "--frames",
-           str(SMALL["frames"]), "--resolution", "160x120", "--agents", str(SMALL["agents"]),
-           "--frames-per-unit", str(SMALL["frames_per_unit"]), "--renderer", SMALL["renderer"], "--seed", str(SMALL["seed"]),
-           "--out", str(out), "--workers", str(case.workers), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "bulletdrive",
+        "collect",
+        "--tracks",
+        SMALL["tracks"],
+        "--frames",
+        str(SMALL["frames"]),
+        "--resolution",
+        "160x120",
+        "--agents",
+        str(SMALL["agents"]),
+        "--frames-per-unit",
+        str(SMALL["frames_per_unit"]),
+        "--renderer",
+        SMALL["renderer"],
+        "--seed",
+        str(SMALL["seed"]),
+        "--out",
+        str(out),
+        "--workers",
+        str(case.workers),
+        "--quiet",
+    ]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     units = out / ".collect" / "units"
@@ -137,13 +186,16 @@ def _cli(args: list[str], capsys) -> tuple[int, str]:
 BASE = ["--frames", "4", "--resolution", "160x120", "--quiet", "--renderer", "tiny"]
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--tracks", "train-1,nowhere-9"], "nowhere-9"),
-    (["--tracks", "train-1", "--resolution", "640x"], "--resolution"),
-    (["--tracks", "train-1", "--resolution", "8x8"], "--resolution"),
-    (["--tracks", "train-1", "--frames", "0"], "--frames"),
-    (["--tracks", "train-1", "--workers", "0"], "--workers"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--tracks", "train-1,nowhere-9"], "nowhere-9"),
+        (["--tracks", "train-1", "--resolution", "640x"], "--resolution"),
+        (["--tracks", "train-1", "--resolution", "8x8"], "--resolution"),
+        (["--tracks", "train-1", "--frames", "0"], "--frames"),
+        (["--tracks", "train-1", "--workers", "0"], "--workers"),
+    ],
+)
 def test_bad_arguments_exit_2_and_write_nothing(args, message, tmp_path: Path, capsys) -> None:
     out = tmp_path / "ds"
     code, line = _cli([*BASE, "--out", str(out), *args], capsys)
@@ -153,9 +205,28 @@ def test_bad_arguments_exit_2_and_write_nothing(args, message, tmp_path: Path, c
 
 def test_folder_with_a_different_dataset_is_refused(small_dataset: Path, capsys) -> None:
     before = _tree(small_dataset)
-    code, line = _cli(["--tracks", SMALL["tracks"], "--frames", "8", "--resolution", "160x120", "--agents", "2",
-                       "--frames-per-unit", "2", "--renderer", "auto", "--seed", "8", "--quiet", "--out",
-                       str(small_dataset)], capsys)
+    code, line = _cli(
+        [
+            "--tracks",
+            SMALL["tracks"],
+            "--frames",
+            "8",
+            "--resolution",
+            "160x120",
+            "--agents",
+            "2",
+            "--frames-per-unit",
+            "2",
+            "--renderer",
+            "auto",
+            "--seed",
+            "8",
+            "--quiet",
+            "--out",
+            str(small_dataset),
+        ],
+        capsys,
+    )
     assert code == 2 and "different dataset" in line
     assert _tree(small_dataset) == before
 
@@ -186,9 +257,29 @@ def test_estimate_scales_with_frames_and_resolution() -> None:
 def test_cli_json_summary_on_a_finished_dataset(small_dataset: Path, capsys) -> None:
     """Rerunning the same command on a finished dataset produces nothing new and reports it as JSON."""
     before = _tree(small_dataset)
-    code = main(["collect", "--tracks", SMALL["tracks"], "--frames", "8", "--resolution", "160x120", "--agents",
-                 "2", "--frames-per-unit", "2", "--renderer", "auto", "--seed", "7", "--out", str(small_dataset),
-                 "--quiet", "--json"])
+    code = main(
+        [
+            "collect",
+            "--tracks",
+            SMALL["tracks"],
+            "--frames",
+            "8",
+            "--resolution",
+            "160x120",
+            "--agents",
+            "2",
+            "--frames-per-unit",
+            "2",
+            "--renderer",
+            "auto",
+            "--seed",
+            "7",
+            "--out",
+            str(small_dataset),
+            "--quiet",
+            "--json",
+        ]
+    )
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames"] == 8 and summary["produced"] == 0 and summary["renderer"] == "egl"

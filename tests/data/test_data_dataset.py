@@ -1,5 +1,6 @@
 """The dataset reader: camera model, per-frame cameras, images/masks/lanes, the PyTorch view, the contact
 sheet, and clear errors for broken folders."""
+
 from __future__ import annotations
 
 import json

@@ -1,5 +1,6 @@
 """Domain randomisation and the host's manoeuvre schedule: seeded, within their ranges, applied to the
 world, and covering off-centre poses, heading pulses and lane changes."""
+
 from __future__ import annotations
 
 import math
@@ -29,11 +30,17 @@ def test_draws_are_seeded_and_in_range(track) -> None:
     for _ in range(50):
         f = dr.draw_frame(rng, cam)
         m, m0 = f.camera.mount, cam.mount
-        assert abs(m.z_m - m0.z_m) <= dr.mount_jitter_m and abs(m.pitch_rad - m0.pitch_rad) <= dr.mount_jitter_rad
+        assert (
+            abs(m.z_m - m0.z_m) <= dr.mount_jitter_m
+            and abs(m.pitch_rad - m0.pitch_rad) <= dr.mount_jitter_rad
+        )
         d = np.array(f.lighting.direction)
         assert abs(np.linalg.norm(d) - 1) < 1e-6
-        assert math.radians(dr.light_elevation_deg[0]) - 1e-6 <= math.asin(d[2]) <= math.radians(
-            dr.light_elevation_deg[1]) + 1e-6
+        assert (
+            math.radians(dr.light_elevation_deg[0]) - 1e-6
+            <= math.asin(d[2])
+            <= math.radians(dr.light_elevation_deg[1]) + 1e-6
+        )
         assert dr.ambient[0] <= f.lighting.ambient <= dr.ambient[1]
         u = dr.draw_unit(rng, track)
         assert u.paint_width_m in dr.paint_widths_m
@@ -55,7 +62,9 @@ def test_apply_multiplies_colours(track) -> None:
         road = w.scenery_bodies["road"]
         line = next(iter(w.line_bodies))
         before = {b: p.getVisualShapeData(b, physicsClientId=w.client)[0][7] for b in (road, line)}
-        UnitRandomization(asphalt_tone=0.5, paint_width_m=0.15, paint_brightness=0.8, paint_yellow=0.25).apply(w)
+        UnitRandomization(
+            asphalt_tone=0.5, paint_width_m=0.15, paint_brightness=0.8, paint_yellow=0.25
+        ).apply(w)
         after = {b: p.getVisualShapeData(b, physicsClientId=w.client)[0][7] for b in (road, line)}
     assert np.allclose(after[road][:3], np.array(before[road][:3]) * 0.5)
     assert np.allclose(after[line][:3], np.array(before[line][:3]) * [0.8, 0.8, 0.6])

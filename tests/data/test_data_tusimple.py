@@ -1,4 +1,5 @@
 """TuSimple: our ``--format tusimple`` export and the real TuSimple labels load through the same reader."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -70,7 +71,7 @@ def test_export_reads_back_like_tusimple(tusimple_export: Path) -> None:
         for a, b in zip(inferred, exact):
             if b in (1, 2):
                 assert a == b
-        # Rasterised ego lines cover the rendered ego paint of the sampled rows to within a pixel (the paint is
+        # Rasterised ego lines cover the rendered ego paint of the sampled rows to within a pixel (paint is
         # only 1-3 px wide at 160x120).
         # (A line visible in a single sample row is not exported: TuSimple lanes need two points.)
         gt = np.isin(native.lanes(i), [b for b in exact if b in (1, 2)]).astype(np.uint8)
@@ -92,8 +93,12 @@ def test_real_tusimple_labels_load(real_data: Path) -> None:
         f = data.frames[i]
         ours = data.lanes(i) > 0
         # All lanes rasterised at 5 px reproduce the binary masks published with these labels exactly.
-        allids = rasterise_lanes(f["lanes"], f["h_samples"], list(range(1, len(f["lanes"]) + 1)), 1280, 720, 5)
-        binary = cv2.imread(str(root / f["raw_file"].replace("20.png", "20_gt_binary.png")), cv2.IMREAD_UNCHANGED)
+        allids = rasterise_lanes(
+            f["lanes"], f["h_samples"], list(range(1, len(f["lanes"]) + 1)), 1280, 720, 5
+        )
+        binary = cv2.imread(
+            str(root / f["raw_file"].replace("20.png", "20_gt_binary.png")), cv2.IMREAD_UNCHANGED
+        )
         assert np.array_equal(allids > 0, binary > 0)
         assert np.array_equal(ours, binary > 0)
         # Ego lines: one on each side of the image centre at the bottom.

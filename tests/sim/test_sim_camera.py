@@ -1,5 +1,6 @@
 """The camera model: projection and IPM round trips, homography, scaling, the default RoI, and that PyBullet
 renders (TinyRenderer and EGL) through Camera.view_matrix/projection_matrix land where project_world says."""
+
 from __future__ import annotations
 
 import math
@@ -100,7 +101,9 @@ def test_view_matrix_is_rigid_inverse_of_the_camera_pose() -> None:
     assert np.allclose([u, v], uv[0], atol=1e-6)
 
 
-def _sphere_scene(client: int, T: np.ndarray, rng: np.random.Generator, n: int = 12) -> tuple[list[int], np.ndarray]:
+def _sphere_scene(
+    client: int, T: np.ndarray, rng: np.random.Generator, n: int = 12
+) -> tuple[list[int], np.ndarray]:
     """Small spheres at random points ahead of a vehicle at ``T``; returns (body ids, world centres)."""
     ids, centres = [], []
     for _ in range(n):

@@ -1,5 +1,6 @@
 """Labels from the segmentation: agreement with the lane geometry projected through the camera model, no
 labels behind an occluding car, id conventions, TuSimple sampling and exact ground truth."""
+
 from __future__ import annotations
 
 import math
@@ -38,7 +39,9 @@ def _find_s(track, sign: int, span_m: float = 45.0) -> float:
     raise AssertionError(f"train-1 has no stretch with curvature sign {sign}")
 
 
-def projected_line_mask(track, cam: Camera, T: np.ndarray, j: int, s_host: float, reach_m: float = 120.0) -> np.ndarray:
+def projected_line_mask(
+    track, cam: Camera, T: np.ndarray, j: int, s_host: float, reach_m: float = 120.0
+) -> np.ndarray:
     """Rasterise the painted strips of line ``j`` (paint width, dashes) projected through the camera model:
     a pixel is set when its centre lies inside the projected paint (5x5 supersampled grid, centre sample)."""
     S = 5
@@ -60,9 +63,10 @@ def projected_line_mask(track, cam: Camera, T: np.ndarray, j: int, s_host: float
             quad = np.array([left[k], left[k + 1], right[k + 1], right[k]])
             if np.isnan(quad).any() or np.abs(quad).max() > 1e6:
                 continue
-            cv2.fillConvexPoly(hi, np.round(quad * (1 << shift)).astype(np.int32), 1, lineType=cv2.LINE_8,
-                               shift=shift)
-    return np.ascontiguousarray(hi[S // 2::S, S // 2::S])
+            cv2.fillConvexPoly(
+                hi, np.round(quad * (1 << shift)).astype(np.int32), 1, lineType=cv2.LINE_8, shift=shift
+            )
+    return np.ascontiguousarray(hi[S // 2 :: S, S // 2 :: S])
 
 
 def near_rows(cam: Camera, T_unused: np.ndarray | None = None, reach_m: float = 30.0) -> slice:
@@ -96,8 +100,13 @@ def _place(world, track, s: float, lane: int, offset: float, yaw_err: float = 0.
     return world.host
 
 
-CASES = {"straight": (0, 1, 0.0, 0.0), "left curve": (1, 1, 0.0, 0.0), "right curve": (-1, 1, 0.0, 0.0),
-         "off-centre": (0, 0, 0.7, 0.03), "off-centre left curve": (1, 2, -0.6, -0.02)}
+CASES = {
+    "straight": (0, 1, 0.0, 0.0),
+    "left curve": (1, 1, 0.0, 0.0),
+    "right curve": (-1, 1, 0.0, 0.0),
+    "off-centre": (0, 0, 0.7, 0.03),
+    "off-centre left curve": (1, 2, -0.6, -0.02),
+}
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -200,5 +209,7 @@ def test_ground_truth_is_exact(world, track) -> None:
     assert abs(gt.offset_m - (dd[0] - track.lane_center_d(2))) < 1e-3
     assert abs(gt.offset_m - (-0.4)) < 1e-3
     assert abs(gt.s_m - s) < 1e-3
-    assert gt.curvature_1pm == pytest.approx(float(track.curvature_at(ss[0], track.lane_center_d(2))), abs=1e-12)
+    assert gt.curvature_1pm == pytest.approx(
+        float(track.curvature_at(ss[0], track.lane_center_d(2))), abs=1e-12
+    )
     assert gt.heading_rad == pytest.approx(0.05, abs=1e-6)

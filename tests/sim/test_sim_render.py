@@ -1,5 +1,6 @@
 """Renderer back ends: TinyRenderer and EGL both render RGB + segmentation, auto falls back to TinyRenderer
 when EGL cannot load, lighting changes shading, and the segmentation decoder handles link-index masks."""
+
 from __future__ import annotations
 
 import logging
@@ -16,12 +17,24 @@ CAM = Camera().scaled(160, 120)
 
 
 def _scene(client: int) -> tuple[int, int]:
-    ground = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_BOX, halfExtents=[50, 50, 0.01],
-                                                          rgbaColor=[0.3, 0.3, 0.3, 1], physicsClientId=client),
-                               basePosition=[0, 0, -0.01], physicsClientId=client)
-    box = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_BOX, halfExtents=[1, 1, 1], rgbaColor=[1, 0, 0, 1],
-                                                       physicsClientId=client),
-                            basePosition=[15, 0, 1], physicsClientId=client)
+    ground = p.createMultiBody(
+        0,
+        -1,
+        p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[50, 50, 0.01], rgbaColor=[0.3, 0.3, 0.3, 1], physicsClientId=client
+        ),
+        basePosition=[0, 0, -0.01],
+        physicsClientId=client,
+    )
+    box = p.createMultiBody(
+        0,
+        -1,
+        p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[1, 1, 1], rgbaColor=[1, 0, 0, 1], physicsClientId=client
+        ),
+        basePosition=[15, 0, 1],
+        physicsClientId=client,
+    )
     return ground, box
 
 
