@@ -130,8 +130,8 @@ def test_ego_mask_matches_projected_geometry(world, track, case: str) -> None:
         assert _iou((labels.lanes == want)[rows], pm[rows]) >= 0.85, (case, j)
     assert expected[rows].sum() > 500
     assert _iou(labels.mask[rows], expected[rows]) >= 0.9, case
-    # Over the whole image (thin far paint included) the agreement is still high.
-    assert _iou(labels.mask, expected) >= 0.75, case
+    # Over the whole image, thin far paint included (measured 0.93-0.97).
+    assert _iou(labels.mask, expected) >= 0.9, case
     # Other lines carry the other ids, never 1 or 2.
     for j in range(track.n_lanes + 1):
         if j not in (lane, lane + 1):
