@@ -46,6 +46,13 @@ class DriverConfig:
     """Curvature feedforward preview (compensates the steering lag and yaw response) [s]."""
     lane_change_duration_s: float = 4.0
     """Duration of a commanded lane change [s]."""
+    lane_change_gap_m: float = 5.0
+    """A lane change starts only with at least this bumper gap to the cars ahead and behind in the target
+    lane [m], plus the two terms below."""
+    lane_change_headway_s: float = 0.4
+    """... plus this time headway at the speed of the rear car of each pair [s]."""
+    lane_change_closing_s: float = 2.0
+    """... plus this many seconds of the closing speed [s]."""
     offset_change_duration_s: float = 2.0
     """Duration of the smooth transition to a new commanded lateral offset [s]."""
     lane_margin_m: float = 0.3
@@ -87,22 +94,34 @@ class GroundTruthDriver:
         """Lane the driver keeps (None: the lane the car is in at the first update)."""
         self._lane_d: _Blend | None = None if lane is None else _Blend(track.lane_center_d(lane))
         self._offset = _Blend(offset_m)
+        self.requested_lane: int | None = None
+        """Lane change waiting for a safe gap (None: none)."""
+        self._requested_T = config.lane_change_duration_s
         self._t = 0.0
         self.last_gap_m = math.inf
         """Bumper-to-bumper gap to the car ahead at the last update [m] (inf: none)."""
 
     # ------------------------------------------------------------------ commands
     def set_lane(self, target_lane: int, duration_s: float | None = None) -> None:
-        """Change smoothly to ``target_lane`` (0 = rightmost) over ``duration_s`` (default from the config)."""
+        """Change smoothly to ``target_lane`` (0 = rightmost) over ``duration_s`` (default from the config).
+
+        The manoeuvre starts at the first update where the target lane has a safe gap (``requested_lane`` holds
+        the request until then; a new request replaces it); before the first update the lane is simply set."""
         if not 0 <= target_lane < self.track.n_lanes:
             raise ValueError(f"lane {target_lane} out of range 0..{self.track.n_lanes - 1}")
-        target = self.track.lane_center_d(target_lane)
         if self._lane_d is None:
-            self._lane_d = _Blend(target)
-        else:
-            T = self.cfg.lane_change_duration_s if duration_s is None else duration_s
-            self._lane_d.start(self._t, self._lane_d(self._t), target, T)
-        self.lane = target_lane
+            self._lane_d = _Blend(self.track.lane_center_d(target_lane))
+            self.lane = target_lane
+            self.requested_lane = None
+            return
+        self.requested_lane = target_lane
+        self._requested_T = self.cfg.lane_change_duration_s if duration_s is None else duration_s
+
+    def _start_lane_change(self, t: float) -> None:
+        lane = int(self.requested_lane)
+        self._lane_d.start(t, self._lane_d(t), self.track.lane_center_d(lane), self._requested_T)
+        self.lane = lane
+        self.requested_lane = None
 
     def set_offset(self, offset_m: float, duration_s: float | None = None) -> None:
         """Hold a lateral offset ``offset_m`` from the lane centre (left positive) [m], reached smoothly."""
@@ -115,6 +134,28 @@ class GroundTruthDriver:
         return base + self._offset(t)
 
     # ------------------------------------------------------------------ control
+    def _gap_is_safe(self, world: World, i: int, lane: int, occ: np.ndarray, ds: np.ndarray,
+                     X: np.ndarray) -> bool:
+        """True when the nearest cars ahead and behind in ``lane`` leave room for a lane change."""
+        cfg = self.cfg
+        in_lane = occ[:, lane].copy()
+        in_lane[i] = False
+        v = max(float(X[i, VX]), 0.0)
+        half = 0.5 * np.array([veh.params.length_m for veh in world.vehicles])
+        for ahead in (True, False):
+            j, dist = nearest_in_lanes(ds, in_lane[None, :], ahead=ahead)
+            j = int(j[0])
+            if j < 0:
+                continue
+            gap = float(dist[0]) - half[i] - half[j]
+            vj = max(float(X[j, VX]), 0.0)
+            closing = (v - vj) if ahead else (vj - v)
+            need = cfg.lane_change_gap_m + cfg.lane_change_headway_s * (v if ahead else vj) \
+                + cfg.lane_change_closing_s * max(closing, 0.0)
+            if gap < need:
+                return False
+        return True
+
     def _lateral(self, x: np.ndarray, s: float, d: float, t: float) -> float:
         """Steering [rad]: curvature feedforward of the lane (previewed by the steering/yaw lag) plus a
         critically damped second-order law on the lateral error to the reference, e'' + 2ζω e' + ω² e = 0,
@@ -149,24 +190,30 @@ class GroundTruthDriver:
             lane = int(track.lane_at(s, d))
             self.set_lane(lane if lane >= 0 else int(np.argmin([abs(track.lane_center_d(k) - d)
                                                                  for k in range(track.n_lanes)])))
-        # Announce the target lane while a lane change is under way, so that agents make room.
-        ld = self._lane_d
-        changing = ld is not None and ld.a != ld.b and t < ld.t0 + ld.T
-        world.claim_lane(vehicle, self.lane if changing else None)
         X = world.state_array()
-        v = max(float(X[i, VX]), 0.0)
-        steer = self._lateral(X[i], s, d, t)
-
-        # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
         half_w = np.array([0.5 * veh.params.width_m for veh in world.vehicles])
         occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m)
         tr = world.traffic
         occ[tr.vehicle_index, tr.lane] = True  # agents count in the lane they keep or are moving into
+        ds = signed_gap_s(s_all, track.length_m, track.closed)[i:i + 1]
+        if self.requested_lane is not None:
+            if self.requested_lane == self.lane:
+                self.requested_lane = None
+            elif self._gap_is_safe(world, i, self.requested_lane, occ, ds, X):
+                self._start_lane_change(t)
+        # Announce the target lane during the manoeuvre, so agents behind in it keep their distance (not while
+        # waiting for a gap: a car alongside would see a leader at a negative gap and brake hard).
+        ld = self._lane_d
+        changing = ld.a != ld.b and t < ld.t0 + ld.T
+        world.claim_lane(vehicle, self.lane if changing else None)
+        v = max(float(X[i, VX]), 0.0)
+        steer = self._lateral(X[i], s, d, t)
+
+        # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
         uses = occ[i].copy()
         uses[self.lane] = True
         mask = (occ[:, uses].any(axis=1))
         mask[i] = False
-        ds = signed_gap_s(s_all, track.length_m, track.closed)[i:i + 1]
         lead, dist = nearest_in_lanes(ds, mask[None, :], ahead=True)
         j = int(lead[0])
         v0 = min(self.target_speed_mps, float(self.profile(np.array([s]))[0]))

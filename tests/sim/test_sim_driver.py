@@ -104,3 +104,24 @@ def test_host_lane_change_is_announced_to_agents(track7) -> None:
         assert w.snapshot().claim[host.id] == 1  # claimed while moving over
         _drive(w, host, drv, 6.0)
         assert w.snapshot().claim[host.id] == -1  # released once in the new lane
+
+
+def test_lane_change_waits_for_a_safe_gap(track7) -> None:
+    with World(track7, WorldConfig(renderer="tiny", scenery=False, n_agents=0)) as w:
+        host = w.spawn_host(1000.0, 0, speed_mps=12.0)
+        agent = w.spawn_agent(1002.0, 1, speed_mps=14.0, desired_speed_mps=14.0)  # alongside, in the target lane
+        drv = GroundTruthDriver(track7, host.params, target_speed_mps=12.0)
+        host.command(*drv.update(w, host, CONTROL_DT))
+        drv.set_lane(1)
+        started = None
+        for k in range(400):  # 20 s
+            host.command(*drv.update(w, host, CONTROL_DT))
+            if started is None and drv.requested_lane is None:
+                started = w.t
+                s, _ = w.lane_coordinates()
+                ahead = (s[agent.id] - s[host.id]) % track7.length_m
+                assert ahead - host.params.length_m >= drv.cfg.lane_change_gap_m  # only once it had passed
+            w.step(5)
+        assert started is not None and started > 1.0
+        assert w.ground_truth(host).lane == 1
+        assert w.contact_events == []
