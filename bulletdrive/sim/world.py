@@ -126,6 +126,14 @@ class World:
         self.track = track
         self.config = config
         self.client = p.connect(p.DIRECT)
+        try:
+            self._setup()
+        except BaseException:
+            self.close()
+            raise
+
+    def _setup(self) -> None:
+        config, track = self.config, self.track
         self.render_kind = _render.prepare_client(self.client, config.renderer)
         self.t = 0.0
         self._k = 0
