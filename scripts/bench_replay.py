@@ -27,6 +27,7 @@ from bulletdrive.perception.pipeline import Perception
 from bulletdrive.replay.record import McapRecorder
 from bulletdrive.replay.replay import run_replay
 from bulletdrive.sim.camera import Camera
+from bulletdrive.types import PathEstimate
 
 
 def road(camera: Camera, offset_m: float, curvature_1pm: float, seed: int) -> np.ndarray:
@@ -50,6 +51,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
     ap.add_argument("--runtime", default="torch", help="segmenter runtime (torch, torch-fused, onnxruntime)")
+    ap.add_argument("--plumbing-only", action="store_true", help="skip the CNN runs (read/decode/write only)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -63,10 +65,12 @@ def main() -> int:
             rec.write_camera_info(0.0)
             for i in range(args.frames):
                 rec.write_image(0.1 * i, road(cam, 0.3 * math.sin(i / 10), 0.002, i))
-        seg = load_segmenter(ckpt, args.runtime)
-        seg.predict(np.zeros((480, 640, 3), np.uint8))  # warm-up
         results = {}
-        for name, annotate in (("annotated", True), ("no_annotate", False)):
+        runs = () if args.plumbing_only else (("annotated", True), ("no_annotate", False))
+        if runs:
+            seg = load_segmenter(ckpt, args.runtime)
+            seg.predict(np.zeros((480, 640, 3), np.uint8))  # warm-up
+        for name, annotate in runs:
             m = run_replay(
                 log,
                 out=d / name,
@@ -86,6 +90,25 @@ def main() -> int:
                     "write_ms_median",
                     "overhead_pct_of_cnn",
                 )
+            }
+
+        # the plumbing alone: a perception that costs nothing, to price read + decode + annotated write
+        class _Null:
+            def process(self, rgb: np.ndarray, t: float = math.nan) -> PathEstimate:
+                est = PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=t)
+                est.timings_ms = {"cnn": 0.0, "pp": 0.0, "total": 0.0}
+                return est
+
+        with tempfile.TemporaryDirectory() as d2:
+            m = run_replay(
+                log,
+                out=Path(d2) / "null",
+                controller=None,
+                progress=False,
+                perception_factory=lambda c: _Null(),
+            )
+            results["plumbing_only"] = {
+                k: m[k] for k in ("frames", "replay_fps", "decode_ms_median", "write_ms_median")
             }
     out = {
         "machine": f"{platform.processor() or platform.machine()}, torch threads {args.threads}, "
