@@ -152,3 +152,35 @@ def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
     assert m["mae_curvature_1pm"] == pytest.approx(_mae(live_k, gt_k), abs=5e-4)
     assert m["speed"]["count"] == 24 and m["steering"]["count"] == 24
     assert m["steer_cmd_frames"] >= 16 and m["steer_cmd_mae_rad"] is not None
+
+
+@pytest.mark.slow
+def test_drive_record_replays_with_the_drives_own_figures(tmp_path) -> None:
+    """`run_drive(record=...)` -> replay: replay reads the drive's recorded estimates and ground truth and
+    gets exactly the drive's own dMAE-style figures; it re-runs perception on every recorded frame and the
+    MPC on every estimate, against the logged speed and steering."""
+    from bulletdrive.drive import run_drive
+
+    log = tmp_path / "drive.mcap"
+    d = run_drive(
+        model="oracle",
+        track="highway",
+        agents=0,
+        distance_m=40,
+        record=str(log),
+        renderer="tiny",
+        progress=False,
+    )
+    m = run_replay(
+        log,
+        out=tmp_path / "rep",
+        progress=False,
+        perception_factory=lambda c: Perception(c, ThresholdSegmenter(c)),
+    )
+    assert m["profile"] == "bulletdrive" and m["complete"] and m["frames"] == d["frames"]
+    assert m["recorded_estimate_topic"] == "/perception/estimate"
+    assert m["recorded_mae_offset_m"] == pytest.approx(d["mae_offset_m"], abs=1e-9)
+    assert m["recorded_mae_curvature_1pm"] == pytest.approx(d["mae_curvature_1pm"], abs=1e-9)
+    assert m["ground_truth"] and m["mae_offset_m"] is not None
+    assert m["speed"]["mean"] == pytest.approx(d["mean_speed_kph"] / 3.6, rel=0.05)
+    assert m["steer_cmd_frames"] >= d["frames"] // 2
