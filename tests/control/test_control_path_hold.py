@@ -105,7 +105,8 @@ def test_control_path_fusion_averages_noise_without_motion_lag():
 def test_control_path_outlier_is_ignored_then_accepted():
     tr = PathTracker(PathHoldConfig(outlier_gate_m=0.5, outlier_reset=3))
     for i in range(3):
-        tr.update(VehicleState(x=2.0 * i, t=0.1 * i), PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
+        st = VehicleState(x=2.0 * i, t=0.1 * i)
+        tr.update(st, PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
     ys = []
     for i in range(3, 6):   # the perception jumps to the next lane (3.5 m)
         st = VehicleState(x=2.0 * i, t=0.1 * i)

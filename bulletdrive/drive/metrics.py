@@ -1,0 +1,153 @@
+"""Closed-loop metrics (design §11, keys of design §14): perception errors against ground truth at every
+camera frame (dMAE of Δ and κ, Avail), the true lateral error of the host to its lane centre at every control
+step (RMS, max), lane departures, timing, and how perception dropouts were handled."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bulletdrive.types import LaneGroundTruth, PathEstimate, VehicleState
+
+
+def _median(xs: list[float]) -> float:
+    a = np.asarray([x for x in xs if x is not None and math.isfinite(x)], dtype=float)
+    return float(np.median(a)) if a.size else math.nan
+
+
+def _mae(est: np.ndarray, gt: np.ndarray, ok: np.ndarray) -> float:
+    ok = ok & np.isfinite(est) & np.isfinite(gt)
+    return float(np.mean(np.abs(est[ok] - gt[ok]))) if ok.any() else math.nan
+
+
+@dataclass
+class DriveLog:
+    """Per-frame and per-control-step records of one drive."""
+
+    lane_width_m: float
+    car_half_width_m: float
+    frames: dict[str, list[Any]] = field(default_factory=lambda: {
+        k: [] for k in ("t", "gt_offset", "gt_heading", "gt_curvature", "gt_lane", "valid", "offset",
+                        "offset_available", "offset_roi", "curvature", "curvature_available", "heading",
+                        "cnn_ms", "pp_ms", "total_ms", "render_ms", "blank", "reason", "offset_source")})
+    steps: dict[str, list[Any]] = field(default_factory=lambda: {
+        k: [] for k in ("t", "x", "y", "yaw", "speed", "lat_err", "s", "steer_cmd", "steer", "accel",
+                        "path_status", "solve_ms", "fallback", "control_ms", "gap")})
+
+    def add_frame(self, t: float, gt: LaneGroundTruth, est: PathEstimate, render_ms: float,
+                  blank: bool) -> None:
+        f = self.frames
+        tm = est.timings_ms or {}
+        f["t"].append(t)
+        f["gt_offset"].append(gt.offset_m)
+        f["gt_heading"].append(gt.heading_rad)
+        f["gt_curvature"].append(gt.curvature_1pm)
+        f["gt_lane"].append(gt.lane)
+        f["valid"].append(bool(est.valid))
+        f["offset"].append(est.offset_m)
+        f["offset_available"].append(bool(est.offset_available) and math.isfinite(est.offset_m))
+        f["offset_roi"].append(est.offset_roi_m)
+        f["curvature"].append(est.curvature_1pm)
+        f["curvature_available"].append(bool(est.curvature_available) and math.isfinite(est.curvature_1pm))
+        f["heading"].append(est.heading_rad)
+        f["cnn_ms"].append(float(tm.get("cnn", math.nan)))
+        f["pp_ms"].append(float(tm.get("pp", math.nan)))
+        f["total_ms"].append(float(tm.get("total", math.nan)))
+        f["render_ms"].append(render_ms)
+        f["blank"].append(bool(blank))
+        f["reason"].append(est.reason or "")
+        f["offset_source"].append(est.offset_source or "")
+
+    def add_step(self, t: float, st: VehicleState, lat_err: float, s: float, steer_cmd: float, accel: float,
+                 rec: dict[str, Any], lon_rec: dict[str, Any], control_ms: float, gap: float | None) -> None:
+        g = self.steps
+        g["t"].append(t)
+        g["x"].append(st.x)
+        g["y"].append(st.y)
+        g["yaw"].append(st.yaw)
+        g["speed"].append(st.vx)
+        g["lat_err"].append(lat_err)
+        g["s"].append(s)
+        g["steer_cmd"].append(steer_cmd)
+        g["steer"].append(st.steer)
+        g["accel"].append(accel)
+        g["path_status"].append(rec.get("path_status", ""))
+        g["solve_ms"].append(rec.get("solve_ms", math.nan))
+        g["fallback"].append(bool(rec.get("fallback", False)))
+        g["control_ms"].append(control_ms)
+        g["gap"].append(math.inf if gap is None else gap)
+
+    def arrays(self, which: str) -> dict[str, np.ndarray]:
+        src = self.frames if which == "frames" else self.steps
+        return {k: np.asarray(v) for k, v in src.items()}
+
+    def summary(self, half_lane_m: float) -> dict[str, Any]:
+        """The metric keys of design §14 that come from the log (the runner adds the rest)."""
+        f = self.arrays("frames")
+        g = self.arrays("steps")
+        n = len(f["t"])
+        out: dict[str, Any] = {"frames": n}
+        if n:
+            off_ok = f["offset_available"].astype(bool)
+            kap_ok = f["curvature_available"].astype(bool)
+            roi = f["offset_roi"].astype(float)
+            roi_ok = np.isfinite(roi)
+            out.update(
+                mae_offset_m=_mae(f["offset"].astype(float), f["gt_offset"].astype(float), off_ok),
+                mae_curvature_1pm=_mae(f["curvature"].astype(float), f["gt_curvature"].astype(float), kap_ok),
+                avail_offset_pct=100.0 * off_ok.mean(), avail_curvature_pct=100.0 * kap_ok.mean(),
+                mae_offset_roi_m=_mae(roi, f["gt_offset"].astype(float), roi_ok),
+                avail_offset_roi_pct=100.0 * roi_ok.mean(),
+                perception_ms_median=_median(list(f["total_ms"])), cnn_ms_median=_median(list(f["cnn_ms"])),
+                pp_ms_median=_median(list(f["pp_ms"])), render_ms_median=_median(list(f["render_ms"])),
+                offset_source=_most_common([s for s in f["offset_source"] if s]),
+                perception_invalid_frames=int((~f["valid"].astype(bool)).sum()),
+                camera_blank_frames=int(f["blank"].astype(bool).sum()))
+            valid = f["valid"].astype(bool)
+            # A dropout is a run of consecutive frames without a valid estimate.
+            starts = valid[:-1] & ~valid[1:] if n > 1 else np.zeros(0, bool)
+            out["perception_dropouts"] = int(starts.sum() + (0 if valid[0] else 1))
+        else:
+            out.update(mae_offset_m=math.nan, mae_curvature_1pm=math.nan, avail_offset_pct=0.0,
+                       avail_curvature_pct=0.0, mae_offset_roi_m=math.nan, avail_offset_roi_pct=0.0,
+                       perception_ms_median=math.nan, perception_dropouts=0)
+        m = len(g["t"])
+        if m:
+            e = g["lat_err"].astype(float)
+            out.update(lateral_error_rms_m=float(np.sqrt(np.mean(e**2))),
+                       lateral_error_max_m=float(np.abs(e).max()), lateral_error_mean_m=float(np.mean(e)))
+            # Departure: the body crosses a line of the host's lane (rising edges count).
+            out_of_lane = np.abs(e) + self.car_half_width_m > half_lane_m
+            out["lane_departures"] = int((out_of_lane[1:] & ~out_of_lane[:-1]).sum() + int(out_of_lane[0]))
+            dt = np.diff(g["t"].astype(float), append=g["t"][-1])
+            status = g["path_status"]
+            out.update(path_held_s=float(dt[status == "held"].sum()),
+                       path_lost_s=float(dt[status == "lost"].sum()),
+                       mpc_solve_ms_median=_median(list(g["solve_ms"])),
+                       control_ms_median=_median(list(g["control_ms"])),
+                       min_gap_m=float(np.min(g["gap"].astype(float))) if m else math.inf,
+                       max_speed_kph=3.6 * float(np.max(g["speed"])))
+        else:
+            out.update(lateral_error_rms_m=math.nan, lateral_error_max_m=math.nan, lane_departures=0,
+                       mpc_solve_ms_median=math.nan)
+        return out
+
+
+def _most_common(xs: list[str]) -> str:
+    if not xs:
+        return ""
+    vals, counts = np.unique(np.asarray(xs), return_counts=True)
+    return str(vals[int(np.argmax(counts))])
+
+
+def moving_average(x: np.ndarray, n: int = 11) -> np.ndarray:
+    """Centred n-frame average (the paper's Fig. 4 smoothing), ignoring NaN; NaN where no sample exists."""
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(x)
+    k = np.ones(n)
+    num = np.convolve(np.where(ok, x, 0.0), k, mode="same")
+    den = np.convolve(ok.astype(float), k, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / den, np.nan)
