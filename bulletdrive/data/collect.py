@@ -21,6 +21,8 @@ import shutil
 import signal
 import sys
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +118,20 @@ def resolve_renderer(kind: str) -> str:
         p.disconnect(client)
 
 
+def _check_agents_fit(tracks: list[Any], agents: int) -> None:
+    """Spawn the host and ``agents`` agents on each track in a scenery-free world (cheap), so that a number
+    the track cannot hold is a BadInput before anything is written."""
+    from bulletdrive.sim.world import World, WorldConfig
+
+    for tr in tracks:
+        with World(tr, WorldConfig(renderer="tiny", scenery=False, n_agents=agents)) as w:
+            w.spawn_host(0.0, 0)
+            try:
+                w.spawn_agents(agents)
+            except (ValueError, BadInput) as e:
+                raise BadInput(f"--agents {agents}: {e}") from None
+
+
 def _identity(cfg: CollectConfig, tracks: list[Any], renderer: str) -> dict[str, Any]:
     return {
         "config": cfg.to_dict(),
@@ -163,6 +179,8 @@ class _StopFlag:
         self._old: dict[int, Any] = {}
 
     def _handler(self, signum: int, _frame: Any) -> None:
+        if self.stop and signum == signal.SIGINT:  # a second Ctrl-C: stop right away
+            raise KeyboardInterrupt
         self.stop = True
         self.signum = signum
 
@@ -234,6 +252,7 @@ def run_collect(
         split=split,
     )
     track_objs = load_tracks(tracks)
+    _check_agents_fit(track_objs, cfg.agents)
     kind = resolve_renderer(renderer)
     out = Path(out)
     identity = _identity(cfg, track_objs, kind)
@@ -330,41 +349,50 @@ def _run_pool(
     bar: Any,
     done: dict[int, list[dict[str, Any]]],
 ) -> None:
+    """Run ``remaining`` units on ``workers`` spawned processes. A worker that raises or dies (a crash in the
+    simulator) stops the run with WorkFailed; a stop signal terminates the workers (finished units stay)."""
     ctx = mp.get_context("spawn")
     progress = ctx.Queue()
-    pool = ctx.Pool(workers, initializer=worker_init, initargs=(progress,))
-    unit_by_index = {u.index: u for u in remaining}
+    ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=worker_init, initargs=(progress,))
+    futures = {ex.submit(worker_run, (cfg.to_dict(), u, str(out), kind)): u for u in remaining}
+    pending = set(futures)
+    abort = True
     try:
-        it = pool.imap_unordered(worker_run, [(cfg.to_dict(), u, str(out), kind) for u in remaining])
-        finished = 0
-        while finished < len(remaining):
-            try:
-                idx = it.next(timeout=0.1)
-            except mp.TimeoutError:
-                idx = None
-            except Exception as e:  # a worker failed: stop the others and report
-                pool.terminate()
-                raise WorkFailed(f"collect worker failed: {type(e).__name__}: {e}") from e
-            while True:
+        while pending and not flag.stop:
+            finished, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            _drain(progress, bar)
+            for fut in finished:
+                unit = futures[fut]
                 try:
-                    bar.update(progress.get_nowait())
-                except queue.Empty:
-                    break
-            if idx is not None:
-                recs = load_manifest(out, unit_by_index[idx])
+                    fut.result()
+                except BadInput:
+                    raise
+                except BrokenProcessPool as e:
+                    raise WorkFailed(f"unit {unit.index} ({unit.track}): a collect worker died ({e})") from e
+                except Exception as e:  # the worker raised: report it, stop the others
+                    raise WorkFailed(f"unit {unit.index} ({unit.track}): {type(e).__name__}: {e}") from e
+                recs = load_manifest(out, unit)
                 if recs is None:
-                    raise WorkFailed(f"unit {idx}: manifest missing after the worker finished")
-                done[idx] = recs
-                finished += 1
-            if flag.stop:
-                pool.terminate()
-                break
-        else:
-            pool.close()
+                    raise WorkFailed(f"unit {unit.index}: manifest missing after the worker finished")
+                done[unit.index] = recs
+        abort = bool(pending)
     finally:
-        pool.terminate()
-        pool.join()
+        if abort:  # stop signal or failure: kill the workers now, their unfinished units are redone later
+            for proc in mp.active_children():
+                proc.terminate()
+            ex.shutdown(wait=False, cancel_futures=True)
+        else:
+            ex.shutdown(wait=True)
+        _drain(progress, bar)
         progress.close()
+
+
+def _drain(progress: Any, bar: Any) -> None:
+    while True:
+        try:
+            bar.update(progress.get_nowait())
+        except (queue.Empty, OSError, ValueError):
+            return
 
 
 def dataset_meta(

@@ -194,6 +194,7 @@ BASE = ["--frames", "4", "--resolution", "160x120", "--quiet", "--renderer", "ti
         (["--tracks", "train-1", "--resolution", "8x8"], "--resolution"),
         (["--tracks", "train-1", "--frames", "0"], "--frames"),
         (["--tracks", "train-1", "--workers", "0"], "--workers"),
+        (["--tracks", "train-2", "--agents", "400"], "--agents 400"),
     ],
 )
 def test_bad_arguments_exit_2_and_write_nothing(args, message, tmp_path: Path, capsys) -> None:
@@ -284,3 +285,4 @@ def test_cli_json_summary_on_a_finished_dataset(small_dataset: Path, capsys) -> 
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames"] == 8 and summary["produced"] == 0 and summary["renderer"] == "egl"
     assert _tree(small_dataset) == before
+
