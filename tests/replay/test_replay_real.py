@@ -62,6 +62,26 @@ def test_comma2k19_cli_with_a_model_file(real_data, tmp_path, capsys, tiny_check
     )
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["frames"] == 1 and m["model"] == str(tiny_checkpoint) and m["cnn_ms_median"] > 0
+    code = main(
+        [
+            "replay",
+            str(real_data / LOG),
+            "--model",
+            str(tiny_checkpoint),
+            "--out",
+            str(tmp_path / "j"),
+            "--quiet",
+            "--json",
+            "--no-annotate",
+            "--controller",
+            "none",
+        ]
+    )
+    cap = capsys.readouterr()
+    js = json.loads(cap.out)
+    assert code == 0 and js["frames"] == 1 and js["mae_offset_m"] is None and js["ground_truth"] is False
+    assert js == json.loads((tmp_path / "j" / "metrics.json").read_text())
+    assert not (tmp_path / "j" / "annotated.mcap").exists()
 
 
 def test_comma2k19_info(real_data, capsys) -> None:

@@ -109,7 +109,6 @@ def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
     recorded ground truth matches the live figure."""
     from bulletdrive.data.collect import run_collect
     from bulletdrive.data.dataset import open_dataset
-    from bulletdrive.replay.from_dataset import record_dataset
 
     data = run_collect(
         "highway",
@@ -130,7 +129,9 @@ def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
         live_off.append(est.offset_m if est.offset_available else math.nan)
         live_k.append(est.curvature_1pm if est.curvature_available else math.nan)
     log = tmp_path / "sim.mcap"
-    assert record_dataset(data, log, image_format="jpeg", progress=False)["frames"] == 24
+    from bulletdrive.cli import main
+
+    assert main(["replay", "--record-dataset", str(data), "--out", str(log), "--quiet"]) == 0  # JPEG default
     m = run_replay(
         log,
         out=tmp_path / "rep",
