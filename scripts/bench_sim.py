@@ -5,6 +5,7 @@ per CPU second of this process, which does not depend on what else the machine r
 
     python scripts/bench_sim.py [--track track7] [--agents 6] [--seconds 120] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,12 +54,21 @@ def bench(track_name: str, agents: int, seconds: float, host: bool, seed: int = 
         run(n_blocks)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         steps = n_blocks * per
-        return {"track": track_name, "agents": agents, "host_driver": host, "dt_s": w.config.dt_s,
-                "sim_s": steps * w.config.dt_s, "wall_s": wall, "steps_per_s": steps / wall,
-                "realtime_factor": steps * w.config.dt_s / wall, "cpu_s": cpu,
-                "realtime_factor_cpu": steps * w.config.dt_s / cpu, "load_avg_1min": os.getloadavg()[0],
-                "lane_changes": w.lane_changes,
-                "contacts": len(w.contact_events)}
+        return {
+            "track": track_name,
+            "agents": agents,
+            "host_driver": host,
+            "dt_s": w.config.dt_s,
+            "sim_s": steps * w.config.dt_s,
+            "wall_s": wall,
+            "steps_per_s": steps / wall,
+            "realtime_factor": steps * w.config.dt_s / wall,
+            "cpu_s": cpu,
+            "realtime_factor_cpu": steps * w.config.dt_s / cpu,
+            "load_avg_1min": os.getloadavg()[0],
+            "lane_changes": w.lane_changes,
+            "contacts": len(w.contact_events),
+        }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,18 +78,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=120.0, help="simulated seconds per measurement")
     ap.add_argument("--json", action="store_true", help="print JSON on stdout")
     a = ap.parse_args(argv)
-    results = {"machine": machine(),
-               "agents_only": bench(a.track, a.agents, a.seconds, host=False),
-               "with_host_driver": bench(a.track, a.agents, a.seconds, host=True)}
+    results = {
+        "machine": machine(),
+        "agents_only": bench(a.track, a.agents, a.seconds, host=False),
+        "with_host_driver": bench(a.track, a.agents, a.seconds, host=True),
+    }
     if a.json:
         print(json.dumps(results, indent=2))
     else:
         print(results["machine"], file=sys.stderr)
         for k in ("agents_only", "with_host_driver"):
             r = results[k]
-            print(f"{k:18s} {r['steps_per_s']:9.0f} steps/s  {r['realtime_factor']:6.1f}x real time "
-                  f"({r['realtime_factor_cpu']:.1f}x per CPU second; {r['agents']} agents, dt {r['dt_s']} s, "
-                  f"{r['sim_s']:.0f} s simulated in {r['wall_s']:.1f} s, load average {r['load_avg_1min']:.1f})")
+            print(
+                f"{k:18s} {r['steps_per_s']:9.0f} steps/s  {r['realtime_factor']:6.1f}x real time "
+                f"({r['realtime_factor_cpu']:.1f}x per CPU second; {r['agents']} agents, dt {r['dt_s']} s, "
+                f"{r['sim_s']:.0f} s simulated in {r['wall_s']:.1f} s, load average {r['load_avg_1min']:.1f})"
+            )
     return 0
 
 

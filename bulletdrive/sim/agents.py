@@ -11,6 +11,7 @@ maximum).
 The building blocks (:func:`idm_accel`, :func:`pursuit_steer`, :class:`SpeedProfile`, :func:`lane_occupancy`,
 :func:`nearest_in_lanes`) are shared with the ground-truth host driver.
 """
+
 from __future__ import annotations
 
 import math
@@ -77,8 +78,16 @@ class AgentConfig:
 
 
 # ---------------------------------------------------------------------------------------------- helpers
-def idm_accel(v: np.ndarray, v0: np.ndarray, gap: np.ndarray, dv: np.ndarray, a: float | np.ndarray,
-              b: float | np.ndarray, s0: float | np.ndarray, T: float | np.ndarray) -> np.ndarray:
+def idm_accel(
+    v: np.ndarray,
+    v0: np.ndarray,
+    gap: np.ndarray,
+    dv: np.ndarray,
+    a: float | np.ndarray,
+    b: float | np.ndarray,
+    s0: float | np.ndarray,
+    T: float | np.ndarray,
+) -> np.ndarray:
     """Intelligent Driver Model acceleration [m/s^2] (vectorised).
 
     v: own speed, v0: desired speed, dv = v - v_leader [m/s]; gap: bumper-to-bumper distance [m] (inf when no
@@ -117,8 +126,14 @@ class SpeedProfile:
     approach needs at most ``decel`` [m/s^2]; sampled every ``step_m`` on the centerline (both passes wrap on
     closed tracks)."""
 
-    def __init__(self, track: Track, lat_accel_mps2: float, decel_mps2: float = 1.5, v_max_mps: float = 60.0,
-                 step_m: float = 1.0) -> None:
+    def __init__(
+        self,
+        track: Track,
+        lat_accel_mps2: float,
+        decel_mps2: float = 1.5,
+        v_max_mps: float = 60.0,
+        step_m: float = 1.0,
+    ) -> None:
         n = max(math.ceil(track.length_m / step_m), 2)
         self.step_m = track.length_m / n
         self.length_m = track.length_m
@@ -207,8 +222,9 @@ class AgentTraffic:
         self.track = track
         self.cfg = config
         self.max_speed_mps = max_speed_mps
-        self.profile = SpeedProfile(track, config.lat_accel_max_mps2, config.comfort_decel_mps2,
-                                    v_max_mps=max_speed_mps)
+        self.profile = SpeedProfile(
+            track, config.lat_accel_max_mps2, config.comfort_decel_mps2, v_max_mps=max_speed_mps
+        )
         self.vehicle_index = np.zeros(0, dtype=int)
         """World vehicle index of each agent."""
         self.v0 = np.zeros(0)
@@ -266,8 +282,15 @@ class AgentTraffic:
         return (t - self.lc_t0) < self.cfg.lane_change_duration_s
 
     # ------------------------------------------------------------------ control
-    def control(self, state: np.ndarray, params: ParamArrays, k_us: np.ndarray, snap: TrafficSnapshot,
-                t: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def control(
+        self,
+        state: np.ndarray,
+        params: ParamArrays,
+        k_us: np.ndarray,
+        snap: TrafficSnapshot,
+        t: float,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Steering [rad] and acceleration [m/s^2] commands of every agent; may start lane changes."""
         c = self.cfg
         ai = self.vehicle_index
@@ -308,7 +331,9 @@ class AgentTraffic:
         steer = pursuit_steer(state[ai], target, sub, k_us[ai])
         return steer, accel
 
-    def _idm_to(self, idx: np.ndarray, lead: np.ndarray, dist: np.ndarray, snap: TrafficSnapshot) -> np.ndarray:
+    def _idm_to(
+        self, idx: np.ndarray, lead: np.ndarray, dist: np.ndarray, snap: TrafficSnapshot
+    ) -> np.ndarray:
         """IDM acceleration of vehicles ``idx`` behind leaders ``lead`` (-1: none) at centre distance dist."""
         c = self.cfg
         has = lead >= 0
@@ -324,11 +349,21 @@ class AgentTraffic:
             dv = np.where(at_end, snap.v[idx], dv)
         caution = np.minimum(snap.v0[idx] / self.max_speed_mps, 1.0)
         v0 = np.minimum(snap.v0[idx], self.profile(snap.s[idx]) * caution)
-        return idm_accel(snap.v[idx], v0, gap, dv, c.accel_mps2, c.comfort_decel_mps2, c.min_gap_m,
-                         snap.headway[idx])
+        return idm_accel(
+            snap.v[idx], v0, gap, dv, c.accel_mps2, c.comfort_decel_mps2, c.min_gap_m, snap.headway[idx]
+        )
 
-    def _consider_lane_change(self, a: int, acc_now: float, lead_now: int, occ: np.ndarray, uses: np.ndarray,
-                              ds: np.ndarray, snap: TrafficSnapshot, t: float) -> None:
+    def _consider_lane_change(
+        self,
+        a: int,
+        acc_now: float,
+        lead_now: int,
+        occ: np.ndarray,
+        uses: np.ndarray,
+        ds: np.ndarray,
+        snap: TrafficSnapshot,
+        t: float,
+    ) -> None:
         """MOBIL: change to the adjacent lane with the best incentive that passes the safety criterion."""
         c = self.cfg
         i = int(self.vehicle_index[a])
@@ -337,7 +372,7 @@ class AgentTraffic:
         others = np.arange(len(snap.s)) != i
         # Old follower: nearest vehicle behind i among those that use a lane i occupies.
         behind_rel = others & (occ[:, uses[i]].any(axis=1))
-        old_f, old_f_dist = nearest_in_lanes(ds[i:i + 1], behind_rel[None, :], ahead=False)
+        old_f, old_f_dist = nearest_in_lanes(ds[i : i + 1], behind_rel[None, :], ahead=False)
         old_f, old_f_dist = int(old_f[0]), float(old_f_dist[0])
         for k in (lane - 1, lane + 1):
             if not 0 <= k < self.track.n_lanes:
@@ -346,8 +381,8 @@ class AgentTraffic:
             # Agents heading into lane k count as in it.
             in_k[self.vehicle_index[self.lane == k]] = True
             in_k[i] = False
-            lf, lf_dist = nearest_in_lanes(ds[i:i + 1], in_k[None, :], ahead=True)
-            nf, nf_dist = nearest_in_lanes(ds[i:i + 1], in_k[None, :], ahead=False)
+            lf, lf_dist = nearest_in_lanes(ds[i : i + 1], in_k[None, :], ahead=True)
+            nf, nf_dist = nearest_in_lanes(ds[i : i + 1], in_k[None, :], ahead=False)
             lf, lf_dist, nf, nf_dist = int(lf[0]), float(lf_dist[0]), int(nf[0]), float(nf_dist[0])
             half_len = 0.5 * snap.length
             if lf >= 0 and lf_dist - half_len[i] - half_len[lf] < c.safe_gap_m:
@@ -357,17 +392,23 @@ class AgentTraffic:
             acc_new = float(self._idm_to(np.array([i]), np.array([lf]), np.array([lf_dist]), snap)[0])
             gain_followers = 0.0
             if nf >= 0:
-                nf_old = float(self._idm_to(np.array([nf]), np.array([lf]), np.array([lf_dist + nf_dist]),
-                                            snap)[0])
+                nf_old = float(
+                    self._idm_to(np.array([nf]), np.array([lf]), np.array([lf_dist + nf_dist]), snap)[0]
+                )
                 nf_new = float(self._idm_to(np.array([nf]), np.array([i]), np.array([nf_dist]), snap)[0])
                 if nf_new < -c.safe_decel_mps2:
                     continue
                 gain_followers += nf_new - nf_old
             if old_f >= 0:
-                of_old = float(self._idm_to(np.array([old_f]), np.array([i]), np.array([old_f_dist]), snap)[0])
+                of_old = float(
+                    self._idm_to(np.array([old_f]), np.array([i]), np.array([old_f_dist]), snap)[0]
+                )
                 lead_dist = float(ds[i, lead_now]) if lead_now >= 0 else np.inf
-                of_new = float(self._idm_to(np.array([old_f]), np.array([lead_now]),
-                                            np.array([old_f_dist + lead_dist]), snap)[0])
+                of_new = float(
+                    self._idm_to(
+                        np.array([old_f]), np.array([lead_now]), np.array([old_f_dist + lead_dist]), snap
+                    )[0]
+                )
                 gain_followers += of_new - of_old
             bias = c.keep_right_bias_mps2 if k > lane else -c.keep_right_bias_mps2
             gain = acc_new - acc_now + c.politeness * gain_followers - c.change_threshold_mps2 - bias
@@ -383,5 +424,8 @@ class AgentTraffic:
 
 def agent_summary(traffic: AgentTraffic) -> dict[str, Any]:
     """Per-agent desired speeds [m/s] and the lane-change count, for logs and tests."""
-    return {"desired_speed_mps": traffic.v0.tolist(), "headway_s": traffic.headway.tolist(),
-            "lane_changes": traffic.lane_changes}
+    return {
+        "desired_speed_mps": traffic.v0.tolist(),
+        "headway_s": traffic.headway.tolist(),
+        "lane_changes": traffic.lane_changes,
+    }

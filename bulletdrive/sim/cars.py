@@ -7,6 +7,7 @@ that colour. Meshes have flat-shaded faces (each face has its own vertices and n
 OBJ files (a small cache keyed by the car dimensions) because PyBullet's EGL renderer cannot draw meshes given
 as in-memory vertices; the colour is the shape's ``rgbaColor`` (no material, no texture).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -75,8 +76,9 @@ class Mesh:
     def add_box(self, center: tuple[float, float, float], half: tuple[float, float, float]) -> None:
         cx, cy, cz = center
         hx, hy, hz = half
-        self.add_hexahedron(_prism(cx - hx, cx + hx, cx - hx, cx + hx, cy - hy, cy + hy, cy - hy, cy + hy,
-                                   cz - hz, cz + hz))
+        self.add_hexahedron(
+            _prism(cx - hx, cx + hx, cx - hx, cx + hx, cy - hy, cy + hy, cy - hy, cy + hy, cz - hz, cz + hz)
+        )
 
     def to_obj(self, name: str) -> str:
         """Wavefront OBJ text (positions and normals, no material), 5 decimals."""
@@ -90,11 +92,32 @@ class Mesh:
         return "\n".join(out) + "\n"
 
 
-def _prism(x0b: float, x1b: float, x0t: float, x1t: float, y0b: float, y1b: float, y0t: float, y1t: float,
-           z0: float, z1: float) -> np.ndarray:
+def _prism(
+    x0b: float,
+    x1b: float,
+    x0t: float,
+    x1t: float,
+    y0b: float,
+    y1b: float,
+    y0t: float,
+    y1t: float,
+    z0: float,
+    z1: float,
+) -> np.ndarray:
     """8 corners of a tapered box: bottom x in [x0b, x1b], y in [y0b, y1b] at z0; top likewise at z1."""
-    return np.array([[x0b, y0b, z0], [x1b, y0b, z0], [x1b, y1b, z0], [x0b, y1b, z0],
-                     [x0t, y0t, z1], [x1t, y0t, z1], [x1t, y1t, z1], [x0t, y1t, z1]], dtype=float)
+    return np.array(
+        [
+            [x0b, y0b, z0],
+            [x1b, y0b, z0],
+            [x1b, y1b, z0],
+            [x0b, y1b, z0],
+            [x0t, y0t, z1],
+            [x1t, y0t, z1],
+            [x1t, y1t, z1],
+            [x0t, y1t, z1],
+        ],
+        dtype=float,
+    )
 
 
 def car_mesh_files(params: VehicleParams, root: Path | None = None) -> tuple[Path, Path]:
@@ -124,20 +147,44 @@ def car_meshes(params: VehicleParams) -> tuple[Mesh, Mesh]:
     z_belt = GROUND_CLEARANCE_M + 0.45 * (H - GROUND_CLEARANCE_M)
     paint = Mesh.empty()
     # Lower body with slightly chamfered nose and tail.
-    paint.add_hexahedron(_prism(xc - 0.5 * L + 0.05, xc + 0.5 * L - 0.05, xc - 0.5 * L, xc + 0.5 * L,
-                                -0.5 * W + 0.03, 0.5 * W - 0.03, -0.5 * W, 0.5 * W, GROUND_CLEARANCE_M, z_belt))
+    paint.add_hexahedron(
+        _prism(
+            xc - 0.5 * L + 0.05,
+            xc + 0.5 * L - 0.05,
+            xc - 0.5 * L,
+            xc + 0.5 * L,
+            -0.5 * W + 0.03,
+            0.5 * W - 0.03,
+            -0.5 * W,
+            0.5 * W,
+            GROUND_CLEARANCE_M,
+            z_belt,
+        )
+    )
     # Cabin: tapered towards the roof, set back from the nose.
     cab = (xc - 0.36 * L, xc + 0.16 * L, xc - 0.28 * L, xc + 0.02 * L)
-    paint.add_hexahedron(_prism(cab[0], cab[1], cab[2], cab[3], -0.46 * W, 0.46 * W, -0.40 * W, 0.40 * W,
-                                z_belt, H))
+    paint.add_hexahedron(
+        _prism(cab[0], cab[1], cab[2], cab[3], -0.46 * W, 0.46 * W, -0.40 * W, 0.40 * W, z_belt, H)
+    )
     dark = Mesh.empty()
     # Glasshouse band slightly proud of the cabin so the roof keeps the paint colour.
     z_top = H - 0.12 * (H - z_belt)
     f = (z_top - z_belt) / (H - z_belt)
     e = 0.01
-    dark.add_hexahedron(_prism(cab[0] - e, cab[1] + e, cab[0] + f * (cab[2] - cab[0]) - e,
-                               cab[1] + f * (cab[3] - cab[1]) + e, -0.46 * W - e, 0.46 * W + e,
-                               -(0.46 - 0.06 * f) * W - e, (0.46 - 0.06 * f) * W + e, z_belt + 0.04, z_top))
+    dark.add_hexahedron(
+        _prism(
+            cab[0] - e,
+            cab[1] + e,
+            cab[0] + f * (cab[2] - cab[0]) - e,
+            cab[1] + f * (cab[3] - cab[1]) + e,
+            -0.46 * W - e,
+            0.46 * W + e,
+            -(0.46 - 0.06 * f) * W - e,
+            (0.46 - 0.06 * f) * W + e,
+            z_belt + 0.04,
+            z_top,
+        )
+    )
     r = 0.32  # wheel radius [m]
     for x in (params.lf_m, -params.lr_m):
         for y in (-0.5 * W + 0.12, 0.5 * W - 0.12):
@@ -155,8 +202,9 @@ class CarFactory:
         self._invisible: int | None = None
 
     def _mesh_shape(self, obj: Path, color: Color) -> int:
-        return p.createVisualShape(p.GEOM_MESH, fileName=str(obj), rgbaColor=list(color),
-                                   physicsClientId=self.client)
+        return p.createVisualShape(
+            p.GEOM_MESH, fileName=str(obj), rgbaColor=list(color), physicsClientId=self.client
+        )
 
     def _shapes(self, params: VehicleParams, color: Color) -> tuple[int, int]:
         dims = (params.length_m, params.width_m, params.height_m, params.lf_m, params.lr_m)
@@ -172,26 +220,56 @@ class CarFactory:
         # A body without any visual shape is drawn from its collision shape by both renderers, so an
         # "invisible" car gets a 1 mm transparent sphere 1 m under the road instead.
         if self._invisible is None:
-            self._invisible = p.createVisualShape(p.GEOM_SPHERE, radius=1e-3, rgbaColor=[0, 0, 0, 0],
-                                                  visualFramePosition=[0, 0, -1.0], physicsClientId=self.client)
+            self._invisible = p.createVisualShape(
+                p.GEOM_SPHERE,
+                radius=1e-3,
+                rgbaColor=[0, 0, 0, 0],
+                visualFramePosition=[0, 0, -1.0],
+                physicsClientId=self.client,
+            )
         return self._invisible
 
-    def create(self, params: VehicleParams, color: Color, visible: bool = True,
-               position: tuple[float, float, float] = (0.0, 0.0, 0.0),
-               orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)) -> int:
+    def create(
+        self,
+        params: VehicleParams,
+        color: Color,
+        visible: bool = True,
+        position: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> int:
         """Create one static (mass 0, kinematically placed) car body; returns its PyBullet body id."""
         hz = 0.5 * (params.height_m - GROUND_CLEARANCE_M)
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.5 * params.length_m, 0.5 * params.width_m, hz],
-                                     collisionFramePosition=[body_center_x(params), 0.0, GROUND_CLEARANCE_M + hz],
-                                     physicsClientId=self.client)
+        col = p.createCollisionShape(
+            p.GEOM_BOX,
+            halfExtents=[0.5 * params.length_m, 0.5 * params.width_m, hz],
+            collisionFramePosition=[body_center_x(params), 0.0, GROUND_CLEARANCE_M + hz],
+            physicsClientId=self.client,
+        )
         if not visible:
-            return p.createMultiBody(0.0, col, self._invisible_shape(), list(position), list(orientation),
-                                     physicsClientId=self.client)
+            return p.createMultiBody(
+                0.0,
+                col,
+                self._invisible_shape(),
+                list(position),
+                list(orientation),
+                physicsClientId=self.client,
+            )
         vis, dark = self._shapes(params, color)
         return p.createMultiBody(
-            0.0, col, vis, list(position), list(orientation),
-            linkMasses=[0.0], linkCollisionShapeIndices=[-1], linkVisualShapeIndices=[dark],
-            linkPositions=[[0.0, 0.0, 0.0]], linkOrientations=[[0.0, 0.0, 0.0, 1.0]],
-            linkInertialFramePositions=[[0.0, 0.0, 0.0]], linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]],
-            linkParentIndices=[0], linkJointTypes=[p.JOINT_FIXED], linkJointAxis=[[0.0, 0.0, 1.0]],
-            physicsClientId=self.client)
+            0.0,
+            col,
+            vis,
+            list(position),
+            list(orientation),
+            linkMasses=[0.0],
+            linkCollisionShapeIndices=[-1],
+            linkVisualShapeIndices=[dark],
+            linkPositions=[[0.0, 0.0, 0.0]],
+            linkOrientations=[[0.0, 0.0, 0.0, 1.0]],
+            linkInertialFramePositions=[[0.0, 0.0, 0.0]],
+            linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]],
+            linkParentIndices=[0],
+            linkJointTypes=[p.JOINT_FIXED],
+            linkJointAxis=[[0.0, 0.0, 1.0]],
+            physicsClientId=self.client,
+        )

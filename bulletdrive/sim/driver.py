@@ -1,6 +1,7 @@
 """The ground-truth host driver used for data collection: lane keeping on the true lane centre (pure pursuit
 with understeer compensation, on the exact track geometry), an optional commanded lateral offset, smooth
 commanded lane changes, a curve speed limit and IDM gap keeping behind any car ahead in its lane(s)."""
+
 from __future__ import annotations
 
 import math
@@ -78,9 +79,15 @@ class _Blend:
 class GroundTruthDriver:
     """Drives one vehicle of a :class:`~bulletdrive.sim.world.World` on the true lane geometry."""
 
-    def __init__(self, track: Track, params: VehicleParams | None = None,
-                 target_speed_mps: float = 70.0 / 3.6, config: DriverConfig = DriverConfig(),
-                 lane: int | None = None, offset_m: float = 0.0) -> None:
+    def __init__(
+        self,
+        track: Track,
+        params: VehicleParams | None = None,
+        target_speed_mps: float = 70.0 / 3.6,
+        config: DriverConfig = DriverConfig(),
+        lane: int | None = None,
+        offset_m: float = 0.0,
+    ) -> None:
         params = VehicleParams() if params is None else params
         self.track = track
         self.params = params
@@ -88,8 +95,9 @@ class GroundTruthDriver:
         self.cfg = config
         self._P = ParamArrays.stack([params])
         self._k_us = np.array([understeer_gradient(params)])
-        self.profile = SpeedProfile(track, config.lat_accel_max_mps2, config.comfort_decel_mps2,
-                                    v_max_mps=max(target_speed_mps, 1.0))
+        self.profile = SpeedProfile(
+            track, config.lat_accel_max_mps2, config.comfort_decel_mps2, v_max_mps=max(target_speed_mps, 1.0)
+        )
         self.lane: int | None = lane
         """Lane the driver keeps (None: the lane the car is in at the first update)."""
         self._lane_d: _Blend | None = None if lane is None else _Blend(track.lane_center_d(lane))
@@ -134,8 +142,9 @@ class GroundTruthDriver:
         return base + self._offset(t)
 
     # ------------------------------------------------------------------ control
-    def _gap_is_safe(self, world: World, i: int, lane: int, occ: np.ndarray, ds: np.ndarray,
-                     X: np.ndarray) -> bool:
+    def _gap_is_safe(
+        self, world: World, i: int, lane: int, occ: np.ndarray, ds: np.ndarray, X: np.ndarray
+    ) -> bool:
         """True when the nearest cars ahead and behind in ``lane`` leave room for a lane change."""
         cfg = self.cfg
         in_lane = occ[:, lane].copy()
@@ -150,8 +159,11 @@ class GroundTruthDriver:
             gap = float(dist[0]) - half[i] - half[j]
             vj = max(float(X[j, VX]), 0.0)
             closing = (v - vj) if ahead else (vj - v)
-            need = cfg.lane_change_gap_m + cfg.lane_change_headway_s * (v if ahead else vj) \
+            need = (
+                cfg.lane_change_gap_m
+                + cfg.lane_change_headway_s * (v if ahead else vj)
                 + cfg.lane_change_closing_s * max(closing, 0.0)
+            )
             if gap < need:
                 return False
         return True
@@ -188,14 +200,17 @@ class GroundTruthDriver:
         s, d = float(s_all[i]), float(d_all[i])
         if self._lane_d is None:
             lane = int(track.lane_at(s, d))
-            self.set_lane(lane if lane >= 0 else int(np.argmin([abs(track.lane_center_d(k) - d)
-                                                                 for k in range(track.n_lanes)])))
+            self.set_lane(
+                lane
+                if lane >= 0
+                else int(np.argmin([abs(track.lane_center_d(k) - d) for k in range(track.n_lanes)]))
+            )
         X = world.state_array()
         half_w = np.array([0.5 * veh.params.width_m for veh in world.vehicles])
         occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m)
         tr = world.traffic
         occ[tr.vehicle_index, tr.lane] = True  # agents count in the lane they keep or are moving into
-        ds = signed_gap_s(s_all, track.length_m, track.closed)[i:i + 1]
+        ds = signed_gap_s(s_all, track.length_m, track.closed)[i : i + 1]
         if self.requested_lane is not None:
             if self.requested_lane == self.lane:
                 self.requested_lane = None
@@ -212,18 +227,30 @@ class GroundTruthDriver:
         # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
         uses = occ[i].copy()
         uses[self.lane] = True
-        mask = (occ[:, uses].any(axis=1))
+        mask = occ[:, uses].any(axis=1)
         mask[i] = False
         lead, dist = nearest_in_lanes(ds, mask[None, :], ahead=True)
         j = int(lead[0])
         v0 = min(self.target_speed_mps, float(self.profile(np.array([s]))[0]))
         if j >= 0:
             k = float(track.curvature(s))
-            gap = float(dist[0]) * (1.0 - k * d) - 0.5 * (self.params.length_m + world.vehicles[j].params.length_m)
+            gap = float(dist[0]) * (1.0 - k * d) - 0.5 * (
+                self.params.length_m + world.vehicles[j].params.length_m
+            )
             dv = v - float(X[j, VX])
         else:
             gap, dv = math.inf, 0.0
         self.last_gap_m = gap
-        accel = float(idm_accel(np.array([v]), np.array([v0]), np.array([gap]), np.array([dv]), cfg.accel_mps2,
-                                cfg.comfort_decel_mps2, cfg.min_gap_m, cfg.headway_s)[0])
+        accel = float(
+            idm_accel(
+                np.array([v]),
+                np.array([v0]),
+                np.array([gap]),
+                np.array([dv]),
+                cfg.accel_mps2,
+                cfg.comfort_decel_mps2,
+                cfg.min_gap_m,
+                cfg.headway_s,
+            )[0]
+        )
         return steer, accel

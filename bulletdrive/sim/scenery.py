@@ -4,6 +4,7 @@ kinematically and never rest on the road), so they cost nothing in contact queri
 OBJ's .mtl (``map_Kd``), which both renderers load by themselves; explicit ``loadTexture`` +
 ``changeVisualShape`` calls are avoided because PyBullet's EGL renderer then paints every mesh with the last
 texture loaded."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,8 +19,13 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def _visual_body(client: int, obj: Path) -> int:
-    shape = p.createVisualShape(p.GEOM_MESH, fileName=str(obj), meshScale=[1.0, 1.0, 1.0],
-                                rgbaColor=[1.0, 1.0, 1.0, 1.0], physicsClientId=client)
+    shape = p.createVisualShape(
+        p.GEOM_MESH,
+        fileName=str(obj),
+        meshScale=[1.0, 1.0, 1.0],
+        rgbaColor=[1.0, 1.0, 1.0, 1.0],
+        physicsClientId=client,
+    )
     return p.createMultiBody(0.0, -1, shape, [0.0, 0.0, 0.0], physicsClientId=client)
 
 

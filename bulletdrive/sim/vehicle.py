@@ -14,6 +14,7 @@ well-conditioned down to standstill. The lateral states are integrated with the 
 linear tyre dynamics at frozen v_x and δ (matrix exponential of the 2x2 system), so the step is stable for any
 dt; the pose uses the mid-step velocities. Speed never goes below zero (no reverse gear).
 """
+
 from __future__ import annotations
 
 import math
@@ -48,9 +49,19 @@ class ParamArrays:
         def col(name: str) -> np.ndarray:
             return np.array([getattr(p, name) for p in params], dtype=float)
 
-        return cls(mass=col("mass_kg"), iz=col("iz_kgm2"), lf=col("lf_m"), lr=col("lr_m"), cf=col("cf_npr"),
-                   cr=col("cr_npr"), steer_max=col("steer_max_rad"), steer_rate_max=col("steer_rate_max_radps"),
-                   steer_tau=col("steer_tau_s"), accel_max=col("accel_max_mps2"), decel_max=col("decel_max_mps2"))
+        return cls(
+            mass=col("mass_kg"),
+            iz=col("iz_kgm2"),
+            lf=col("lf_m"),
+            lr=col("lr_m"),
+            cf=col("cf_npr"),
+            cr=col("cr_npr"),
+            steer_max=col("steer_max_rad"),
+            steer_rate_max=col("steer_rate_max_radps"),
+            steer_tau=col("steer_tau_s"),
+            accel_max=col("accel_max_mps2"),
+            decel_max=col("decel_max_mps2"),
+        )
 
     @property
     def wheelbase(self) -> np.ndarray:
@@ -84,8 +95,14 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def step_dynamics(state: np.ndarray, steer_cmd: np.ndarray, accel_cmd: np.ndarray, p: ParamArrays, dt: float,
-                  cfg: ModelConfig = ModelConfig()) -> np.ndarray:
+def step_dynamics(
+    state: np.ndarray,
+    steer_cmd: np.ndarray,
+    accel_cmd: np.ndarray,
+    p: ParamArrays,
+    dt: float,
+    cfg: ModelConfig = ModelConfig(),
+) -> np.ndarray:
     """Advance N vehicles by ``dt`` seconds.
 
     state: (N, 7) array, columns :data:`STATE_COLUMNS`; steer_cmd [rad] and accel_cmd [m/s^2]: (N,) commands
@@ -109,7 +126,9 @@ def step_dynamics(state: np.ndarray, steer_cmd: np.ndarray, accel_cmd: np.ndarra
     a21 = c1 * inv_iv
     a22 = -(p.lf * p.lf * cfc + p.lr * p.lr * p.cr) * inv_iv
     fd = cfc * delta
-    vy_dyn, r_dyn = _exact_linear_step(a11, a12, a21, a22, fd / p.mass, p.lf * fd / p.iz, s[:, VY], s[:, R], dt)
+    vy_dyn, r_dyn = _exact_linear_step(
+        a11, a12, a21, a22, fd / p.mass, p.lf * fd / p.iz, s[:, VY], s[:, R], dt
+    )
 
     if vxm.min() >= cfg.v_kin_high_mps:  # every car is in the dynamic regime (the common case)
         vy1, r1 = vy_dyn, r_dyn
@@ -167,15 +186,35 @@ def state_to_array(states: list[VehicleState]) -> np.ndarray:
 
 def array_to_state(row: np.ndarray, t: float = 0.0) -> VehicleState:
     """A :class:`VehicleState` from one row of the state array."""
-    return VehicleState(x=float(row[X]), y=float(row[Y]), yaw=float(row[YAW]), vx=float(row[VX]),
-                        vy=float(row[VY]), yaw_rate=float(row[R]), steer=float(row[STEER]), t=t)
+    return VehicleState(
+        x=float(row[X]),
+        y=float(row[Y]),
+        yaw=float(row[YAW]),
+        vx=float(row[VX]),
+        vy=float(row[VY]),
+        yaw_rate=float(row[R]),
+        steer=float(row[STEER]),
+        t=t,
+    )
 
 
-def step_state(state: VehicleState, steer_cmd: float, accel_cmd: float, params: VehicleParams, dt: float,
-               cfg: ModelConfig = ModelConfig()) -> VehicleState:
+def step_state(
+    state: VehicleState,
+    steer_cmd: float,
+    accel_cmd: float,
+    params: VehicleParams,
+    dt: float,
+    cfg: ModelConfig = ModelConfig(),
+) -> VehicleState:
     """Scalar convenience wrapper of :func:`step_dynamics` for one vehicle (controller tests, tools)."""
-    arr = step_dynamics(state_to_array([state]), np.array([steer_cmd], dtype=float),
-                        np.array([accel_cmd], dtype=float), ParamArrays.stack([params]), dt, cfg)
+    arr = step_dynamics(
+        state_to_array([state]),
+        np.array([steer_cmd], dtype=float),
+        np.array([accel_cmd], dtype=float),
+        ParamArrays.stack([params]),
+        dt,
+        cfg,
+    )
     st = array_to_state(arr[0], state.t + dt)
     return st
 

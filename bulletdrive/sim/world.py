@@ -7,6 +7,7 @@ every :meth:`World.step` call (so a render after a step always sees the current 
 involved, whenever two cars come close enough to touch during the sub-steps (so contacts are never missed).
 Every PyBullet call passes ``physicsClientId``; worlds share no state.
 """
+
 from __future__ import annotations
 
 import logging
@@ -82,8 +83,9 @@ class Vehicle:
     """A car of a world. ``state`` reads/writes the world's state arrays; ``command`` sets the inputs that the
     following steps apply (host); agents are commanded by the world itself."""
 
-    def __init__(self, world: World, index: int, body_id: int, params: VehicleParams, color: Color,
-                 is_host: bool) -> None:
+    def __init__(
+        self, world: World, index: int, body_id: int, params: VehicleParams, color: Color, is_host: bool
+    ) -> None:
         self._world = world
         self.index = index
         """Position of this car in the world's arrays (also its stable ``id``)."""
@@ -167,7 +169,9 @@ class World:
         self._contact_free_steps = 0
         self.contact_events: list[tuple[float, int, int]] = []
         """(t [s], vehicle id a, vehicle id b) each time two cars start touching (a < b)."""
-        self._has_relief = bool(getattr(track.spec, "elevation_m", 0.0) or getattr(track.spec, "banking_rad", 0.0))
+        self._has_relief = bool(
+            getattr(track.spec, "elevation_m", 0.0) or getattr(track.spec, "banking_rad", 0.0)
+        )
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
@@ -187,8 +191,9 @@ class World:
         self.close()
 
     # ------------------------------------------------------------------ spawning
-    def _add_vehicle(self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool,
-                     visible: bool) -> Vehicle:
+    def _add_vehicle(
+        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool
+    ) -> Vehicle:
         params = self.config.vehicle
         pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
         body = self._cars.create(params, color, visible=visible)
@@ -212,15 +217,16 @@ class World:
         self._half_width = np.append(self._half_width, 0.5 * params.width_m)
         self._claim = np.append(self._claim, -1)
         # Radius of the circle around the CG that contains the body (contact pre-filter).
-        self._reach = np.append(self._reach, math.hypot(0.5 * params.length_m + abs(body_center_x(params)),
-                                                        0.5 * params.width_m))
+        self._reach = np.append(
+            self._reach, math.hypot(0.5 * params.length_m + abs(body_center_x(params)), 0.5 * params.width_m)
+        )
         self._push_poses([index])
         self._contact_free_steps = 0
         return vehicle
 
     def _relocate(self, i: int) -> None:
         """After a teleport: project car i afresh (Track.frenet) and re-enable contact checks."""
-        s, d = self.track.frenet(self._X[i:i + 1, [X, Y]])
+        s, d = self.track.frenet(self._X[i : i + 1, [X, Y]])
         self._s[i], self._d[i], self._s_t[i] = float(s[0]), float(d[0]), self.t
         self._s_valid[i] = True
         self._contact_free_steps = 0
@@ -244,7 +250,9 @@ class World:
         track = self.track
         spacing = self.config.spawn_spacing_m
         s_ref = self._s[self.host.index] if self.host is not None else 0.0
-        reach = min(0.45 * track.length_m, spacing * max(4, n + 2)) if track.closed else spacing * max(4, n + 2)
+        reach = (
+            min(0.45 * track.length_m, spacing * max(4, n + 2)) if track.closed else spacing * max(4, n + 2)
+        )
         offsets = np.arange(spacing, reach + 1e-9, spacing)
         offsets = np.concatenate([offsets, -offsets])
         slots = [(float(o), k) for o in offsets for k in range(track.n_lanes)]
@@ -263,12 +271,20 @@ class World:
             speed = rng.uniform(0.6, 0.9) * self.config.agent_max_speed_mps
             new.append(self.spawn_agent(s, lane, speed, rng=rng))
         if len(new) < n:
-            raise BadInput(f"agents: only {len(new)} of {n} agents fit on track {track.name!r} "
-                           f"({spacing:g} m spawn spacing); ask for fewer agents")
+            raise BadInput(
+                f"agents: only {len(new)} of {n} agents fit on track {track.name!r} "
+                f"({spacing:g} m spawn spacing); ask for fewer agents"
+            )
         return new
 
-    def spawn_agent(self, s_m: float, lane: int, speed_mps: float, desired_speed_mps: float | None = None,
-                    rng: np.random.Generator | None = None) -> Vehicle:
+    def spawn_agent(
+        self,
+        s_m: float,
+        lane: int,
+        speed_mps: float,
+        desired_speed_mps: float | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Vehicle:
         """Place one agent at arc length s_m [m] on the centre of ``lane``; it starts at
         min(speed_mps, desired speed). The desired speed is drawn from ``rng`` (and re-drawn now and then, see
         ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
@@ -325,8 +341,16 @@ class World:
         ai = self._traffic.vehicle_index
         v0[ai] = self._traffic.v0
         headway[ai] = self._traffic.headway
-        return TrafficSnapshot(s=s, d=d, v=self._X[:, VX].copy(), length=self._length,
-                               half_width=self._half_width, v0=v0, headway=headway, claim=self._claim.copy())
+        return TrafficSnapshot(
+            s=s,
+            d=d,
+            v=self._X[:, VX].copy(),
+            length=self._length,
+            half_width=self._half_width,
+            v0=v0,
+            headway=headway,
+            claim=self._claim.copy(),
+        )
 
     def claim_lane(self, vehicle: Vehicle, lane: int | None) -> None:
         """Announce that ``vehicle`` (typically the host) is moving into ``lane`` (None: no claim); agents
@@ -394,8 +418,15 @@ class World:
         cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
         cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
         cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-        q = np.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                      cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], axis=1)
+        q = np.stack(
+            [
+                sr * cp * cy - cr * sp * sy,
+                cr * sp * cy + sr * cp * sy,
+                cr * cp * sy - sr * sp * cy,
+                cr * cp * cy + sr * sp * sy,
+            ],
+            axis=1,
+        )
         return q, z
 
     def _push_poses(self, idx: list[int] | np.ndarray | None = None) -> None:
@@ -405,8 +436,9 @@ class World:
         idx = np.arange(len(self.vehicles)) if idx is None else np.asarray(idx, dtype=int)
         q, z = self._orientation_and_z(idx)
         for m, i in enumerate(idx):
-            p.resetBasePositionAndOrientation(self._bodies[i], (self._X[i, X], self._X[i, Y], z[m]), q[m],
-                                              physicsClientId=self.client)
+            p.resetBasePositionAndOrientation(
+                self._bodies[i], (self._X[i, X], self._X[i, Y], z[m]), q[m], physicsClientId=self.client
+            )
 
     def _near_pairs(self) -> list[tuple[int, int]]:
         """Car pairs whose bounding circles overlap (candidates for a contact). Also sets how many steps
@@ -472,8 +504,14 @@ class World:
     # ------------------------------------------------------------------ ground truth
     def _pose_matrix(self, i: int) -> np.ndarray:
         z, pitch, roll = self._attitude(np.array([i]))
-        return vehicle_pose_matrix(float(self._X[i, X]), float(self._X[i, Y]), float(self._X[i, YAW]),
-                                   float(z[0]), float(pitch[0]), float(roll[0]))
+        return vehicle_pose_matrix(
+            float(self._X[i, X]),
+            float(self._X[i, Y]),
+            float(self._X[i, YAW]),
+            float(z[0]),
+            float(pitch[0]),
+            float(roll[0]),
+        )
 
     def ground_truth(self, vehicle: Vehicle) -> LaneGroundTruth:
         """Exact lane-relative state of ``vehicle`` from the track geometry (``Track.frenet``): its lane is the
@@ -484,12 +522,18 @@ class World:
         s, d = float(s_arr[0]), float(d_arr[0])
         lane = int(track.lane_at(s, d))
         if lane < 0:
-            lane = int(np.clip(math.floor((d + track.road_half_width_m) / track.lane_width_m), 0,
-                               track.n_lanes - 1))
+            lane = int(
+                np.clip(math.floor((d + track.road_half_width_m) / track.lane_width_m), 0, track.n_lanes - 1)
+            )
         dc = track.lane_center_d(lane)
-        return LaneGroundTruth(s_m=s, lane=lane, offset_m=d - dc,
-                               heading_rad=float(wrap_angle(row[YAW] - float(track.heading(s)))),
-                               curvature_1pm=float(track.curvature_at(s, dc)), lane_width_m=track.lane_width_m)
+        return LaneGroundTruth(
+            s_m=s,
+            lane=lane,
+            offset_m=d - dc,
+            heading_rad=float(wrap_angle(row[YAW] - float(track.heading(s)))),
+            curvature_1pm=float(track.curvature_at(s, dc)),
+            lane_width_m=track.lane_width_m,
+        )
 
     def state_array(self) -> np.ndarray:
         """(N, 7) copy of all car states, columns ``sim.vehicle.STATE_COLUMNS`` (index = vehicle id)."""

@@ -1,5 +1,6 @@
 """Agents: IDM and speed-profile building blocks, an overtaking manoeuvre, determinism, and 10 simulated
 minutes of 6 agents on track7 (no collisions, >= 10 lane changes, <= 67 km/h, never off the road)."""
+
 from __future__ import annotations
 
 import math
@@ -21,12 +22,18 @@ def track7():
 
 
 def test_idm_free_road_and_equilibrium() -> None:
-    assert idm_accel(np.array([0.0]), np.array([15.0]), np.array([np.inf]), np.array([0.0]), A, B, S0, T)[0] == A
-    assert idm_accel(np.array([15.0]), np.array([15.0]), np.array([np.inf]), np.array([0.0]), A, B, S0, T)[0] == 0
+    assert (
+        idm_accel(np.array([0.0]), np.array([15.0]), np.array([np.inf]), np.array([0.0]), A, B, S0, T)[0] == A
+    )
+    assert (
+        idm_accel(np.array([15.0]), np.array([15.0]), np.array([np.inf]), np.array([0.0]), A, B, S0, T)[0]
+        == 0
+    )
     v, v0 = 10.0, 15.0
     s_eq = (S0 + v * T) / math.sqrt(1 - (v / v0) ** 4)  # equilibrium gap behind a leader at the same speed
-    acc = idm_accel(np.array([v, v, v]), np.full(3, v0), np.array([s_eq, 0.5 * s_eq, 2 * s_eq]), np.zeros(3),
-                    A, B, S0, T)
+    acc = idm_accel(
+        np.array([v, v, v]), np.full(3, v0), np.array([s_eq, 0.5 * s_eq, 2 * s_eq]), np.zeros(3), A, B, S0, T
+    )
     assert acc[0] == pytest.approx(0.0, abs=1e-12)
     assert acc[1] < -1.0 and acc[2] > 0.0
     # Closing in on a slower leader brakes harder than following it at equal speed.

@@ -1,5 +1,6 @@
 """Ground-truth host driver: offset and lane-change commands, gap keeping, and a lap of track7 among 6
 agents with |Δ| < 0.3 m and no collision."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -109,7 +110,9 @@ def test_host_lane_change_is_announced_to_agents(track7) -> None:
 def test_lane_change_waits_for_a_safe_gap(track7) -> None:
     with World(track7, WorldConfig(renderer="tiny", scenery=False, n_agents=0)) as w:
         host = w.spawn_host(1000.0, 0, speed_mps=12.0)
-        agent = w.spawn_agent(1002.0, 1, speed_mps=14.0, desired_speed_mps=14.0)  # alongside, in the target lane
+        agent = w.spawn_agent(
+            1002.0, 1, speed_mps=14.0, desired_speed_mps=14.0
+        )  # alongside, in the target lane
         drv = GroundTruthDriver(track7, host.params, target_speed_mps=12.0)
         host.command(*drv.update(w, host, CONTROL_DT))
         drv.set_lane(1)

@@ -1,4 +1,5 @@
 """Single-track vehicle model: steady-state cornering, symmetry, actuator limits, low-speed kinematics."""
+
 from __future__ import annotations
 
 import math
@@ -118,8 +119,13 @@ def test_step_is_stable_at_large_dt_and_vectorised() -> None:
     assert one[0, STEER] == pytest.approx(0.05)
 
 
-@pytest.mark.parametrize("A", [[[-30.0, -14.0], [1.5, -40.0]],   # real eigenvalues
-                               [[-8.0, -20.0], [3.0, -9.0]]])    # complex pair
+@pytest.mark.parametrize(
+    "A",
+    [
+        [[-30.0, -14.0], [1.5, -40.0]],  # real eigenvalues
+        [[-8.0, -20.0], [3.0, -9.0]],
+    ],
+)  # complex pair
 def test_lateral_update_is_the_exact_matrix_exponential(A) -> None:
     from scipy.linalg import expm
 
@@ -131,6 +137,7 @@ def test_lateral_update_is_the_exact_matrix_exponential(A) -> None:
     dt = 0.05
     xs = -np.linalg.solve(A, b)
     expected = xs + expm(A * dt) @ (x0 - xs)
-    got = _exact_linear_step(*(np.array([v]) for v in (A[0, 0], A[0, 1], A[1, 0], A[1, 1], b[0], b[1], x0[0],
-                                                         x0[1])), dt)
+    got = _exact_linear_step(
+        *(np.array([v]) for v in (A[0, 0], A[0, 1], A[1, 0], A[1, 1], b[0], b[1], x0[0], x0[1])), dt
+    )
     np.testing.assert_allclose([got[0][0], got[1][0]], expected, rtol=1e-12, atol=1e-15)

@@ -1,5 +1,6 @@
 """World: independent PyBullet clients, scenery bodies, the invisible host, contacts, fixed stepping and
 exact lane ground truth."""
+
 from __future__ import annotations
 
 import math
@@ -21,8 +22,17 @@ def track7():
 
 @pytest.fixture(scope="module")
 def hilly():
-    return generate_track(TrackSpec(seed=3, length_m=900.0, lanes=2, min_radius_m=40.0, elevation_m=4.0,
-                                    banking_rad=0.05, name="hilly"))
+    return generate_track(
+        TrackSpec(
+            seed=3,
+            length_m=900.0,
+            lanes=2,
+            min_radius_m=40.0,
+            elevation_m=4.0,
+            banking_rad=0.05,
+            name="hilly",
+        )
+    )
 
 
 def _body_xy(world: World, vehicle) -> np.ndarray:
@@ -59,8 +69,14 @@ def test_scenery_has_one_body_per_lane_line(track7) -> None:
 def _seg_behind(world: World, T_host: np.ndarray) -> np.ndarray:
     """Segmentation of a low-res camera 10 m behind the host, looking at it."""
     cam = Camera(width=80, height=60, mount=CameraMount(x_m=-10.0, z_m=2.0, pitch_rad=math.radians(5.0)))
-    _, _, _, _, seg = p.getCameraImage(cam.width, cam.height, cam.view_matrix(T_host), cam.projection_matrix(),
-                                       renderer=p.ER_TINY_RENDERER, physicsClientId=world.client)
+    _, _, _, _, seg = p.getCameraImage(
+        cam.width,
+        cam.height,
+        cam.view_matrix(T_host),
+        cam.projection_matrix(),
+        renderer=p.ER_TINY_RENDERER,
+        physicsClientId=world.client,
+    )
     return np.asarray(seg).reshape(cam.height, cam.width)
 
 
@@ -72,8 +88,14 @@ def test_host_has_no_visual_shape_by_default(track7, visible: bool) -> None:
         assert seen == visible
         # Ego camera: never its own body, even when visible=False and the host is the only car.
         cam = Camera(width=80, height=60)
-        _, _, _, _, seg = p.getCameraImage(80, 60, cam.view_matrix(host.pose_matrix()), cam.projection_matrix(),
-                                           renderer=p.ER_TINY_RENDERER, physicsClientId=w.client)
+        _, _, _, _, seg = p.getCameraImage(
+            80,
+            60,
+            cam.view_matrix(host.pose_matrix()),
+            cam.projection_matrix(),
+            renderer=p.ER_TINY_RENDERER,
+            physicsClientId=w.client,
+        )
         if not visible:
             assert host.body_id not in np.unique(seg)
         # The collision shape is there either way.
@@ -172,7 +194,9 @@ def test_car_meshes_are_closed_obj_files_and_cars_render(track7, tmp_path) -> No
     paint, dark = car_mesh_files(VehicleParams(), root=tmp_path)
     for obj in (paint, dark):
         text = obj.read_text()
-        verts = np.array([[float(x) for x in ln.split()[1:]] for ln in text.splitlines() if ln.startswith("v ")])
+        verts = np.array(
+            [[float(x) for x in ln.split()[1:]] for ln in text.splitlines() if ln.startswith("v ")]
+        )
         assert len(verts) > 0 and text.count("\nf ") > 0
         params = VehicleParams()
         assert verts[:, 2].min() >= 0.0 and verts[:, 2].max() <= params.height_m + 1e-9
@@ -190,6 +214,8 @@ def test_too_many_agents_is_a_bad_input() -> None:
     from bulletdrive.errors import BadInput
 
     small = generate_track(TrackSpec(seed=2, length_m=600.0, lanes=1, min_radius_m=50.0))
-    with World(small, WorldConfig(renderer="tiny", scenery=False)) as w, \
-            pytest.raises(BadInput, match="agents: only 18 of 30"):
+    with (
+        World(small, WorldConfig(renderer="tiny", scenery=False)) as w,
+        pytest.raises(BadInput, match="agents: only 18 of 30"),
+    ):
         w.spawn_agents(30)
