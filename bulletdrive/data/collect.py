@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from bulletdrive.data.dataset import DATASET_JSON, FORMAT_NAME, FORMAT_VERSION, FRAMES_JSONL, dumps_frame
+from bulletdrive.data.randomize import DomainRandomization
 from bulletdrive.data.units import (
     STATE_DIR,
     CollectConfig,
@@ -213,6 +214,7 @@ def run_collect(
     frame_interval_s: float = 0.2,
     split: str = "train",
     contact_sheet: bool = True,
+    randomize: bool = True,
 ) -> Path:
     """Collect ``frames`` labelled frames from ``tracks`` into ``out`` (resumable; see module docstring).
 
@@ -250,6 +252,7 @@ def run_collect(
         frames_per_unit=int(frames_per_unit),
         frame_interval_s=float(frame_interval_s),
         split=split,
+        randomization=DomainRandomization(enabled=bool(randomize)),
     )
     track_objs = load_tracks(tracks)
     _check_agents_fit(track_objs, cfg.agents)

@@ -43,6 +43,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--frames-per-unit", type=int, default=50, help="frames per work unit (one World each)")
     p.add_argument("--interval", type=float, default=0.2, help="simulated seconds between frames")
     p.add_argument("--split", default="train", help="split name recorded in every frame")
+    p.add_argument(
+        "--no-randomize",
+        action="store_true",
+        help="no domain randomisation (track colours and paint, default light, nominal camera)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=handle_collect)
@@ -70,6 +75,7 @@ def handle_collect(args: argparse.Namespace) -> int:
         frames_per_unit=args.frames_per_unit,
         frame_interval_s=args.interval,
         split=args.split,
+        randomize=not args.no_randomize,
     )
     info = json.loads((out / STATE_DIR / "last_run.json").read_text())
     summary = {

@@ -18,8 +18,11 @@ from bulletdrive.sim.render import Lighting
 
 @dataclass(frozen=True)
 class DomainRandomization:
-    """Ranges of the randomisation (uniform draws unless stated)."""
+    """Ranges of the randomisation (uniform draws unless stated). ``enabled=False`` draws nothing: the track's
+    own colours and paint width, the default light and the nominal camera (e.g. for evaluation data)."""
 
+    enabled: bool = True
+    """Randomise at all."""
     asphalt_tone: tuple[float, float] = (0.65, 1.15)
     """Multiplier on the road and ground colour (per unit)."""
     paint_widths_m: tuple[float, ...] = (0.12, 0.15, 0.2)
@@ -41,6 +44,8 @@ class DomainRandomization:
     """Camera pitch/yaw jitter, uniform +- [rad] (roll: half of it) (per frame)."""
 
     def draw_unit(self, rng: np.random.Generator, track: Any) -> UnitRandomization:
+        if not self.enabled:
+            return UnitRandomization(1.0, float(track.spec.line_width_m), 1.0, 0.0)
         width = float(self.paint_widths_m[int(rng.integers(len(self.paint_widths_m)))])
         return UnitRandomization(
             asphalt_tone=float(rng.uniform(*self.asphalt_tone)),
@@ -50,6 +55,8 @@ class DomainRandomization:
         )
 
     def draw_frame(self, rng: np.random.Generator, camera: Camera) -> FrameRandomization:
+        if not self.enabled:
+            return FrameRandomization(lighting=Lighting(), camera=camera)
         az = rng.uniform(0.0, 2 * math.pi)
         el = math.radians(rng.uniform(*self.light_elevation_deg))
         direction = (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el))

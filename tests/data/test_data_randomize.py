@@ -107,3 +107,28 @@ def test_manoeuvres_cover_offsets_pulses_and_lane_changes(track) -> None:
             if e.kind == "lane":
                 assert abs(e.value - lane) == 1
                 lane = e.value
+
+
+def test_collect_without_randomisation(tmp_path) -> None:
+    from bulletdrive.data.collect import run_collect
+    from bulletdrive.data.dataset import open_dataset
+    from bulletdrive.sim.render import Lighting
+
+    out = run_collect(
+        tracks="train-1",
+        frames=2,
+        out=tmp_path / "ds",
+        resolution=(160, 120),
+        agents=0,
+        renderer="tiny",
+        progress=False,
+        randomize=False,
+        contact_sheet=False,
+    )
+    data = open_dataset(out)
+    for i in range(len(data)):
+        r = data.frames[i]["randomization"]
+        assert r["asphalt_tone"] == 1.0 and r["paint_brightness"] == 1.0 and r["paint_yellow"] == 0.0
+        assert r["paint_width_m"] == 0.15
+        assert r["lighting"] == Lighting().to_dict()
+        assert data.camera_for(i) == data.camera
