@@ -13,13 +13,11 @@ frames before it with ``complete: false``, and :class:`BadInput` is raised after
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,11 +25,12 @@ import numpy as np
 from tqdm import tqdm
 
 from bulletdrive.errors import BadInput
-from bulletdrive.io import atomic_write_text, write_json
+from bulletdrive.io import write_json
 from bulletdrive.replay import labels as tl
 from bulletdrive.replay.images import ImageDecodeError, decode_compressed, decode_raw
+from bulletdrive.replay.metrics import replay_metrics, write_csv
 from bulletdrive.replay.overlay import draw_overlay
-from bulletdrive.replay.profile import ReplayProfile, Signal, load_profile, match_profile
+from bulletdrive.replay.profile import ReplayProfile, load_profile, match_profile
 from bulletdrive.replay.reader import (
     LogFault,
     McapLog,
@@ -40,251 +39,21 @@ from bulletdrive.replay.reader import (
     make_decoder,
 )
 from bulletdrive.replay.record import McapRecorder, Topics
+from bulletdrive.replay.sidedata import SideData
 from bulletdrive.sim.camera import Camera, CameraMount
-from bulletdrive.types import LaneGroundTruth, PathEstimate, VehicleParams, VehicleState
+from bulletdrive.types import PathEstimate, VehicleParams, VehicleState
 
 log = logging.getLogger(__name__)
-GT_SCHEMA = "bulletdrive_msgs/msg/LaneGroundTruth"
-ESTIMATE_SCHEMA = "bulletdrive_msgs/msg/PathEstimate"
-CAMERA_INFO_SCHEMA = "sensor_msgs/msg/CameraInfo"
 ANNOTATED_TOPICS = Topics(
     image="/replay/overlay/compressed",
     camera_info="/replay/camera_info",
     estimate="/replay/estimate",
     ground_truth="/replay/ground_truth",
 )
-CSV_COLUMNS = (
-    "index",
-    "log_time_ns",
-    "t_s",
-    "valid",
-    "reason",
-    "offset_m",
-    "offset_source",
-    "offset_roi_m",
-    "offset_roi_px",
-    "offset_fit_m",
-    "heading_rad",
-    "curvature_1pm",
-    "curvature_raw_1pm",
-    "lane_width_m",
-    "offset_available",
-    "curvature_available",
-    "gt_offset_m",
-    "gt_heading_rad",
-    "gt_curvature_1pm",
-    "gt_lane",
-    "speed_mps",
-    "steer_rad",
-    "steer_cmd_rad",
-    "label_roi_px",
-    "label_path_px",
-    "rec_offset_m",
-    "rec_curvature_1pm",
-    "decode_ms",
-    "cnn_ms",
-    "pp_ms",
-    "perception_ms",
-    "write_ms",
-)
-
-
-@dataclass
-class Series:
-    """A scalar signal of the log: sorted times [ns] and values [SI]."""
-
-    topic: str
-    t_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    values: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    def at(self, t_ns: int, tol_ns: int) -> float:
-        """Linear interpolation at ``t_ns`` inside the data; nearest sample within ``tol_ns`` at the ends."""
-        if not len(self.t_ns):
-            return math.nan
-        k = int(np.searchsorted(self.t_ns, t_ns))
-        if 0 < k < len(self.t_ns) and self.t_ns[k] - self.t_ns[k - 1] <= 2 * tol_ns:
-            t0, t1 = self.t_ns[k - 1], self.t_ns[k]
-            w = 0.0 if t1 == t0 else (t_ns - t0) / (t1 - t0)
-            return float(self.values[k - 1] * (1 - w) + self.values[k] * w)
-        j = min(max(k, 0), len(self.t_ns) - 1)
-        cand = [i for i in (j - 1, j) if 0 <= i < len(self.t_ns)]
-        i = min(cand, key=lambda i: abs(int(self.t_ns[i]) - t_ns))
-        return float(self.values[i]) if abs(int(self.t_ns[i]) - t_ns) <= tol_ns else math.nan
-
-    def nearest(self, t_ns: int, tol_ns: int) -> float:
-        """The sample nearest to ``t_ns`` if within ``tol_ns`` (no interpolation), else NaN."""
-        if not len(self.t_ns):
-            return math.nan
-        k = int(np.clip(np.searchsorted(self.t_ns, t_ns), 0, len(self.t_ns) - 1))
-        i = min(
-            (j for j in (k - 1, k) if 0 <= j < len(self.t_ns)), key=lambda j: abs(int(self.t_ns[j]) - t_ns)
-        )
-        return float(self.values[i]) if abs(int(self.t_ns[i]) - t_ns) <= tol_ns else math.nan
-
-    def stats(self) -> dict[str, Any]:
-        v = self.values
-        return {
-            "topic": self.topic,
-            "count": len(v),
-            "mean": float(np.mean(v)) if len(v) else None,
-            "min": float(np.min(v)) if len(v) else None,
-            "max": float(np.max(v)) if len(v) else None,
-            "start_ns": int(self.t_ns[0]) if len(v) else None,
-            "end_ns": int(self.t_ns[-1]) if len(v) else None,
-        }
-
-
-def _mae(a: list[float], b: list[float]) -> float | None:
-    x, y = np.asarray(a, float), np.asarray(b, float)
-    ok = np.isfinite(x) & np.isfinite(y)
-    return float(np.mean(np.abs(x[ok] - y[ok]))) if ok.any() else None
-
-
-def _pct(flags: list[bool]) -> float | None:
-    return 100.0 * float(np.mean(flags)) if flags else None
-
-
-def _median(v: list[float]) -> float | None:
-    a = np.asarray([x for x in v if math.isfinite(x)], float)
-    return float(np.median(a)) if len(a) else None
-
-
-class _Aux:
-    """Ground truth, vehicle signals and CameraInfo read from the log before the frames."""
-
-    def __init__(self, mlog: McapLog, prof: ReplayProfile) -> None:
-        self.prof = prof
-        topics = mlog.topics
-        self.gt_topic = (
-            prof.ground_truth_topic
-            if prof.ground_truth_topic in topics
-            else next((c.topic for c in mlog.channels.values() if c.schema_name == GT_SCHEMA), "")
-        )
-        self.info_topic = (
-            prof.camera_info_topic
-            if prof.camera_info_topic in topics
-            else next((c.topic for c in mlog.channels.values() if c.schema_name == CAMERA_INFO_SCHEMA), "")
-        )
-        self.estimate_topic = next(
-            (c.topic for c in mlog.channels.values() if c.schema_name == ESTIMATE_SCHEMA and c.count), ""
-        )
-        self.signals: dict[str, Signal] = {
-            k: s
-            for k, s in (
-                ("speed", prof.speed),
-                ("steering", prof.steering),
-                ("gt_offset", prof.gt_offset),
-                ("gt_curvature", prof.gt_curvature),
-            )
-            if s.topic and s.topic in topics
-        }
-        self.missing = [
-            f"{k} {s.topic}"
-            for k, s in (
-                ("speed", prof.speed),
-                ("steering", prof.steering),
-                ("gt_offset", prof.gt_offset),
-                ("gt_curvature", prof.gt_curvature),
-            )
-            if s.topic and s.topic not in topics
-        ]
-        self.series: dict[str, Series] = {}
-        self.gt: list[tuple[int, LaneGroundTruth]] = []
-        self.camera_info: dict[str, Any] | None = None
-        self.fault: str | None = None
-        self._read(mlog)
-
-    def _read(self, mlog: McapLog) -> None:
-        wanted = {s.topic for s in self.signals.values()} | {
-            t for t in (self.gt_topic, self.info_topic, self.estimate_topic) if t
-        }
-        if not wanted:
-            return
-        decoders = {}
-        for c in mlog.channels.values():
-            if c.topic in wanted:
-                try:
-                    decoders[c.topic] = make_decoder(c)
-                except BadInput as e:  # an unreadable side topic is reported, not fatal
-                    self.missing.append(f"{c.topic} (unreadable: {e})")
-                    wanted.discard(c.topic)
-        if not wanted:
-            return
-        raw: dict[str, tuple[list[int], list[float]]] = {k: ([], []) for k in self.signals}
-        if self.estimate_topic:
-            raw["rec_offset"], raw["rec_curvature"] = ([], []), ([], [])
-        try:
-            for ch, t_ns, data in mlog.messages(wanted):
-                try:
-                    msg = decoders[ch.topic](data)
-                except Exception:  # noqa: BLE001 - a corrupt side message is skipped, frames matter
-                    continue
-                if ch.topic == self.info_topic and self.camera_info is None:
-                    self.camera_info = msg
-                if ch.topic == self.gt_topic:
-                    self.gt.append(
-                        (
-                            t_ns,
-                            LaneGroundTruth(
-                                s_m=msg["s_m"],
-                                lane=msg["lane"],
-                                offset_m=msg["offset_m"],
-                                heading_rad=msg["heading_rad"],
-                                curvature_1pm=msg["curvature_1pm"],
-                                lane_width_m=msg["lane_width_m"],
-                            ),
-                        )
-                    )
-                if ch.topic == self.estimate_topic:
-                    raw["rec_offset"][0].append(t_ns)
-                    raw["rec_offset"][1].append(msg["offset_m"] if msg["offset_available"] else math.nan)
-                    raw["rec_curvature"][0].append(t_ns)
-                    raw["rec_curvature"][1].append(
-                        msg["curvature_1pm"] if msg["curvature_available"] else math.nan
-                    )
-                for k, s in self.signals.items():
-                    if ch.topic == s.topic:
-                        raw[k][0].append(t_ns)
-                        raw[k][1].append(s.read(msg))
-        except LogFault as e:
-            self.fault = str(e)
-        for k, (ts, vs) in raw.items():
-            order = np.argsort(np.asarray(ts, np.int64), kind="stable")
-            topic = self.signals[k].topic if k in self.signals else self.estimate_topic
-            self.series[k] = Series(topic, np.asarray(ts, np.int64)[order], np.asarray(vs, float)[order])
-        self.gt.sort(key=lambda g: g[0])
-        self._gt_t = np.asarray([g[0] for g in self.gt], np.int64)
-
-    def ground_truth(self, t_ns: int) -> tuple[float, float, float, int | None, LaneGroundTruth | None]:
-        """(Δ, ψ, κ, lane, record) matched to a frame at ``t_ns`` (NaN where there is none)."""
-        tol = int(self.prof.gt_tolerance_s * 1e9)
-        if len(self.gt):
-            k = int(np.clip(np.searchsorted(self._gt_t, t_ns), 0, len(self.gt) - 1))
-            best = min(
-                (i for i in (k - 1, k) if 0 <= i < len(self.gt)), key=lambda i: abs(self._gt_t[i] - t_ns)
-            )
-            if abs(int(self._gt_t[best]) - t_ns) <= tol:
-                g = self.gt[best][1]
-                return g.offset_m, g.heading_rad, g.curvature_1pm, g.lane, g
-        off = self.series["gt_offset"].at(t_ns, tol) if "gt_offset" in self.series else math.nan
-        cur = self.series["gt_curvature"].at(t_ns, tol) if "gt_curvature" in self.series else math.nan
-        return off, math.nan, cur, None, None
-
-    @property
-    def has_ground_truth(self) -> bool:
-        return bool(self.gt) or any(
-            k in self.series and len(self.series[k].t_ns) for k in ("gt_offset", "gt_curvature")
-        )
-
-    def ground_truth_source(self) -> str | None:
-        if self.gt:
-            return f"{self.gt_topic} ({GT_SCHEMA})"
-        found = [self.series[k].topic for k in ("gt_offset", "gt_curvature") if k in self.series]
-        return f"profile {self.prof.name}: {', '.join(found)}" if found else None
 
 
 def _resolve_camera(
-    camera: Camera | None, prof: ReplayProfile, mlog: McapLog, aux: _Aux, width: int, height: int
+    camera: Camera | None, prof: ReplayProfile, mlog: McapLog, aux: SideData, width: int, height: int
 ) -> tuple[Camera, str]:
     """Camera model for frames of ``width`` x ``height`` and where it came from."""
     base_mount = CameraMount()
@@ -392,7 +161,7 @@ def run_replay(
     cam_ch = _choose_camera_channel(mlog, camera_topic or prof.camera_topic or None, prof, where)
     kind = image_kind(cam_ch)
     decode = make_decoder(cam_ch)
-    aux = _Aux(mlog, prof)
+    aux = SideData(mlog, prof)
     label_frames = tl.load_labels(labels) if labels else None
     out_dir = Path(out) if out is not None else None
 
@@ -542,7 +311,7 @@ def run_replay(
         wall = time.perf_counter() - wall0
         if rows or out_dir is None:
             label_summary = _apply_labels(label_frames, rows, estimates, cam) if label_frames else None
-            metrics = _metrics(
+            metrics = replay_metrics(
                 mlog,
                 prof,
                 model,
@@ -560,7 +329,7 @@ def run_replay(
             if recorder is not None:
                 recorder.close()
             if out_dir is not None:
-                _write_csv(out_dir / "frames.csv", rows)
+                write_csv(out_dir / "frames.csv", rows)
                 write_json(out_dir / "metrics.json", metrics)
         elif recorder is not None:
             recorder.abort()
@@ -617,130 +386,3 @@ def _apply_labels(
         label_matching=rule, labels=len(label_frames), labels_unmatched=len(label_frames) - len(matched)
     )
     return out
-
-
-def _metrics(
-    mlog: McapLog,
-    prof: ReplayProfile,
-    model: str,
-    cam_ch,
-    cam_src: str,
-    aux: _Aux,
-    rows: list[dict[str, Any]],
-    wall: float,
-    fault: str | None,
-    skipped: list[str],
-    label_summary: dict[str, Any] | None,
-    ctrl_note: str | None,
-    controller: str | None,
-) -> dict[str, Any]:
-    def col(k: str) -> list[float]:
-        return [float(r[k]) if r[k] is not None else math.nan for r in rows]
-
-    has_gt = aux.has_ground_truth
-    est_off = [r["offset_m"] if r["offset_available"] else math.nan for r in rows]
-    est_k = [r["curvature_1pm"] if r["curvature_available"] else math.nan for r in rows]
-    cnn = [x for x in col("cnn_ms") if math.isfinite(x)]
-    cnn_total = sum(cnn) if cnn else sum(col("perception_ms"))
-    overhead = sum(col("decode_ms")) + sum(col("write_ms"))
-    m: dict[str, Any] = {
-        "model": model,
-        "track": None,
-        "log": str(mlog.path),
-        "frames": len(rows),
-        "complete": fault is None,
-        "error": fault,
-        "frames_skipped": len(skipped),
-        "skipped": skipped[:10],
-        "profile": prof.name or None,
-        "camera_topic": cam_ch.topic,
-        "camera_schema": cam_ch.schema_name,
-        "camera_encoding": cam_ch.message_encoding,
-        "camera_source": cam_src,
-        "ground_truth": has_gt,
-        "ground_truth_source": aux.ground_truth_source(),
-        "ground_truth_note": None
-        if has_gt
-        else "no ground truth in this log: estimates, Avail and timing only",
-        "mae_offset_m": _mae(est_off, col("gt_offset_m")) if has_gt else None,
-        "mae_curvature_1pm": _mae(est_k, col("gt_curvature_1pm")) if has_gt else None,
-        "mae_offset_roi_m": _mae(col("offset_roi_m"), col("gt_offset_m")) if has_gt else None,
-        "mae_heading_rad": _mae(col("heading_rad"), col("gt_heading_rad")) if has_gt else None,
-        "recorded_estimate_topic": aux.estimate_topic or None,
-        "recorded_offset_diff_mae_m": _mae(est_off, col("rec_offset_m")) if aux.estimate_topic else None,
-        "recorded_curvature_diff_mae_1pm": _mae(est_k, col("rec_curvature_1pm"))
-        if aux.estimate_topic
-        else None,
-        "recorded_mae_offset_m": _mae(col("rec_offset_m"), col("gt_offset_m"))
-        if aux.estimate_topic and has_gt
-        else None,
-        "recorded_mae_curvature_1pm": _mae(col("rec_curvature_1pm"), col("gt_curvature_1pm"))
-        if aux.estimate_topic and has_gt
-        else None,
-        "avail_offset_pct": _pct([bool(r["offset_available"]) for r in rows]),
-        "avail_curvature_pct": _pct([bool(r["curvature_available"]) for r in rows]),
-        "avail_offset_roi_pct": _pct([math.isfinite(r["offset_roi_m"]) for r in rows]),
-        "offset_source": next((r["offset_source"] for r in rows if r["offset_source"]), None),
-        "offset_m_mean": _nanmean(est_off),
-        "curvature_1pm_mean": _nanmean(est_k),
-        "speed": {**aux.series["speed"].stats(), "unit": "m/s"} if "speed" in aux.series else None,
-        "steering": {**aux.series["steering"].stats(), "unit": "rad (road wheel, positive left)"}
-        if "steering" in aux.series
-        else None,
-        "vehicle_topics_missing": aux.missing,
-        "controller": controller if controller else None,
-        "steer_cmd_frames": int(np.isfinite(col("steer_cmd_rad")).sum()) if rows else 0,
-        "steer_cmd_mae_rad": _mae(col("steer_cmd_rad"), col("steer_rad")),
-        "controller_note": _controller_note(ctrl_note, controller, aux, rows),
-        "replay_fps": len(rows) / wall if wall > 0 and rows else None,
-        "wall_s": wall,
-        "decode_ms_median": _median(col("decode_ms")),
-        "cnn_ms_median": _median(col("cnn_ms")),
-        "pp_ms_median": _median(col("pp_ms")),
-        "perception_ms_median": _median(col("perception_ms")),
-        "write_ms_median": _median(col("write_ms")),
-        "overhead_pct_of_cnn": 100.0 * overhead / cnn_total if cnn_total > 0 else None,
-    }
-    if label_summary is not None:
-        m.update(label_summary)
-    return m
-
-
-def _controller_note(
-    note: str | None, controller: str | None, aux: _Aux, rows: list[dict[str, Any]]
-) -> str | None:
-    if note:
-        return note
-    if not controller:
-        return "controller comparison off"
-    if "steering" not in aux.series:
-        return "no logged steering to compare with"
-    if "speed" not in aux.series:
-        return "no logged speed: the controller needs it"
-    if not any(math.isfinite(r["steer_cmd_rad"]) for r in rows):
-        return "no frame had a valid estimate and a logged speed to run the controller on"
-    return None
-
-
-def _nanmean(v: list[float]) -> float | None:
-    a = np.asarray(v, float)
-    a = a[np.isfinite(a)]
-    return float(a.mean()) if len(a) else None
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(
-            {
-                k: (
-                    ""
-                    if isinstance(r[k], float) and not math.isfinite(r[k])
-                    else (repr(r[k]) if isinstance(r[k], float) else ("" if r[k] is None else r[k]))
-                )
-                for k in CSV_COLUMNS
-            }
-        )
-    atomic_write_text(path, buf.getvalue())
