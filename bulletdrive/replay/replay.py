@@ -43,7 +43,7 @@ from bulletdrive.replay.sidedata import SideData
 from bulletdrive.sim.camera import Camera, CameraMount
 from bulletdrive.types import PathEstimate, VehicleParams, VehicleState
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 ANNOTATED_TOPICS = Topics(
     image="/replay/overlay/compressed",
     camera_info="/replay/camera_info",
@@ -80,7 +80,7 @@ def _resolve_camera(
     else:
         cam = Camera(mount=prof.camera.mount(base_mount)).scaled(width, height)
         src = "default camera (no calibration in the log or profile)"
-        log.warning("replay: no camera calibration found; assuming the default 60 deg vertical field of view")
+        logger.warning("replay: no camera calibration found; assuming the default 60 deg vertical field of view")
     if (cam.width, cam.height) != (width, height):
         cam = cam.scaled(width, height)
         src += f" scaled to {width}x{height}"
