@@ -55,3 +55,37 @@ def test_camera_topic_choice_and_default_camera(tmp_path, make_road, write_log, 
     used = recording_perception.made[0].camera
     assert (used.width, used.height) == (160, 120)
     assert used.cx == pytest.approx(79.5) and used.cy == pytest.approx(59.5)
+
+
+def test_unindexed_log_is_read_as_a_stream(tmp_path, make_road, recording_perception) -> None:
+    """A valid MCAP without chunks, index or statistics (as a simple streaming writer makes it)."""
+    from mcap.writer import IndexType, Writer
+
+    from bulletdrive.replay import ros2_schemas as rs
+    from bulletdrive.replay.images import encode_rgb
+    from bulletdrive.replay.reader import McapLog
+
+    cam = Camera(width=96, height=64)
+    path = tmp_path / "plain.mcap"
+    with open(path, "wb") as f:
+        w = Writer(
+            f, use_chunking=False, index_types=IndexType.NONE, use_statistics=False, use_summary_offsets=False
+        )
+        w.start(profile="ros2", library="test")
+        cid = w.register_channel(
+            "/cam",
+            "cdr",
+            w.register_schema(rs.COMPRESSED_IMAGE, "ros2msg", rs.schema_text(rs.COMPRESSED_IMAGE).encode()),
+        )
+        for i in (2, 0, 1):  # out of order on purpose
+            rgb = make_road(cam, 0.0, 0.0, 0.0, seed=i)
+            data = rs.codec(rs.COMPRESSED_IMAGE).encode(
+                {"header": rs.header(0.1 * i, "c"), "format": "png", "data": encode_rgb(rgb, "png")}
+            )
+            w.add_message(cid, log_time=i * 100_000_000, data=data, publish_time=0)
+        w.finish()
+    log = McapLog(path)
+    assert not log.indexed and log.fault is None and log.topics["/cam"].count == 3
+    m = run_replay(path, controller=None, progress=False, perception_factory=recording_perception)
+    assert m["frames"] == 3 and m["complete"]
+    assert recording_perception.made[0].times == pytest.approx([0.0, 0.1, 0.2])
