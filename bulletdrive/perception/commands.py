@@ -22,8 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--panels", default=None, help="write the paper's Fig. 2 panels as PNGs into this folder")
     p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (mp4v)")
     p.add_argument("--limit", type=int, default=None, help="only the first N frames")
-    p.add_argument("--frame-camera", action="store_true",
-                   help="use each frame's recorded camera mount (ideal calibration) instead of the nominal one")
+    p.add_argument("--nominal-camera", action="store_true",
+                   help="use the dataset's nominal camera for every frame instead of each frame's recorded mount")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_eval)
@@ -51,7 +51,7 @@ def _eval(args: argparse.Namespace) -> int:
     if args.limit is not None and args.limit < 1:
         raise BadInput("--limit: expected a positive number of frames")
     metrics = run_eval(model=args.model, data=args.data, out=args.out, config=args.config, runtime=args.runtime,
-                       panels=args.panels, video=args.video, limit=args.limit, frame_camera=args.frame_camera,
+                       panels=args.panels, video=args.video, limit=args.limit, frame_camera=not args.nominal_camera,
                        progress=not args.quiet, print_table=True)
     if args.json:
         print(dumps_json(metrics))

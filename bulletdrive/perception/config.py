@@ -32,7 +32,7 @@ class PerceptionConfig:
     """First and last RoI row as fractions of the image height (inclusive; paper: rows 336-344 of 480) [-]."""
     roi_map: Literal["current", "history"] = "current"
     """Probability map the RoI centroids are taken from: this frame's, or the history average."""
-    roi_select: Literal["halves", "ego_lines"] = "ego_lines"
+    roi_select: Literal["halves", "ego_lines"] = "halves"
     """"halves": the paper's centroids of all lane pixels left/right of cx. "ego_lines": only RoI pixels near
     the two fitted ego lines (robust to masks that show more lanes); falls back to "halves" without a fit."""
     roi_ego_band_m: float = 0.6
@@ -97,6 +97,10 @@ class PerceptionConfig:
     """Clusters with fewer binned points are ignored [points]."""
 
     # --- choosing and growing the ego pair
+    ego_reference: Literal["cg", "bottom"] = "bottom"
+    """The ego lines are the clusters nearest left/right of: "bottom", the image centre at the bottom row (the
+    paper's picture; measured best, docs/results.md); "cg", the CG's lateral position at x = 0 (the ground
+    truth's definition, but it needs an extrapolation that flips lines while crossing them)."""
     seed_reach_m: float = 15.0
     """Seed clusters for the ego pair must start within this distance of the nearest visible ground [m]."""
     assoc_tol_m: float = 0.35
@@ -114,17 +118,22 @@ class PerceptionConfig:
     """Shortest longitudinal extent the two ego lines together must cover [m]."""
 
     # --- parallel quadratic fit (recursive least squares)
-    rls_forgetting: float = 0.3
-    """RLS forgetting factor λ per frame (0: this frame only; 1: never forget) [-]."""
+    rls_forgetting: float = 0.0
+    """RLS forgetting factor λ per frame (0: this frame only; 1: never forget). Without ego-motion
+    compensation the lines of earlier frames are stale: on track7 at 10 Hz any memory (0.3, 0.6, 0.85)
+    measured worse than none (docs/results.md), so the default fits each frame afresh [-]."""
     huber_m: float = 0.03
     """Scale of one Huber reweighting of the fit residuals (points further off count less); 0 disables [m]."""
     weight_far_m: float = 15.0
     """Point weight = ground length per sampled row / (1 + (x / weight_far_m)²): equal weight per metre of line
     near the car, less where a pixel covers more ground [m]."""
-    curvature_prior_weight: float = 0.0
-    """Weight of a pseudo-observation a = κ_prior/2 in the fit's normalised normal equations, κ_prior being
-    the Kalman filter's current κ (0 before the first): regularises the shape where the lines are short dashes
-    at two distances only; 0 disables [m^4]."""
+    curvature_prior_sigma_1pm: float = 0.003
+    """Standard deviation of a Gaussian prior on the fit's curvature, centred on the Kalman filter's current κ
+    (none before the filter has a value): a pseudo-observation a = κ_prior/2 with the information (2/σ)². Where the lines
+    span 3-30 m the data outweigh it a thousandfold; where one short dash per side is all there is (the shape
+    cannot be told from the heading on a tight curve) it decides the shape; 0 disables [1/m]."""
+    fit_noise_m: float = 0.03
+    """Assumed lateral noise of one top-down point, to weigh the data against the curvature prior [m]."""
     max_curvature_1pm: float = 0.05
     """A fit with |κ| above this (R < 20 m) is implausible and rejected [1/m]."""
     rls_ridge: float = 1e-6

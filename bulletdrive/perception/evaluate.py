@@ -73,8 +73,8 @@ def _sequence_key(frame: dict[str, Any]) -> tuple[Any, Any]:
 
 
 def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | None = None,
-                      progress: bool = True, frame_camera: bool = False
-                      ) -> Iterator[tuple[int, np.ndarray, np.ndarray | None, PathEstimate]]:
+                      progress: bool = True, frame_camera: bool = False, need_rgb: bool = True
+                      ) -> Iterator[tuple[int, np.ndarray | None, np.ndarray | None, PathEstimate]]:
     """Run ``perception`` over ``ds`` in frame order; yields (index, rgb, prob, estimate). The state is reset
     where the (track, unit) of the frames changes, time goes backwards or frames have no time stamp."""
     from tqdm import tqdm
@@ -94,7 +94,7 @@ def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | 
             cam = ds.camera_for(i)
             if cam is not None and cam != perception.camera:
                 perception.set_camera(cam)
-        rgb = ds.image(i)
+        rgb = ds.image(i) if need_rgb or not oracle else None  # the oracle reads only masks unless drawing
         est = perception.process(rgb, t=t, gt_mask=ds.mask(i) if oracle else None)
         yield i, rgb, perception.last_prob, est
 
@@ -253,13 +253,14 @@ class _VideoSink:
 def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
-             frame_camera: bool = False, progress: bool = True, print_table: bool = True) -> dict[str, Any]:
+             frame_camera: bool = True, progress: bool = True, print_table: bool = True) -> dict[str, Any]:
     """Static CNN-PP evaluation of ``model`` (dsunet|unet|oracle|checkpoint) on the dataset ``data``.
 
     Writes ``metrics.json``, ``frames.csv``, ``fig4.png`` and ``config.toml`` into ``out`` (default
     ``runs/eval-<model>-<data>``); ``panels`` a folder of Fig. 2 PNGs, ``video`` an MP4 of them. Returns the
-    metrics (design §14 keys). ``frame_camera`` uses each frame's recorded camera mount instead of the nominal
-    camera (an ideally calibrated car); by default the nominal camera is used, as a real car would."""
+    metrics (design §14 keys). ``frame_camera`` (default) uses each frame's recorded camera mount, where the
+    dataset records one (`collect` jitters the mount per frame: the calibration of that car); False uses the
+    nominal camera of dataset.json for every frame (an uncalibrated mount)."""
     import cv2
 
     from bulletdrive.perception.render import render_panels
@@ -279,7 +280,9 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
-        for i, rgb, prob, est in iterate_estimates(ds, perception, str(model), limit, progress, frame_camera):
+        drawing = panels_dir is not None or sink is not None
+        for i, rgb, prob, est in iterate_estimates(ds, perception, str(model), limit, progress, frame_camera,
+                                                   need_rgb=drawing):
             rows.append(_row(i, ds.frames[i], ds.ground_truth(i), est))
             if panels_dir is not None or sink is not None:
                 img = render_panels(rgb, prob, est, perception.camera, cfg)
@@ -313,7 +316,8 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
 
 def run_calibrate(data: str | Path, out: str | Path, model: str = "oracle",
                   config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
-                  limit: int | None = None, fit_beta: bool = True, progress: bool = True) -> dict[str, Any]:
+                  limit: int | None = None, fit_beta: bool = True, progress: bool = True,
+                  frame_camera: bool = True) -> dict[str, Any]:
     """Fit α (and β) by least squares against the ground truth of ``data``; write a perception TOML ``out``.
 
     α minimises Σ(α·Δ_roi,metric − Δ_gt)² over frames with an RoI estimate; β minimises Σ(β·κ0 − κ_gt)² over
@@ -325,7 +329,8 @@ def run_calibrate(data: str | Path, out: str | Path, model: str = "oracle",
         raise BadInput(f"{data}: frames carry no ground truth offset_m/curvature_1pm to calibrate against")
     perception = make_perception(str(model), _camera(ds), probe, runtime)
     r, g_off, k0, g_kap = [], [], [], []
-    for i, _, _, est in iterate_estimates(ds, perception, str(model), limit, progress):
+    for i, _, _, est in iterate_estimates(ds, perception, str(model), limit, progress, frame_camera,
+                                          need_rgb=False):
         gt = ds.ground_truth(i)
         go, gk = _float(gt.get("offset_m")), _float(gt.get("curvature_1pm"))
         if math.isfinite(est.offset_roi_m) and math.isfinite(go):

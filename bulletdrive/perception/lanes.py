@@ -193,7 +193,8 @@ def _predict(theta: np.ndarray, x: np.ndarray, left: bool) -> np.ndarray:
     return a * x * x + b * x + (cl if left else cr)
 
 
-def _fit(left: np.ndarray, right: np.ndarray, ridge: float, shape: np.ndarray | None = None) -> np.ndarray:
+def _fit(left: np.ndarray, right: np.ndarray, ridge: float, shape: np.ndarray | None = None,
+         force_shape: bool = False) -> np.ndarray:
     """One-frame parallel fit of (N, 3) point sets for association: quadratic from 8 m of coverage, linear
     (a = 0) below, and below 4 m only the offsets c_l, c_r with the shape (a, b) of ``shape`` (last frame's
     fit), where given."""
@@ -201,7 +202,7 @@ def _fit(left: np.ndarray, right: np.ndarray, ridge: float, shape: np.ndarray | 
     y = np.concatenate([left[:, 1], right[:, 1]])
     w = np.sqrt(np.concatenate([left[:, 2], right[:, 2]]))
     is_left = np.concatenate([np.ones(len(left), bool), np.zeros(len(right), bool)])
-    if np.ptp(x) < 4.0 and shape is not None and np.isfinite(shape).all():
+    if (force_shape or np.ptp(x) < 4.0) and shape is not None and np.isfinite(shape).all():
         a, b = float(shape[0]), float(shape[1])
         r = y - a * x * x - b * x
         ww = w * w
@@ -223,6 +224,7 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
     the line that continues one of ``prev``'s lines is kept and the other is placed at ``prev``'s lane width
     (``EgoPair.observed`` = 1)."""
     empty = np.zeros((0, 3))
+    x_ref, y_ref = (0.0, 0.0) if config.ego_reference == "cg" else (grid.x_near, grid.y_ref)
     clusters = []
     for k in np.unique(labels):
         if k < 0:
@@ -230,17 +232,17 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         p = pts[labels == k]
         if len(p) < config.min_cluster_points:
             continue
-        clusters.append((p, float(p[:, 0].min()), _intercept(p, grid.x_near)))
+        clusters.append((p, float(p[:, 0].min()), _intercept(p, x_ref)))
     if not clusters:
         return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
     usable_prev = prev is not None and np.isfinite(prev).all()
 
     def candidates(side: int) -> list[int]:
         near = [i for i, (_, xmin, y0) in enumerate(clusters)
-                if side * (y0 - grid.y_ref) > 0 and xmin <= grid.x_near + config.seed_reach_m]
+                if side * (y0 - y_ref) > 0 and xmin <= grid.x_near + config.seed_reach_m]
         if not near:
-            near = [i for i, (_, _, y0) in enumerate(clusters) if side * (y0 - grid.y_ref) > 0]
-        return sorted(near, key=lambda i: abs(clusters[i][2] - grid.y_ref))
+            near = [i for i, (_, _, y0) in enumerate(clusters) if side * (y0 - y_ref) > 0]
+        return sorted(near, key=lambda i: abs(clusters[i][2] - y_ref))
 
     lefts, rights = candidates(+1), candidates(-1)
     pair = None
@@ -275,7 +277,7 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
             return EgoPair(False, why, empty, empty, pts, np.full(4, np.nan))
         # The cluster that continues one of last frame's lines.
         a, b, cl, cr = prev
-        base = a * grid.x_near ** 2 + b * grid.x_near
+        base = a * x_ref ** 2 + b * x_ref
         best = min(((abs(y0 - (base + c)), i, c == cl) for i, (_, _, y0) in enumerate(clusters) for c in (cl, cr)),
                    default=None)
         if best is None or best[0] > 0.8:
@@ -309,6 +311,13 @@ def _grow(clusters: list, used: tuple[int, ...], left: list[np.ndarray], right: 
         tol = min(tol, 0.3 * config.min_lane_width_m + config.assoc_tol_m)
         res_l = float(np.median(np.abs(p[:, 1] - _predict(theta, p[:, 0], True))))
         res_r = float(np.median(np.abs(p[:, 1] - _predict(theta, p[:, 0], False))))
+        if shape is not None and np.isfinite(shape).all():
+            # Also try last frame's shape with this frame's offsets: seeds that are short, or a first fit
+            # bent by a dash end, extrapolate badly; the road's shape changes little between frames.
+            alt = _fit(np.concatenate(left)[:, :3], np.concatenate(right)[:, :3], config.rls_ridge, shape,
+                       force_shape=True)
+            res_l = min(res_l, float(np.median(np.abs(p[:, 1] - _predict(alt, p[:, 0], True)))))
+            res_r = min(res_r, float(np.median(np.abs(p[:, 1] - _predict(alt, p[:, 0], False)))))
         if min(res_l, res_r) < tol:
             (left if res_l <= res_r else right).append(p)
             theta = _fit(np.concatenate(left), np.concatenate(right), config.rls_ridge, shape)

@@ -260,7 +260,11 @@ class Perception:
         w = np.concatenate([left[:, 2], right[:, 2]])
         is_left = np.concatenate([np.ones(len(left), bool), np.zeros(len(right), bool)])
         k_prior = self.kalman.value if self.kalman.initialised else 0.0
-        prior = (0.5 * k_prior, self.config.curvature_prior_weight)
+        sig = self.config.curvature_prior_sigma_1pm if self.kalman.initialised else 0.0
+        # Prior information on a, (2/σ)², in the units of the normalised normal equations (data information
+        # per unit weight times N / noise²).
+        lam = self.config.fit_noise_m ** 2 / (max(len(x), 1) * (0.5 * sig) ** 2) if sig > 0 else 0.0
+        prior = (0.5 * k_prior, lam)
         now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w, prior)
         if self.config.huber_m > 0 and np.isfinite(now).all():
             # One Huber reweighting: dash ends and blurred edges give a few points centimetres off the line.

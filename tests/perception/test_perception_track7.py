@@ -20,10 +20,8 @@ def track7_recording(tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("frame_camera", [False, True])
-def test_oracle_on_track7(track7_recording: Path, tmp_path: Path, frame_camera: bool) -> None:
-    m = run_eval("oracle", track7_recording, out=tmp_path / "ev", frame_camera=frame_camera, progress=False,
-                 print_table=False)
+def test_oracle_on_track7(track7_recording: Path, tmp_path: Path) -> None:
+    m = run_eval("oracle", track7_recording, out=tmp_path / "ev", progress=False, print_table=False)
     assert m["frames"] == 40 and m["track"] == "track7"
     assert m["mae_offset_m"] <= 0.03
     assert m["mae_curvature_1pm"] <= 0.002

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from bulletdrive.perception import Perception
+from bulletdrive.perception import Perception, PerceptionConfig
 from bulletdrive.perception.render import project_line, render_panels
 from bulletdrive.sim.camera import Camera
 
@@ -61,7 +61,8 @@ def tusimple(real_data: Path) -> list[tuple[dict, np.ndarray, np.ndarray, int, i
 def test_ego_pair_and_delta0_on_real_frames(tusimple) -> None:
     assert len(tusimple) == 6
     cam = Camera(width=1280, height=720)  # no calibration is published for TuSimple: default mount
-    p = Perception(cam)
+    # The mask shows every labelled lane, so the RoI takes only the pixels of the ego lines it found.
+    p = Perception(cam, config=PerceptionConfig(roi_select="ego_lines"))
     r0, r1 = p.roi_rows
     assert (r0, r1) == (504, 516)
     for rec, rgb, ids, left, right in tusimple:
