@@ -153,6 +153,26 @@ def test_log_cut_at_half_keeps_frames_before_the_fault(
     assert McapLog(o / "annotated.mcap").topics["/replay/overlay/compressed"].count == n_readable
 
 
+def test_log_cut_at_half_through_the_cli(tmp_path, capsys, make_road, tiny_checkpoint) -> None:
+    cam = Camera(width=160, height=120)
+    full = tmp_path / "full.mcap"
+    with McapRecorder(full, cam, chunk_size=16 * 1024) as rec:
+        for i in range(12):
+            rec.write_image(0.1 * i, make_road(cam, 0.0, 0.0, 0.0, seed=i))
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    o = tmp_path / "o"
+    code, _, err = _run(
+        ["replay", str(cut), "--model", str(tiny_checkpoint), "--out", str(o), "--controller", "none"], capsys
+    )
+    line = _one_line(err)
+    assert code == 2 and line.startswith("bulletdrive replay: error: ") and "truncated or corrupt" in line
+    m = json.loads((o / "metrics.json").read_text())
+    assert m["complete"] is False and 0 < m["frames"] < 12 and f"the {m['frames']} frames before it" in line
+    assert len((o / "frames.csv").read_text().splitlines()) == m["frames"] + 1
+
+
 def test_corrupt_frame_is_skipped_and_counted(tmp_path, make_road, recording_perception) -> None:
     cam = Camera(width=64, height=48)
     path = tmp_path / "c.mcap"
