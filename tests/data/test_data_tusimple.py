@@ -88,7 +88,9 @@ def test_real_tusimple_labels_load(real_data: Path) -> None:
     assert isinstance(data, TuSimpleDataset) and len(data) == 6
     _check_tusimple(data)
     assert data.image(0).shape == (720, 1280, 3)
-    assert default_thickness(720) == 5
+    assert default_thickness(720) == 5 and default_thickness(480) == 3
+    thin = open_dataset(root, line_thickness_px=2)
+    assert 0 < thin.mask(0).sum() < 0.6 * data.mask(0).sum()
     for i in range(len(data)):
         f = data.frames[i]
         ours = data.lanes(i) > 0
