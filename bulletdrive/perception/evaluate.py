@@ -34,7 +34,7 @@ log = logging.getLogger(__name__)
 CSV_COLUMNS = ("index", "id", "track", "t", "gt_offset_m", "gt_heading_rad", "gt_curvature_1pm", "valid", "reason",
                "offset_m", "offset_source", "offset_roi_m", "offset_roi_px", "offset_fit_m", "heading_rad",
                "curvature_1pm", "curvature_raw_1pm", "lane_width_m", "offset_available", "curvature_available",
-               "pp_ms", "cnn_ms")
+               "lines_observed", "x_start_m", "x_end_m", "pp_ms", "cnn_ms")
 
 
 def _config(config: PerceptionConfig | str | Path | None) -> PerceptionConfig:
@@ -142,7 +142,8 @@ def _row(i: int, frame: dict[str, Any], gt: dict[str, Any], est: PathEstimate) -
             "offset_roi_px": est.offset_roi_px, "offset_fit_m": est.offset_fit_m, "heading_rad": est.heading_rad,
             "curvature_1pm": est.curvature_1pm, "curvature_raw_1pm": est.curvature_raw_1pm,
             "lane_width_m": est.lane_width_m, "offset_available": int(est.offset_available),
-            "curvature_available": int(est.curvature_available), "pp_ms": est.timings_ms.get("pp", math.nan),
+            "curvature_available": int(est.curvature_available), "lines_observed": est.lines_observed,
+            "x_start_m": est.x_range_m[0], "x_end_m": est.x_range_m[1], "pp_ms": est.timings_ms.get("pp", math.nan),
             "cnn_ms": est.timings_ms.get("cnn", math.nan)}
 
 

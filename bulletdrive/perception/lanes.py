@@ -179,9 +179,14 @@ class EgoPair:
     """Ego lines seen in the image: 2, or 1 when the other was placed at the previous lane width."""
 
 
-def _intercept(p: np.ndarray, x_eval: float) -> float:
-    """Lateral position of a cluster (N, 3) extrapolated to ``x_eval`` (straight-line fit; mean when short) [m]."""
+def _intercept(p: np.ndarray, x_eval: float, shape: np.ndarray | None = None) -> float:
+    """Lateral position of a cluster (N, 3) extrapolated to ``x_eval`` [m]: along last frame's line shape
+    (a, b) when given (a far dash or a curved line extrapolates badly on its own), else a straight line (the
+    mean when the cluster is short)."""
     x, y, w = p[:, 0], p[:, 1], p[:, 2]
+    if shape is not None and np.isfinite(shape[:2]).all():
+        a, b = float(shape[0]), float(shape[1])
+        return float(np.average(y - a * x * x - b * x, weights=w) + a * x_eval * x_eval + b * x_eval)
     if np.ptp(x) < 2.0:
         return float(np.average(y, weights=w))
     b, c = np.polyfit(x, y, 1, w=np.sqrt(w))
@@ -225,6 +230,7 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
     (``EgoPair.observed`` = 1)."""
     empty = np.zeros((0, 3))
     x_ref, y_ref = (0.0, 0.0) if config.ego_reference == "cg" else (grid.x_near, grid.y_ref)
+    usable_prev = prev is not None and np.isfinite(prev).all()
     clusters = []
     for k in np.unique(labels):
         if k < 0:
@@ -232,10 +238,9 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         p = pts[labels == k]
         if len(p) < config.min_cluster_points:
             continue
-        clusters.append((p, float(p[:, 0].min()), _intercept(p, x_ref)))
+        clusters.append((p, float(p[:, 0].min()), _intercept(p, x_ref, prev if usable_prev else None)))
     if not clusters:
         return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
-    usable_prev = prev is not None and np.isfinite(prev).all()
 
     def candidates(side: int) -> list[int]:
         near = [i for i, (_, xmin, y0) in enumerate(clusters)
