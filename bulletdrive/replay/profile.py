@@ -118,6 +118,12 @@ class ReplayProfile:
     """Ground-truth curvature κ [1/m] from another message type."""
     gt_tolerance_s: float = 0.05
     """Largest time difference between a frame and the ground-truth / vehicle sample matched to it [s]."""
+    mask_below_px: int = 0
+    """Rows from this one down (in ``camera.height`` pixels, else the image's) are blacked out before
+    perception: the vehicle's own hood or dashboard. 0: no mask."""
+    perception: dict[str, Any] = field(default_factory=dict)
+    """Overrides of :class:`bulletdrive.perception.config.PerceptionConfig` for this source (e.g. RoI rows
+    above the hood); strict keys."""
 
 
 def load_profile(name_or_path: str) -> ReplayProfile:

@@ -80,7 +80,9 @@ def _resolve_camera(
     else:
         cam = Camera(mount=prof.camera.mount(base_mount)).scaled(width, height)
         src = "default camera (no calibration in the log or profile)"
-        logger.warning("replay: no camera calibration found; assuming the default 60 deg vertical field of view")
+        logger.warning(
+            "replay: no camera calibration found; assuming the default 60 deg vertical field of view"
+        )
     if (cam.width, cam.height) != (width, height):
         cam = cam.scaled(width, height)
         src += f" scaled to {width}x{height}"
@@ -167,6 +169,7 @@ def run_replay(
 
     rows: list[dict[str, Any]] = []
     estimates: list[PathEstimate] = []
+    mask_row: int | None = None
     perception = None
     cam: Camera | None = None
     cam_src = ""
@@ -217,7 +220,8 @@ def run_replay(
                         )
                     )
                     cam_src += " + mount flags"
-                perception = _make_perception(perception_factory, model, cam, runtime)
+                perception = _make_perception(perception_factory, model, cam, runtime, prof)
+                mask_row = _mask_rows(prof, cam.height)
                 if controller and aux.series.get("speed") is not None:
                     ctrl, ctrl_note = _make_controller(controller, vehicle_params or VehicleParams())
                 if out_dir is not None and annotate:
@@ -232,6 +236,8 @@ def run_replay(
                 )
                 continue
             t_s = t_ns * 1e-9
+            if mask_row is not None:
+                rgb[mask_row:] = 0
             est = perception.process(rgb, t=t_s)
             t2 = time.perf_counter()
             gt_off, gt_psi, gt_k, gt_lane, gt_rec = aux.ground_truth(t_ns)
@@ -351,12 +357,28 @@ def run_replay(
     return metrics
 
 
-def _make_perception(factory: Callable[[Camera], Any] | None, model: str, cam: Camera, runtime: str) -> Any:
+def _make_perception(
+    factory: Callable[[Camera], Any] | None, model: str, cam: Camera, runtime: str, prof: ReplayProfile
+) -> Any:
     if factory is not None:
         return factory(cam)
     from bulletdrive.perception import make_perception
 
-    return make_perception(model, cam, runtime=runtime)
+    config = None
+    if prof.perception:
+        from bulletdrive.config import from_dict
+        from bulletdrive.perception.config import PerceptionConfig
+
+        config = from_dict(PerceptionConfig, prof.perception, where=f"profile {prof.name} [perception]")
+    return make_perception(model, cam, config=config, runtime=runtime)
+
+
+def _mask_rows(prof: ReplayProfile, height: int) -> int | None:
+    """First blacked-out row for images ``height`` tall (the profile's hood mask), or None."""
+    if prof.mask_below_px <= 0:
+        return None
+    ref = prof.camera.height if prof.camera.height > 0 else height
+    return max(0, min(height, int(round(prof.mask_below_px * height / ref))))
 
 
 def _make_controller(name: str, params: VehicleParams) -> tuple[Any, str | None]:

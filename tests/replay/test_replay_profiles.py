@@ -132,3 +132,22 @@ def test_mount_flags_override(tmp_path, make_road, recording_perception) -> None
     used = recording_perception.made[0].camera
     assert used.mount.z_m == 1.6 and used.mount.pitch_rad == pytest.approx(math.radians(2.0))
     assert m["camera_source"].endswith("+ mount flags") and m["ground_truth"] is False
+
+
+def test_profile_perception_overrides_reach_make_perception(
+    tmp_path, make_road, write_log, tiny_checkpoint
+) -> None:
+    """A profile's [perception] table configures the pipeline run_replay builds with make_perception."""
+    cam = Camera(width=160, height=120)
+    log = tmp_path / "c.mcap"
+    write_log(log, [make_road(cam, 0.0, 0.0, 0.0)], "ros2-png", topic="/cam")
+    prof = tmp_path / "p.toml"
+    prof.write_text(
+        'name = "p"\ncamera_topic = "/cam"\nmask_below_px = 100\n[perception]\nroi_rows = [0.5, 0.55]\n'
+    )
+    m = run_replay(log, model=str(tiny_checkpoint), profile=str(prof), controller=None, progress=False)
+    assert m["frames"] == 1
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "b"\n[perception]\nroi_rowz = [0.5, 0.55]\n')
+    with pytest.raises(BadInput, match=r"profile b \[perception\]: unknown key 'roi_rowz'"):
+        run_replay(log, model=str(tiny_checkpoint), profile=str(bad), controller=None, progress=False)

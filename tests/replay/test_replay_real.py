@@ -36,7 +36,9 @@ def test_comma2k19_replays_to_completion(real_data, tmp_path) -> None:
     assert m["camera_topic"] == "/camera/road/compressed" and m["camera_source"] == "profile comma2k19"
     preview = cv2.cvtColor(cv2.imread(str(real_data / "comma2k19_seg40" / "preview.png")), cv2.COLOR_BGR2RGB)
     assert len(seen) == 1 and seen[0].shape == (874, 1164, 3)
-    np.testing.assert_array_equal(seen[0], preview)
+    # decoded bit-identical; the profile blacks out the RAV4's hood (rows >= 618) before perception
+    np.testing.assert_array_equal(seen[0][:618], preview[:618])
+    assert seen[0][618:].max() == 0
     assert m["ground_truth"] is False and m["mae_offset_m"] is None and m["mae_curvature_1pm"] is None
     assert "no ground truth" in m["ground_truth_note"]
     assert m["speed"]["topic"] == "/vehicle/speed_mps" and m["speed"]["count"] == 4974
