@@ -142,14 +142,10 @@ def run_unit(
     """Drive, render, label and write the frames of one unit; returns their records (also written to the
     unit manifest)."""
     from bulletdrive.data.drive_plan import HostManoeuvres
+    from bulletdrive.sim.driver import GroundTruthDriver
     from bulletdrive.sim.labels import ground_truth_record, make_labels
     from bulletdrive.sim.render import Renderer
     from bulletdrive.sim.world import World, WorldConfig
-
-    try:
-        from bulletdrive.sim.world import GroundTruthDriver  # type: ignore[attr-defined]
-    except ImportError:
-        from bulletdrive.sim.driver import GroundTruthDriver
 
     track = _TRACK_CACHE.get(unit.track)
     if track is None:
@@ -160,30 +156,31 @@ def run_unit(
     nominal = Camera().scaled(cfg.width, cfg.height)
     h_samples = default_h_samples(nominal)
     dr = cfg.randomization
-    unit_dr = dr.draw_unit(np.random.default_rng(dr_ss.spawn(1)[0]), track)
-    frame_rng = np.random.default_rng(dr_ss.spawn(2)[1])
-
-    wc_kwargs: dict[str, Any] = {"n_agents": cfg.agents, "seed": int(world_ss.generate_state(1)[0])}
-    if "renderer" in {f.name for f in dataclasses.fields(WorldConfig)}:
-        wc_kwargs["renderer"] = renderer
-    elif renderer == "egl":
-        raise WorkFailed("this World cannot load the EGL plugin before its bodies (WorldConfig.renderer)")
+    unit_dr_ss, frame_dr_ss = dr_ss.spawn(2)
+    unit_dr = dr.draw_unit(np.random.default_rng(unit_dr_ss), track)
+    frame_rng = np.random.default_rng(frame_dr_ss)
+    world_cfg = WorldConfig(n_agents=cfg.agents, seed=int(world_ss.generate_state(1)[0]), renderer=renderer)
     records: list[dict[str, Any]] = []
-    with World(unit_dr.track_for(track), WorldConfig(**wc_kwargs)) as world:
+    with World(unit_dr.track_for(track), world_cfg) as world:
+        if world.render_kind != renderer:
+            raise WorkFailed(f"unit {unit.index}: renderer {renderer} unavailable in this worker")
         unit_dr.apply(world)
         plan = HostManoeuvres(track, rng, cfg.frame_interval_s * unit.n_frames + cfg.warmup_s)
         host = world.spawn_host(plan.s0_m, plan.lane0, offset_m=plan.offset0_m, speed_mps=plan.speed0_mps)
         if cfg.agents > 0:
             world.spawn_agents(cfg.agents, rng=np.random.default_rng(agent_ss))
-        driver = GroundTruthDriver(track, host.params, target_speed_mps=plan.target_speed_mps)
-        driver.set_lane(plan.lane0)
-        driver.set_offset(plan.offset0_m)
+        driver = GroundTruthDriver(
+            track,
+            host.params,
+            target_speed_mps=plan.target_speed_mps,
+            lane=plan.lane0,
+            offset_m=plan.offset0_m,
+        )
         renderer_obj = Renderer(world, nominal, renderer)
-        dt = float(world.config.dt_s) if hasattr(world, "config") else 0.01
-        steps_per_frame = max(1, int(round(cfg.frame_interval_s / dt)))
-        warmup_steps = int(round(cfg.warmup_s / dt))
-
-        control_every = max(1, int(round(cfg.control_period_s / dt)))
+        dt = float(world.config.dt_s)
+        steps_per_frame = max(1, round(cfg.frame_interval_s / dt))
+        warmup_steps = round(cfg.warmup_s / dt)
+        control_every = max(1, round(cfg.control_period_s / dt))
 
         def advance(n: int) -> None:
             for _ in range(n):
