@@ -11,7 +11,9 @@ from bulletdrive.errors import BadInput
 DESCRIPTION = """\
 Drive the host with CNN-PP perception and a controller in the loop among agents that change lanes, on a
 track preset; print the metrics (dMAE of Δ and κ, Avail, true lateral error, departures, collisions,
-timing, real-time factor). With no flags: DSUNet on track7 with 6 agents, one lap, MPC."""
+timing, real-time factor). With no flags: DSUNet on track7 with 6 agents, one lap, MPC.
+Exit code 0 when the distance was completed, 1 when the run ended early (left the road, stood still),
+2 on bad input."""
 
 
 def register(subparsers: Any) -> None:
