@@ -2,11 +2,13 @@
 """Produce the shipped segmentation weights (assets/models/{dsunet,unet}.safetensors).
 
 Steps (each a `bulletdrive` command, printed before it runs, so the log is the recipe):
-1. collect training frames on train-1..train-6 (with agents)            -> WORK/train
-2. collect held-out test frames on track7 with agents (another seed)   -> WORK/track7
-3. for each model: train (time budget, checkpoints every few minutes; rerunning resumes), evaluate the
-   best checkpoint on track7 at 640x480, convert to float16, evaluate again, and write the float16
-   checkpoint (with the track7 figures in its metadata) to assets/models/<model>.safetensors.
+1. collect training frames on train-1..train-6 (with agents, domain randomisation), once with each
+   renderer (EGL, what `auto` picks, and TinyRenderer) so the weights serve both -> WORK/train_{egl,tiny}
+2. collect held-out test frames on track7 with agents (other seeds): EGL -> WORK/track7 (the headline
+   figure) and TinyRenderer -> WORK/track7_tiny
+3. for each model: train on both training sets (time budget, checkpoints every few minutes; rerunning
+   resumes), evaluate the best checkpoint on track7 at 640x480, convert to float16, evaluate again, and
+   write the float16 checkpoint (with the track7 figures in its metadata) to assets/models/<model>.safetensors.
 A summary goes to WORK/summary.json. Rerunning the same command continues where it stopped (collection
 is resumable, training resumes from its .state.pt, finished models are skipped unless --retrain).
 
@@ -49,6 +51,7 @@ def main() -> int:
     ap.add_argument("--models", default="dsunet,unet")
     ap.add_argument("--train-frames", type=int, default=1800)
     ap.add_argument("--test-frames", type=int, default=300)
+    ap.add_argument("--test-tiny-frames", type=int, default=100)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--budget-dsunet", type=float, default=25.0, help="dsunet training minutes")
     ap.add_argument("--budget-unet", type=float, default=40.0, help="unet training minutes")
@@ -64,13 +67,18 @@ def main() -> int:
 
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
-    train_dir, test_dir = work / "train", work / "track7"
+    train_dirs = [work / "train_egl", work / "train_tiny"]
+    test_dir, test_tiny = work / "track7", work / "track7_tiny"
     t_start = time.time()
-    sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(args.train_frames), "--out",
-        str(train_dir), "--workers", str(args.workers), "--seed", "1", "--agents", "6", "--quiet"])
-    sh(["bulletdrive", "collect", "--tracks", "track7", "--frames", str(args.test_frames), "--out",
-        str(test_dir), "--workers", str(args.workers), "--seed", "7", "--agents", "6", "--split", "test",
-        "--quiet"])
+    for d, renderer, seed in ((train_dirs[0], "egl", "2"), (train_dirs[1], "tiny", "1")):
+        sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(args.train_frames), "--out",
+            str(d), "--workers", str(args.workers), "--seed", seed, "--agents", "6", "--renderer", renderer,
+            "--quiet"])
+    for d, renderer, seed, n in ((test_dir, "egl", "7", args.test_frames),
+                                 (test_tiny, "tiny", "8", args.test_tiny_frames)):
+        sh(["bulletdrive", "collect", "--tracks", "track7", "--frames", str(n), "--out", str(d), "--workers",
+            str(args.workers), "--seed", seed, "--agents", "6", "--renderer", renderer, "--split", "test",
+            "--quiet"])
     summary_path = work / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     summary["collect_s"] = summary.get("collect_s") or round(time.time() - t_start)
@@ -85,7 +93,7 @@ def main() -> int:
         done = (work / f"{name}.done").is_file() and not args.retrain
         t0 = time.time()
         if not done:
-            cmd = ["bulletdrive", "train", "--model", name, "--data", str(train_dir), "--out", str(ckpt),
+            cmd = ["bulletdrive", "train", "--model", name, "--data", *map(str, train_dirs), "--out", str(ckpt),
                    "--epochs", str(args.epochs), "--batch", str(args.batch), "--lr", str(args.lr),
                    "--input", args.input, "--time-budget", str(budget), "--val-every", str(args.val_every),
                    "--quiet"]
@@ -99,14 +107,18 @@ def main() -> int:
         half_tmp = work / f"{name}.fp16.safetensors"
         save_checkpoint(half_tmp, model, meta, half=True)
         m16 = eval_seg(str(half_tmp), test_dir, work / f"eval_{name}_fp16", args.eval_frames)
+        m16t = eval_seg(str(half_tmp), test_tiny, work / f"eval_{name}_fp16_tiny", args.eval_frames)
         keys = ("frames", "accuracy", "precision", "recall", "f1")
         meta["metrics"] = dict(meta.get("metrics") or {})
         meta["metrics"]["track7"] = {**{k: m16[k] for k in keys}, "resolution": m16["resolution"],
-                                     "data": str(test_dir), "f1_fp32": m32["f1"]}
+                                     "data": str(test_dir), "renderer": "egl", "f1_fp32": m32["f1"]}
+        meta["metrics"]["track7_tiny"] = {**{k: m16t[k] for k in keys}, "data": str(test_tiny),
+                                          "renderer": "tiny"}
         meta.setdefault("training", {})["recipe"] = "scripts/train_shipped.py"
         out = args.assets / f"{name}.safetensors"
         save_checkpoint(out, model, meta, half=True)
         summary[name] = {"fp32": {k: m32[k] for k in keys}, "fp16": {k: m16[k] for k in keys},
+                         "fp16_tiny": {k: m16t[k] for k in keys},
                          "f1_delta_fp16": m16["f1"] - m32["f1"], "size_bytes": out.stat().st_size,
                          "train_steps": meta["training"].get("steps"),
                          "train_seconds": meta["training"].get("train_seconds"),

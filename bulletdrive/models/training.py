@@ -310,6 +310,9 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
                     last_val = validate()
                     if last_val:
                         history["val"].append(last_val)
+                        log.info("step %d (%.0f s, lr %.0e, loss %.4f): val F1 %.4f precision %.4f recall %.4f",
+                                 step, elapsed, lr, float(np.mean(history["loss"][-50:])), last_val["f1"],
+                                 last_val["precision"], last_val["recall"])
                     save_all(last_val)
                     last_save = time.monotonic()
                 elif time.monotonic() - last_save > cfg.checkpoint_every_s:
