@@ -177,6 +177,11 @@ def format_info(info: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _candidates(m: dict[str, Any], key: str) -> str:
+    names = (m.get("vehicle_topic_candidates") or {}).get(key)
+    return f" (unmapped candidates: {', '.join(names)}; map one in a --profile)" if names else ""
+
+
 def format_metrics(m: dict[str, Any]) -> str:
     def f(v: Any, fmt: str = ".4f") -> str:
         return "n/a" if v is None else format(v, fmt)
@@ -207,7 +212,7 @@ def format_metrics(m: dict[str, Any]) -> str:
             f"{key}: {s['topic']} ({s['count']} samples, mean {f(s['mean'])}, min {f(s['min'])}, "
             f"max {f(s['max'])})"
             if s
-            else f"{key}: no topic"
+            else f"{key}: no topic" + _candidates(m, key)
         )
     if m.get("steer_cmd_frames"):
         lines.append(

@@ -135,6 +135,7 @@ def replay_metrics(
         if "steering" in aux.series
         else None,
         "vehicle_topics_missing": aux.missing,
+        "vehicle_topic_candidates": aux.candidates,
         "controller": controller if controller else None,
         "steer_cmd_frames": int(np.isfinite(col("steer_cmd_rad")).sum()) if rows else 0,
         "steer_cmd_mae_rad": _mae(col("steer_cmd_rad"), col("steer_rad")),

@@ -94,6 +94,20 @@ class SideData:
             )
             if s.topic and s.topic in topics
         }
+        # topics that look like vehicle signals but are not mapped (a profile can map them)
+        self.candidates = {
+            key: sorted(
+                c.topic
+                for c in mlog.channels.values()
+                if any(w in c.topic.lower() for w in words)
+                and c.topic not in (prof.speed.topic, prof.steering.topic)
+            )
+            for key, words, sig in (
+                ("speed", ("speed", "velocity"), prof.speed),
+                ("steering", ("steer",), prof.steering),
+            )
+            if not sig.topic
+        }
         self.missing = [
             f"{k} {s.topic}"
             for k, s in (

@@ -151,3 +151,23 @@ def test_profile_perception_overrides_reach_make_perception(
     bad.write_text('name = "b"\n[perception]\nroi_rowz = [0.5, 0.55]\n')
     with pytest.raises(BadInput, match=r"profile b \[perception\]: unknown key 'roi_rowz'"):
         run_replay(log, model=str(tiny_checkpoint), profile=str(bad), controller=None, progress=False)
+
+
+def test_unmapped_vehicle_topics_are_named(real_data, tmp_path, recording_perception) -> None:
+    from bulletdrive.replay.commands import format_metrics
+
+    prof = tmp_path / "bare.toml"
+    prof.write_text('name = "bare"\ncamera_topic = "/camera/road/compressed"\n')
+    m = run_replay(
+        real_data / "mcap" / "comma2k19_rav4_seg40_ros2.mcap",
+        profile=str(prof),
+        controller=None,
+        progress=False,
+        perception_factory=recording_perception,
+    )
+    assert m["speed"] is None and m["steering"] is None
+    assert m["vehicle_topic_candidates"] == {
+        "speed": ["/vehicle/speed_mps", "/velocity/ecef"],
+        "steering": ["/vehicle/steering_angle_deg"],
+    }
+    assert "steering: no topic (unmapped candidates: /vehicle/steering_angle_deg" in format_metrics(m)
