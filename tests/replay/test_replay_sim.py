@@ -61,6 +61,18 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
     )
     assert m["profile"] == "bulletdrive" and m["camera_source"] == "log metadata bulletdrive.camera"
     assert m["frames"] == 16 and m["ground_truth"] and m["complete"]
+    design_keys = {
+        "model",
+        "track",
+        "frames",
+        "mae_offset_m",
+        "mae_curvature_1pm",
+        "avail_offset_pct",
+        "avail_curvature_pct",
+        "mae_offset_roi_m",
+        "avail_offset_roi_pct",
+    }
+    assert design_keys <= set(m) and all(m[k] is not None for k in design_keys - {"track"})
     with open(out / "frames.csv") as f:
         rows = list(csv.DictReader(f))
     rep_off = [float(r["offset_m"]) if r["offset_available"] == "True" else math.nan for r in rows]
