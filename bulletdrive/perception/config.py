@@ -132,6 +132,10 @@ class PerceptionConfig:
     (none before the filter has a value): a pseudo-observation a = κ_prior/2 with the information (2/σ)². Where the lines
     span 3-30 m the data outweigh it a thousandfold; where one short dash per side is all there is (the shape
     cannot be told from the heading on a tight curve) it decides the shape; 0 disables [1/m]."""
+    heading_prior_sigma_rad: float = 0.0
+    """Standard deviation of a prior on the path slope f'(0) centred on the last frame's (only right after a
+    valid frame), in the near-range refit for Δ and ψ; weighed against the data with ``fit_noise_m`` per
+    point. 0 disables [rad]."""
     fit_noise_m: float = 0.03
     """Assumed lateral noise of one top-down point, to weigh the data against the curvature prior [m]."""
     max_curvature_1pm: float = 0.05

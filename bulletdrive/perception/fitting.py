@@ -87,14 +87,20 @@ class ParallelQuadraticRLS:
 
 
 def fit_fixed_shape(a: float, x: np.ndarray, y: np.ndarray, left: np.ndarray,
-                    w: np.ndarray | None = None) -> np.ndarray:
+                    w: np.ndarray | None = None, b_prior: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Weighted least squares of (b, c_l, c_r) with the quadratic coefficient ``a`` held fixed: the near-range
-    refit for Δ and ψ. Returns θ = (a, b, c_l, c_r); NaN when ill posed."""
+    refit for Δ and ψ. ``b_prior`` = (b0, weight) adds the pseudo observation b = b0 with ``weight`` in units
+    of one point of mean weight. Returns θ = (a, b, c_l, c_r); NaN when ill posed."""
     H = ParallelQuadraticRLS.design(x, left)
     w = np.ones(len(H)) if w is None else np.asarray(w, dtype=float)
     sw = np.sqrt(w)
     rhs = (np.asarray(y, dtype=float) - a * H[:, 0]) * sw
-    sol, _, rank, _ = np.linalg.lstsq(H[:, 1:] * sw[:, None], rhs, rcond=None)
+    M = H[:, 1:] * sw[:, None]
+    if b_prior[1] > 0:
+        s0 = math.sqrt(b_prior[1] * float(np.mean(w)))
+        M = np.vstack([M, [s0, 0.0, 0.0]])
+        rhs = np.append(rhs, s0 * b_prior[0])
+    sol, _, rank, _ = np.linalg.lstsq(M, rhs, rcond=None)
     if rank < 3:
         return np.full(4, np.nan)
     return np.array([a, *sol])

@@ -81,6 +81,7 @@ class Perception:
         self.rls = ParallelQuadraticRLS(self.config.rls_forgetting, self.config.rls_ridge)
         self.kalman = CurvatureKalman(self.config.kalman_r, self.config.kalman_q)
         self._since_fit = 10**9  # frames since the last valid fit
+        self._prev_b = math.nan  # slope f'(0) of the last frame's path
 
     # ------------------------------------------------------------------ entry points
     def process(self, rgb: np.ndarray, t: float = math.nan, gt_mask: np.ndarray | None = None) -> PathEstimate:
@@ -199,11 +200,15 @@ class Perception:
                     x_m = float(np.average(np.r_[nl[:, 0], nr[:, 0]], weights=np.r_[nl[:, 2], nr[:, 2]]))
                     slope = 2 * center[0] * x_m + center[1]
                     a_near = 0.5 * curvature_at(center, x_k) * (1 + slope * slope) ** 1.5
+                    sig_b = cfg.heading_prior_sigma_rad
+                    b_prior = (self._prev_b, (cfg.fit_noise_m / sig_b) ** 2) \
+                        if sig_b > 0 and self._since_fit == 0 and math.isfinite(self._prev_b) else (0.0, 0.0)
                     th_near = fit_fixed_shape(a_near, np.r_[nl[:, 0], nr[:, 0]], np.r_[nl[:, 1], nr[:, 1]],
                                               np.r_[np.ones(len(nl), bool), np.zeros(len(nr), bool)],
-                                              np.r_[nl[:, 2], nr[:, 2]])
+                                              np.r_[nl[:, 2], nr[:, 2]], b_prior)
                     if np.isfinite(th_near).all():
                         near = center_path(th_near, x_s, min(x_f, cfg.near_fit_m))
+            self._prev_b = float(near[1])
             est.heading_rad = heading_from_path(near)
             est.heading_available = True
             est.offset_fit_m = offset_from_path(near)

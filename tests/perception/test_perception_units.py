@@ -278,3 +278,33 @@ def test_one_line_after_a_good_frame_uses_the_last_lane_width() -> None:
     off = Perception(CAM, config=PerceptionConfig(single_line_max_age=-1, history=1))
     off.process_probability(good)
     assert not off.process_probability(right_only).valid
+
+
+# ----------------------------------------------------------------------------- make_perception
+def test_make_perception_oracle_and_bad_model() -> None:
+    from bulletdrive.perception import make_perception
+
+    p = make_perception("oracle", CAM)
+    assert isinstance(p.segmenter, OracleSegmenter) and p.config == PerceptionConfig()
+    with pytest.raises(BadInput):
+        make_perception("no-such-model", CAM)
+    with pytest.raises(BadInput):
+        make_perception("/nonexistent/dir/weights.safetensors", CAM)
+
+
+def test_make_perception_with_a_checkpoint(tmp_path) -> None:
+    """A CNN checkpoint goes through bulletdrive.models.load_segmenter; process() times the CNN separately."""
+    torch = pytest.importorskip("torch")
+    from bulletdrive.models.checkpoint import save_checkpoint
+    from bulletdrive.models.registry import create_model
+    from bulletdrive.perception import make_perception
+
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "tiny.safetensors", create_model("dsunet").eval(), {"architecture": "dsunet"})
+    p = make_perception(str(ckpt), CAM)
+    rgb = np.full((CAM.height, CAM.width, 3), 90, np.uint8)
+    est = p.process(rgb, t=0.3)
+    assert est.t == 0.3 and est.timings_ms["cnn"] > 0 and est.timings_ms["pp"] > 0
+    assert est.timings_ms["total"] == pytest.approx(est.timings_ms["cnn"] + est.timings_ms["pp"])
+    assert p.last_prob is not None and p.last_prob.shape == (CAM.height, CAM.width)
+    assert est.valid or est.reason  # random weights: whatever comes out is explained, nothing raises
