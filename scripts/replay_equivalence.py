@@ -29,11 +29,13 @@ from bulletdrive.sim.camera import Camera
 
 
 class Threshold:
-    def __init__(self, camera: Camera) -> None:
-        self.camera = camera
+    def __init__(self, camera: Camera, blur_px: int = 5) -> None:
+        self.camera, self.blur_px = camera, blur_px
 
     def predict(self, rgb: np.ndarray) -> np.ndarray:
         g = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        if self.blur_px > 1:
+            g = cv2.GaussianBlur(g, (self.blur_px, self.blur_px), 0)
         prob = np.clip((g - 95.0) / 25.0, 0.0, 1.0)
         prob[: int(self.camera.horizon_v()) + 4] = 0.0
         return prob
@@ -51,6 +53,7 @@ def main() -> int:
     ap.add_argument("--track", default="highway")
     ap.add_argument("--model", default=None, help="checkpoint for a CNN segmenter (default: threshold)")
     ap.add_argument("--jpeg-quality", type=int, default=95)
+    ap.add_argument("--blur-px", type=int, default=5, help="threshold segmenter pre-blur (0: raw pixels)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if args.model:
@@ -63,7 +66,8 @@ def main() -> int:
     else:
 
         def make(cam: Camera) -> Perception:
-            return Perception(cam, Threshold(cam))
+            return Perception(cam, Threshold(cam, args.blur_px))
+
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         data = run_collect(
@@ -99,7 +103,7 @@ def main() -> int:
     out = {
         "frames": len(rows),
         "track": args.track,
-        "segmenter": args.model or "threshold",
+        "segmenter": args.model or f"threshold (blur {args.blur_px} px)",
         "jpeg_quality": args.jpeg_quality,
         "avail_live": int(np.isfinite(lo).sum()),
         "avail_replay": int(np.isfinite(ro).sum()),

@@ -43,14 +43,20 @@ def road_frame(
 
 
 class ThresholdSegmenter:
-    """Bright paint on dark asphalt: a brightness ramp below the horizon as the lane probability (a cheap,
-    deterministic stand-in for the CNN that still sees JPEG artefacts the way a CNN would)."""
+    """Bright paint on dark asphalt: a brightness ramp below the horizon as the lane probability, after a
+    5x5 Gaussian blur (a cheap, deterministic stand-in for the CNN; like a CNN's output, and unlike a raw
+    per-pixel threshold, it is smooth in the input, so JPEG noise moves it slightly instead of flipping
+    pixels across the 0.5 threshold)."""
 
-    def __init__(self, camera: Camera | None = None, low: float = 95.0, span: float = 25.0) -> None:
-        self.camera, self.low, self.span = camera, low, span
+    def __init__(
+        self, camera: Camera | None = None, low: float = 95.0, span: float = 25.0, blur_px: int = 5
+    ) -> None:
+        self.camera, self.low, self.span, self.blur_px = camera, low, span, blur_px
 
     def predict(self, rgb: np.ndarray) -> np.ndarray:
         g = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        if self.blur_px > 1:
+            g = cv2.GaussianBlur(g, (self.blur_px, self.blur_px), 0)
         prob = np.clip((g - self.low) / self.span, 0.0, 1.0)
         if self.camera is not None:
             prob[: max(0, int(self.camera.horizon_v()) + 4)] = 0.0
