@@ -56,10 +56,12 @@ _DEFS: dict[str, str] = {
         "string offset_source       # roi | fit\n"
         "float64 offset_roi_m\nfloat64 offset_roi_px\nfloat64 offset_fit_m\n"
         "float64 heading_rad\nfloat64 curvature_1pm\nfloat64 curvature_raw_1pm\nfloat64 lane_width_m\n"
-        "bool offset_available\nbool curvature_available\n"
+        "bool offset_available\nbool curvature_available\nbool heading_available\n"
         "float64[4] coeffs          # parallel fit a, b, c_left, c_right: y = a x^2 + b x + c\n"
         "float64[3] center          # centre path a, b, c\n"
         "float64[2] x_range_m\n"
+        "int32[2] roi_rows_px       # first and last RoI row [px]\n"
+        "float64[2] roi_centroids_px  # RoI centroid columns left, right [px]\n"
         "float64 cnn_ms\nfloat64 pp_ms\nfloat64 total_ms"
     ),
 }
