@@ -66,6 +66,9 @@ def test_round_trip(name: str) -> None:
                 val = True
             elif f.type in ("int32", "uint32", "uint8", "int8"):
                 val = int(rng.integers(0, 100))
+                if f.array is not None:
+                    n = f.array if f.array >= 0 else 5
+                    val = rng.integers(0, 100, n).astype(np.int32 if f.type == "int32" else np.uint32)
             else:
                 val = fill(f.type)
             out[f.name] = val
