@@ -34,7 +34,8 @@ class DriveLog:
                         "cnn_ms", "pp_ms", "total_ms", "render_ms", "blank", "reason", "offset_source")})
     steps: dict[str, list[Any]] = field(default_factory=lambda: {
         k: [] for k in ("t", "x", "y", "yaw", "speed", "lat_err", "s", "steer_cmd", "steer", "accel",
-                        "path_status", "solve_ms", "fallback", "control_ms", "gap")})
+                        "path_status", "solve_ms", "fallback", "control_ms", "gap", "tracked_e_y",
+                        "tracked_kappa", "gt_kappa")})
 
     def add_frame(self, t: float, gt: LaneGroundTruth, est: PathEstimate, render_ms: float,
                   blank: bool) -> None:
@@ -61,7 +62,8 @@ class DriveLog:
         f["offset_source"].append(est.offset_source or "")
 
     def add_step(self, t: float, st: VehicleState, lat_err: float, s: float, steer_cmd: float, accel: float,
-                 rec: dict[str, Any], lon_rec: dict[str, Any], control_ms: float, gap: float | None) -> None:
+                 rec: dict[str, Any], lon_rec: dict[str, Any], control_ms: float, gap: float | None,
+                 gt_kappa: float = math.nan) -> None:
         g = self.steps
         g["t"].append(t)
         g["x"].append(st.x)
@@ -78,6 +80,9 @@ class DriveLog:
         g["fallback"].append(bool(rec.get("fallback", False)))
         g["control_ms"].append(control_ms)
         g["gap"].append(math.inf if gap is None else gap)
+        g["tracked_e_y"].append(float(rec.get("e_y", math.nan)))
+        g["tracked_kappa"].append(float(rec.get("kappa", math.nan)))
+        g["gt_kappa"].append(gt_kappa)
 
     def arrays(self, which: str) -> dict[str, np.ndarray]:
         src = self.frames if which == "frames" else self.steps
@@ -123,11 +128,15 @@ class DriveLog:
             out["lane_departures"] = int((out_of_lane[1:] & ~out_of_lane[:-1]).sum() + int(out_of_lane[0]))
             dt = np.diff(g["t"].astype(float), append=g["t"][-1])
             status = g["path_status"]
+            usable = (status == "fresh") | (status == "held")
             out.update(path_held_s=float(dt[status == "held"].sum()),
                        path_lost_s=float(dt[status == "lost"].sum()),
                        mpc_solve_ms_median=_median(list(g["solve_ms"])),
                        control_ms_median=_median(list(g["control_ms"])),
                        min_gap_m=float(np.min(g["gap"].astype(float))) if m else math.inf,
+                       mae_offset_tracked_m=_mae(g["tracked_e_y"].astype(float), e, usable),
+                       mae_curvature_tracked_1pm=_mae(g["tracked_kappa"].astype(float),
+                                                      g["gt_kappa"].astype(float), usable),
                        max_speed_kph=3.6 * float(np.max(g["speed"])))
         else:
             out.update(lateral_error_rms_m=math.nan, lateral_error_max_m=math.nan, lane_departures=0,

@@ -27,6 +27,8 @@ TABLE = [
     ("avail_offset_pct", "Avail Δ [%]", "{:.1f}", 1.0), ("avail_curvature_pct", "Avail κ [%]", "{:.1f}", 1.0),
     ("mae_offset_roi_m", "dMAE Δ RoI (paper) [cm]", "{:.2f}", 100.0),
     ("avail_offset_roi_pct", "Avail Δ RoI (paper) [%]", "{:.1f}", 1.0),
+    ("mae_offset_tracked_m", "MAE Δ of the tracked path [cm]", "{:.2f}", 100.0),
+    ("mae_curvature_tracked_1pm", "MAE κ of the tracked path [1/m]", "{:.5f}", 1.0),
     ("perception_dropouts", "perception dropouts", "{}", None),
     ("path_held_s", "path held [s]", "{:.1f}", 1.0),
     ("perception_ms_median", "perception [ms] (median)", "{:.1f}", 1.0),

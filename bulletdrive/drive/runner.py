@@ -134,7 +134,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         host = world.spawn_host(setup.start_s_m, lane, speed_mps=setup.start_speed_mps)
         if setup.agents:
             world.spawn_agents(setup.agents, rng=np.random.default_rng([setup.seed, 1]))
-        renderer = Renderer(world, camera, setup.renderer if setup.renderer != "auto" else "auto")
+        renderer = Renderer(world, camera, setup.renderer)
         lat = make_controller(preset, host.params)
         lon = make_longitudinal(preset, host.params)
         dt = world.config.dt_s
@@ -203,7 +203,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                     s_prev = s_now
                     bar.update(max(0.0, min(driven, distance) - bar.n))
                     dlog.add_step(t, st, d_now - lane_c, s_now, steer, accel, rec, lon.last_record, ctrl_ms,
-                                  gap)
+                                  gap, float(track.curvature_at(s_now, lane_c)))
                     if recorder is not None:
                         recorder.write_odometry(t, st)
                         recorder.write_vehicle(t, st.speed, st.steer)

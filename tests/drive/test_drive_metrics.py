@@ -40,12 +40,15 @@ def test_drive_metrics_steps_departures():
     errs = [0.0, 0.5, 0.95, 0.95, 0.2, -0.91, 0.0]   # body crosses a line twice (|e| + 0.9 > 1.8)
     for i, e in enumerate(errs):
         log.add_step(0.02 * i, VehicleState(vx=10.0, t=0.02 * i), e, float(i), 0.0, 0.0,
-                     {"path_status": "fresh", "solve_ms": 0.2}, {}, 0.3, None)
+                     {"path_status": "fresh", "solve_ms": 0.2, "e_y": e + 0.01, "kappa": 0.011}, {}, 0.3,
+                     None, 0.01)
     m = log.summary(1.8)
     assert m["lane_departures"] == 2
     assert m["lateral_error_max_m"] == pytest.approx(0.95)
     assert m["lateral_error_rms_m"] == pytest.approx(math.sqrt(np.mean(np.square(errs))))
     assert m["mpc_solve_ms_median"] == pytest.approx(0.2)
+    assert m["mae_offset_tracked_m"] == pytest.approx(0.01)
+    assert m["mae_curvature_tracked_1pm"] == pytest.approx(1e-3)
     assert "lateral error RMS [cm]" in format_table(m)
 
 
