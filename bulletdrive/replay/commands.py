@@ -210,7 +210,8 @@ def format_metrics(m: dict[str, Any]) -> str:
         lines.append(
             f"recorded estimates {m['recorded_estimate_topic']}: replay - recorded MAE offset "
             f"{f(m['recorded_offset_diff_mae_m'])} m, curvature "
-            f"{f(m['recorded_curvature_diff_mae_1pm'], '.6f')} 1/m; the recorded run's own MAE offset {f(m['recorded_mae_offset_m'])} m, curvature "
+            f"{f(m['recorded_curvature_diff_mae_1pm'], '.6f')} 1/m; the recorded run's own MAE offset "
+            f"{f(m['recorded_mae_offset_m'])} m, curvature "
             f"{f(m['recorded_mae_curvature_1pm'], '.5f')} 1/m"
         )
     for key in ("speed", "steering"):
