@@ -99,3 +99,21 @@ def test_torch_and_onnxruntime_agree(name):
     assert np.abs(p_torch - p_ort).max() < 1e-4
     assert np.abs(p_torch - p_fused).max() < 1e-4
     assert p_torch.std() > 1e-3  # a non-trivial output, so the agreement means something
+
+
+def test_models_command_table_and_json(capsys):
+    from bulletdrive.cli import main
+
+    assert main(["models", "--input", "32x64"]) == 0
+    out = capsys.readouterr().out
+    assert "MACs@32x64" in out and "31.04" in out and "6.01" in out and "62.51" in out and "9.56" in out
+    assert "params 5.16x (paper 5.16x)" in out
+    assert main(["models", "--input", "32x64", "--json"]) == 0
+    import json
+
+    rows = {r["model"]: r for r in json.loads(capsys.readouterr().out)}
+    assert rows["unet"]["conv_layers"] == 23 and rows["dsunet"]["conv_layers"] == 40
+    assert rows["unet"]["params"] == 31_043_586 and rows["dsunet"]["params"] == 6_013_121
+    # MACs scale with the pixel count: 128x256 has 16x the pixels of 32x64
+    assert rows["unet"]["macs_g"] * 16 == pytest.approx(24.0858, abs=1e-3)
+    assert main(["models", "--input", "30x64"]) == 2
