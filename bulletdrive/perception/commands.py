@@ -24,6 +24,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, default=None, help="only the first N frames")
     p.add_argument("--nominal-camera", action="store_true",
                    help="use the dataset's nominal camera for every frame instead of each frame's recorded mount")
+    p.add_argument("--no-odometry", action="store_true",
+                   help="do not give the pipeline the vehicle's recorded motion between frames (line memory off)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_eval)
@@ -52,6 +54,7 @@ def _eval(args: argparse.Namespace) -> int:
         raise BadInput("--limit: expected a positive number of frames")
     metrics = run_eval(model=args.model, data=args.data, out=args.out, config=args.config, runtime=args.runtime,
                        panels=args.panels, video=args.video, limit=args.limit, frame_camera=not args.nominal_camera,
+                       odometry=not args.no_odometry,
                        progress=not args.quiet, print_table=True)
     if args.json:
         print(dumps_json(metrics))

@@ -57,6 +57,17 @@ class PerceptionConfig:
     the far field at 70 km/h and 10 Hz) and lags behind heading changes, so "fallback" measures best
     (docs/results.md); it still bridges a frame of occlusion or worn paint."""
 
+    memory_frames: int = 5
+    """With odometry (``process(..., odometry=(speed, yaw_rate))``), the ego-line points of this many earlier
+    frames, moved into the current vehicle frame, join this frame's fit (the paper's 5-map average, with the
+    motion undone); 0 disables [frames]."""
+    memory_weight: float = 1.0
+    """Weight of a remembered point relative to one of this frame [-]."""
+    memory_x_min_m: float = -4.0
+    """Remembered points behind this x (vehicle frame) are dropped [m]."""
+    memory_max_gap_s: float = 0.5
+    """Frames further apart than this break the memory [s]."""
+
     # --- pixel sampling for path prediction
     row_stride_px: float = 2.0
     """Every this many rows (at 480 rows, scaled with the height) the lane pixels' runs give one point each, at

@@ -72,11 +72,28 @@ def _sequence_key(frame: dict[str, Any]) -> tuple[Any, Any]:
     return frame.get("track"), frame.get("unit")
 
 
+def _odometry(prev: dict[str, Any], cur: dict[str, Any]) -> tuple[float, float] | None:
+    """(speed, yaw rate) over the interval between two frame records, from their recorded poses: what wheel
+    odometry and a gyro give a real car."""
+    try:
+        p0, p1 = prev["pose"], cur["pose"]
+        dt = float(cur["t"]) - float(prev["t"])
+        dist = math.hypot(float(p1["x"]) - float(p0["x"]), float(p1["y"]) - float(p0["y"]))
+        dyaw = math.remainder(float(p1["yaw"]) - float(p0["yaw"]), 2 * math.pi)
+    except (KeyError, TypeError, ValueError):
+        return None
+    if not dt > 0:
+        return None
+    return dist / dt, dyaw / dt
+
+
 def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | None = None,
-                      progress: bool = True, frame_camera: bool = False, need_rgb: bool = True
+                      progress: bool = True, frame_camera: bool = False, need_rgb: bool = True,
+                      odometry: bool = True
                       ) -> Iterator[tuple[int, np.ndarray | None, np.ndarray | None, PathEstimate]]:
     """Run ``perception`` over ``ds`` in frame order; yields (index, rgb, prob, estimate). The state is reset
-    where the (track, unit) of the frames changes, time goes backwards or frames have no time stamp."""
+    where the (track, unit) of the frames changes, time goes backwards or frames have no time stamp. With
+    ``odometry``, the vehicle's motion between frames (from the recorded poses) feeds the line memory."""
     from tqdm import tqdm
 
     n = len(ds) if limit is None else min(limit, len(ds))
@@ -87,7 +104,8 @@ def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | 
         t = _float(frame.get("t"))
         key = _sequence_key(frame)
         # Frames without a time stamp (TuSimple) are independent pictures, not a sequence.
-        if key != prev_key or not math.isfinite(t) or t <= prev_t:
+        reset = key != prev_key or not math.isfinite(t) or t <= prev_t
+        if reset:
             perception.reset()
         prev_key, prev_t = key, t if math.isfinite(t) else prev_t
         if frame_camera:
@@ -95,7 +113,8 @@ def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | 
             if cam is not None and cam != perception.camera:
                 perception.set_camera(cam)
         rgb = ds.image(i) if need_rgb or not oracle else None  # the oracle reads only masks unless drawing
-        est = perception.process(rgb, t=t, gt_mask=ds.mask(i) if oracle else None)
+        odo = _odometry(ds.frames[i - 1], frame) if odometry and i > 0 and not reset else None
+        est = perception.process(rgb, t=t, gt_mask=ds.mask(i) if oracle else None, odometry=odo)
         yield i, rgb, perception.last_prob, est
 
 
@@ -254,14 +273,16 @@ class _VideoSink:
 def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
-             frame_camera: bool = True, progress: bool = True, print_table: bool = True) -> dict[str, Any]:
+             frame_camera: bool = True, odometry: bool = True, progress: bool = True,
+             print_table: bool = True) -> dict[str, Any]:
     """Static CNN-PP evaluation of ``model`` (dsunet|unet|oracle|checkpoint) on the dataset ``data``.
 
     Writes ``metrics.json``, ``frames.csv``, ``fig4.png`` and ``config.toml`` into ``out`` (default
     ``runs/eval-<model>-<data>``); ``panels`` a folder of Fig. 2 PNGs, ``video`` an MP4 of them. Returns the
     metrics (design §14 keys). ``frame_camera`` (default) uses each frame's recorded camera mount, where the
     dataset records one (`collect` jitters the mount per frame: the calibration of that car); False uses the
-    nominal camera of dataset.json for every frame (an uncalibrated mount)."""
+    nominal camera of dataset.json for every frame (an uncalibrated mount). ``odometry`` (default) gives the
+    pipeline the vehicle's speed and yaw rate between frames (from the recorded poses) for its line memory."""
     import cv2
 
     from bulletdrive.perception.render import render_panels
@@ -283,7 +304,7 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     try:
         drawing = panels_dir is not None or sink is not None
         for i, rgb, prob, est in iterate_estimates(ds, perception, str(model), limit, progress, frame_camera,
-                                                   need_rgb=drawing):
+                                                   need_rgb=drawing, odometry=odometry):
             rows.append(_row(i, ds.frames[i], ds.ground_truth(i), est))
             if panels_dir is not None or sink is not None:
                 img = render_panels(rgb, prob, est, perception.camera, cfg)
@@ -303,7 +324,7 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     track = ",".join(Path(t).stem if t.endswith(".json") else t for t in tracks) or Path(str(data)).name
     metrics = summarise(rows, model_name, track)
     metrics.update({"data": str(data), "runtime": runtime if model != "oracle" else "",
-                    "frame_camera": frame_camera, "wall_s": time.perf_counter() - t0,
+                    "frame_camera": frame_camera, "odometry": odometry, "wall_s": time.perf_counter() - t0,
                     "camera": {"width": camera.width, "height": camera.height}})
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "frames.csv", csv_text(rows))
@@ -318,7 +339,7 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
 def run_calibrate(data: str | Path, out: str | Path, model: str = "oracle",
                   config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
                   limit: int | None = None, fit_beta: bool = True, progress: bool = True,
-                  frame_camera: bool = True) -> dict[str, Any]:
+                  frame_camera: bool = True, odometry: bool = True) -> dict[str, Any]:
     """Fit α (and β) by least squares against the ground truth of ``data``; write a perception TOML ``out``.
 
     α minimises Σ(α·Δ_roi,metric − Δ_gt)² over frames with an RoI estimate; β minimises Σ(β·κ0 − κ_gt)² over
@@ -331,7 +352,7 @@ def run_calibrate(data: str | Path, out: str | Path, model: str = "oracle",
     perception = make_perception(str(model), _camera(ds), probe, runtime)
     r, g_off, k0, g_kap = [], [], [], []
     for i, _, _, est in iterate_estimates(ds, perception, str(model), limit, progress, frame_camera,
-                                          need_rgb=False):
+                                          need_rgb=False, odometry=odometry):
         gt = ds.ground_truth(i)
         go, gk = _float(gt.get("offset_m")), _float(gt.get("curvature_1pm"))
         if math.isfinite(est.offset_roi_m) and math.isfinite(go):

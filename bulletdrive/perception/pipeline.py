@@ -26,6 +26,7 @@ from bulletdrive.perception.fitting import (ParallelQuadraticRLS, center_path, c
                                             heading_from_path, offset_from_path)
 from bulletdrive.perception.kalman import CurvatureKalman
 from bulletdrive.perception.lanes import EgoPair, RowGrid, cluster_points, line_points, select_ego_pair
+from bulletdrive.perception.memory import LineMemory
 from bulletdrive.perception.roi import roi_offset
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import PathEstimate
@@ -80,12 +81,15 @@ class Perception:
         self._roi_history: deque[np.ndarray] = deque(maxlen=self.config.history)
         self.rls = ParallelQuadraticRLS(self.config.rls_forgetting, self.config.rls_ridge)
         self.kalman = CurvatureKalman(self.config.kalman_r, self.config.kalman_q)
+        self.memory = LineMemory(self.config.memory_frames, self.config.memory_max_gap_s)
         self._since_fit = 10**9  # frames since the last valid fit
         self._prev_b = math.nan  # slope f'(0) of the last frame's path
 
     # ------------------------------------------------------------------ entry points
-    def process(self, rgb: np.ndarray, t: float = math.nan, gt_mask: np.ndarray | None = None) -> PathEstimate:
-        """Segment ``rgb`` (H, W, 3) uint8 and run the PP steps. ``gt_mask`` is required by the oracle."""
+    def process(self, rgb: np.ndarray, t: float = math.nan, gt_mask: np.ndarray | None = None,
+                odometry: tuple[float, float] | None = None) -> PathEstimate:
+        """Segment ``rgb`` (H, W, 3) uint8 and run the PP steps. ``gt_mask`` is required by the oracle;
+        ``odometry`` = (speed [m/s], yaw rate [rad/s]) since the previous frame enables the line memory."""
         t0 = time.perf_counter()
         try:
             if isinstance(self.segmenter, OracleSegmenter):
@@ -97,18 +101,22 @@ class Perception:
         except Exception as e:  # a segmenter failure on one frame must not end a drive
             est = self._invalid(f"segmentation failed: {type(e).__name__}: {e}", t)
             self.kalman.step(None)
+            self.memory.advance(t, odometry)
             est.timings_ms = {"cnn": 1e3 * (time.perf_counter() - t0), "pp": 0.0}
             est.timings_ms["total"] = est.timings_ms["cnn"]
             return est
         cnn_ms = 1e3 * (time.perf_counter() - t0)
-        est = self.process_probability(prob, t)
+        est = self.process_probability(prob, t, odometry)
         est.timings_ms["cnn"] = cnn_ms
         est.timings_ms["total"] = cnn_ms + est.timings_ms["pp"]
         return est
 
-    def process_probability(self, prob: np.ndarray, t: float = math.nan) -> PathEstimate:
-        """The PP steps on a lane probability map (H, W) in [0, 1] (resized to the camera if needed)."""
+    def process_probability(self, prob: np.ndarray, t: float = math.nan,
+                            odometry: tuple[float, float] | None = None) -> PathEstimate:
+        """The PP steps on a lane probability map (H, W) in [0, 1] (resized to the camera if needed);
+        ``odometry`` as in :meth:`process`."""
         t0 = time.perf_counter()
+        self.memory.advance(t, odometry)
         est = self._process(prob, t)
         est.timings_ms = {"pp": 1e3 * (time.perf_counter() - t0)}
         return est
@@ -167,6 +175,8 @@ class Perception:
         # Step 2-3: parallel quadratics by RLS, centre path, curvature, heading, Δ_fit.
         theta = None
         if pair is not None and pair.ok:
+            own_left, own_right = pair.left, pair.right
+            self._add_memory(pair)
             theta = self._fit(self.rls, pair.left, pair.right)
             if not np.isfinite(theta).all():
                 theta = None
@@ -181,7 +191,8 @@ class Perception:
         if theta is not None:
             xs_all = np.concatenate([pair.left[:, 0], pair.right[:, 0]])
             ws_all = np.concatenate([pair.left[:, 2], pair.right[:, 2]])
-            x_s, x_f = float(xs_all.min()), float(xs_all.max())
+            own_x = np.concatenate([own_left[:, 0], own_right[:, 0]])
+            x_s, x_f = float(own_x.min()), float(own_x.max())  # this frame's own points, not the memory's
             center = center_path(theta, x_s, x_f)
             x_k = x_s if cfg.curvature_point == "start" else float(np.average(xs_all, weights=ws_all))
             kappa_raw = cfg.beta * curvature_at(center, x_k)
@@ -219,6 +230,8 @@ class Perception:
             est.right_line = np.column_stack([xs, base + cr])
             est.center_line = np.column_stack([xs, center[0] * xs * xs + center[1] * xs + center[2]])
         self._since_fit = 0 if theta is not None else self._since_fit + 1
+        if theta is not None:
+            self.memory.push(own_left, own_right)
         kappa = self.kalman.step(kappa_raw if theta is not None else None)
         if theta is not None and math.isfinite(kappa):
             est.curvature_1pm = kappa
@@ -240,6 +253,24 @@ class Perception:
                 est.offset_m, est.offset_source, est.offset_available = choices[name], name, True
                 break
         return est
+
+    def _add_memory(self, pair: EgoPair) -> None:
+        """Join the remembered ego-line points to ``pair`` when they continue this frame's lines (not after a
+        lane change, where they belong to the neighbouring lane's lines)."""
+        cfg = self.config
+        if not len(self.memory) or cfg.memory_weight <= 0:
+            return
+        ml, mr = self.memory.points(cfg.memory_weight, cfg.memory_x_min_m, cfg.x_max_m)
+        if len(ml) < 3 or len(mr) < 3 or not np.isfinite(pair.theta).all():
+            return
+        a, b, cl, cr = pair.theta
+        res_l = np.median(np.abs(ml[:, 1] - (a * ml[:, 0] ** 2 + b * ml[:, 0] + cl)))
+        res_r = np.median(np.abs(mr[:, 1] - (a * mr[:, 0] ** 2 + b * mr[:, 0] + cr)))
+        if max(res_l, res_r) > 0.5:
+            self.memory.reset()
+            return
+        pair.left = np.concatenate([pair.left, ml])
+        pair.right = np.concatenate([pair.right, mr])
 
     def _pair(self, rows: np.ndarray) -> tuple[EgoPair | None, str]:
         pts, _ = line_points(self.grid, rows >= self.config.threshold, self.config)

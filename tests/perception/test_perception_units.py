@@ -308,3 +308,59 @@ def test_make_perception_with_a_checkpoint(tmp_path) -> None:
     assert est.timings_ms["total"] == pytest.approx(est.timings_ms["cnn"] + est.timings_ms["pp"])
     assert p.last_prob is not None and p.last_prob.shape == (CAM.height, CAM.width)
     assert est.valid or est.reason  # random weights: whatever comes out is explained, nothing raises
+
+
+# ----------------------------------------------------------------------------- odometry line memory
+def test_motion_transform_is_exact_for_an_arc() -> None:
+    from bulletdrive.perception.memory import motion_transform
+
+    # A vehicle on a circle of radius 50 m drives 5 m: a world point's coordinates follow exactly.
+    R, s = 50.0, 5.0
+    d = s / R
+    chord = 2 * R * math.sin(d / 2)
+    pts = np.array([[10.0, 2.0, 1.0], [0.0, -1.0, 0.5]])
+    got = motion_transform(pts, chord, d)
+    # New pose in the old frame: (R sin d, R (1 - cos d)), heading d.
+    px, py = pts[:, 0] - R * math.sin(d), pts[:, 1] - R * (1 - math.cos(d))
+    expect = np.column_stack([math.cos(d) * px + math.sin(d) * py, -math.sin(d) * px + math.cos(d) * py])
+    np.testing.assert_allclose(got[:, :2], expect, atol=1e-12)
+    np.testing.assert_array_equal(got[:, 2], pts[:, 2])
+
+
+def test_line_memory_bridges_dash_gaps_with_odometry() -> None:
+    """Driving a R = 150 m curve at 20 m/s (0.1 s frames) between dashed lines: in the frames where a gap lies
+    in front of the car the frame alone extrapolates its Δ over metres; with odometry the remembered dashes,
+    moved by the vehicle's motion, pin it down."""
+    R, off, v, dt = 150.0, 0.5, 20.0, 0.1
+
+    def run(odometry: bool) -> np.ndarray:
+        p = Perception(CAM)
+        errs = []
+        for k in range(15):
+            s_centre = v * dt * k * R / (R - off)  # arc length of the lane centre passed so far
+            mask = render_lane_mask(CAM, 1 / R, off, 0.0, dashed=(True, True), dash_phase_m=-s_centre)
+            est = p.process_probability(mask, t=dt * k, odometry=(v, v / (R - off)) if odometry else None)
+            assert est.valid, est.reason
+            errs.append(abs(est.offset_m - off))
+        return np.array(errs)
+
+    with_mem, without = run(True), run(False)
+    assert with_mem.max() < 0.02 and with_mem.mean() < 0.01
+    assert without.max() > 0.05  # what the memory fixes
+    assert with_mem.mean() < 0.5 * without.mean()
+
+
+def test_line_memory_forgets_without_odometry_or_after_a_gap() -> None:
+    from bulletdrive.perception.memory import LineMemory
+
+    m = LineMemory(frames=5, max_gap_s=0.5)
+    m.advance(0.0, (10.0, 0.0))
+    m.push(np.array([[5.0, 1.0, 1.0]]), np.array([[5.0, -1.0, 1.0]]))
+    m.advance(0.1, (10.0, 0.0))
+    left, right = m.points(0.5, -5, 30)
+    np.testing.assert_allclose(left, [[4.0, 1.0, 0.5]])
+    m.advance(0.9, (10.0, 0.0))  # 0.8 s later: too long
+    assert len(m) == 0
+    m.push(np.array([[5.0, 1.0, 1.0]]), np.array([[5.0, -1.0, 1.0]]))
+    m.advance(1.0, None)
+    assert len(m) == 0

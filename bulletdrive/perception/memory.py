@@ -1,0 +1,77 @@
+"""Ego-motion compensated memory of the ego-line points of the last frames (the paper's "average of the last 5
+maps", done in the metric top-down view where the vehicle's motion can be undone).
+
+Averaging probability maps in the image erases whatever moves in the image (dashes, the far field, everything
+during a heading change). Here the top-down points of the last frames' ego lines are moved into the current
+vehicle frame with the vehicle's odometry (speed and yaw rate over the time between frames) and added to this
+frame's points: a dash that has left the image below is still there, 1-2 m ahead of or behind the CG, so Δ at
+x = 0 becomes an interpolation instead of an extrapolation.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+
+def motion_transform(points: np.ndarray, distance_m: float, yaw_change_rad: float) -> np.ndarray:
+    """Vehicle-frame points (N, >=2) of the previous frame in the current frame, after the vehicle drove an arc
+    of chord ``distance_m`` while turning by ``yaw_change_rad`` (left positive). Extra columns are kept."""
+    if len(points) == 0:
+        return points
+    d = yaw_change_rad
+    dx, dy = distance_m * math.cos(0.5 * d), distance_m * math.sin(0.5 * d)
+    c, s = math.cos(d), math.sin(d)
+    out = points.copy()
+    px, py = points[:, 0] - dx, points[:, 1] - dy
+    out[:, 0] = c * px + s * py
+    out[:, 1] = -s * px + c * py
+    return out
+
+
+class LineMemory:
+    """The ego-line points (x, y, weight) of up to ``frames`` earlier frames, kept in the current vehicle frame."""
+
+    def __init__(self, frames: int = 5, max_gap_s: float = 0.5) -> None:
+        self.frames = int(frames)
+        self.max_gap_s = float(max_gap_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self._items: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=max(self.frames, 1))
+        self._t = math.nan
+
+    def __len__(self) -> int:
+        return len(self._items) if self.frames > 0 else 0
+
+    def advance(self, t: float, odometry: tuple[float, float] | None) -> None:
+        """Move the stored points to the frame at time ``t`` [s] with ``odometry`` = (speed [m/s], yaw rate
+        [rad/s]) over the interval; without odometry, a usable time step or within ``max_gap_s``, forget."""
+        dt = t - self._t
+        ok = (odometry is not None and math.isfinite(dt) and 0.0 < dt <= self.max_gap_s
+              and all(math.isfinite(v) for v in odometry))
+        self._t = t
+        if not ok:
+            self._items.clear()
+            return
+        dist, dyaw = float(odometry[0]) * dt, float(odometry[1]) * dt
+        self._items = deque(((motion_transform(l, dist, dyaw), motion_transform(r, dist, dyaw))
+                             for l, r in self._items), maxlen=self._items.maxlen)
+
+    def push(self, left: np.ndarray, right: np.ndarray) -> None:
+        """Store this frame's ego-line points (N, 3)."""
+        if self.frames > 0:
+            self._items.append((left.copy(), right.copy()))
+
+    def points(self, weight: float, x_min: float, x_max: float) -> tuple[np.ndarray, np.ndarray]:
+        """All stored points with x in [x_min, x_max], their weights scaled by ``weight``: (left, right)."""
+        if not len(self):
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        out = []
+        for side in (0, 1):
+            p = np.concatenate([item[side] for item in self._items])
+            p = p[(p[:, 0] >= x_min) & (p[:, 0] <= x_max)].copy()
+            p[:, 2] *= weight
+            out.append(p)
+        return out[0], out[1]
