@@ -56,6 +56,9 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
+    runtime: str = "onnxruntime"
+    """Segmenter runtime (``torch``, ``torch-fused``, ``torch-bf16``, ``onnxruntime``). ONNX Runtime is the
+    default: on the 2-core CPU machine it runs DSUNet about 5x faster than PyTorch (docs/benchmarks.md)."""
 
 
 @dataclass
@@ -122,7 +125,8 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
     if not (distance > 0 and math.isfinite(distance)):
         raise BadInput(f"--laps/--distance: expected a positive distance, got {distance}")
     camera = Camera().scaled(setup.width, setup.height)
-    perception = make_perception(model, camera, _perception_config(setup.perception_config))
+    perception = make_perception(model, camera, _perception_config(setup.perception_config),
+                                 runtime=setup.runtime)
     oracle = model == "oracle"
     lane = track.n_lanes // 2 if setup.lane is None else int(setup.lane)
     if not 0 <= lane < track.n_lanes:
@@ -247,7 +251,8 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         collisions=len(collisions), agent_lane_changes=lane_changes, sim_time_s=sim_t, wall_time_s=wall,
         realtime_factor=sim_t / wall if wall > 0 else math.nan, camera_hz=setup.camera_hz,
         control_hz=1.0 / dt_ctrl, perception_latency_s=setup.perception_latency_s,
-        renderer=renderer.kind, mpc_fallbacks=int(getattr(lat, "fallbacks", 0)),
+        renderer=renderer.kind, runtime=setup.runtime if not oracle else "",
+        mpc_fallbacks=int(getattr(lat, "fallbacks", 0)),
         path_rejected=int(lat.tracker.rejected))
     metrics["mean_speed_kph"] = 3.6 * driven / sim_t if sim_t > 0 else 0.0
     return DriveResult(metrics=metrics, log=dlog, extra={"collisions": collisions, "track": track,
@@ -328,7 +333,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               record: str | Path | None = None, camera_hz: float = 10.0, renderer: str = "auto",
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
-              command: str = "") -> dict[str, Any]:
+              runtime: str = "onnxruntime", command: str = "") -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
@@ -342,6 +347,9 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
             raise BadInput(f"{flag} {target}: is a folder, expected a file name")
     if record is not None and Path(record).suffix.lower() != ".mcap":
         raise BadInput(f"--record {record}: expected a .mcap file name")
+    if runtime not in ("torch", "torch-fused", "torch-bf16", "onnxruntime"):
+        raise BadInput(f"--runtime: expected torch, torch-fused, torch-bf16 or onnxruntime, "
+                       f"got {runtime!r}")
     if renderer not in ("auto", "egl", "tiny"):
         raise BadInput(f"--renderer: expected auto, egl or tiny, got {renderer!r}")
     setup = DriveSetup(track=str(track), agents=int(agents), distance_m=distance_m, laps=float(laps),
@@ -349,7 +357,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        perception_latency_s=float(perception_latency_s), renderer=renderer,
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
-                       perception_config=perception_config)
+                       perception_config=perception_config, runtime=runtime)
     result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
     if video is not None:
         result.metrics["video"] = str(video)
