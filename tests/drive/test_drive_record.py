@@ -22,3 +22,19 @@ def test_drive_record_writes_mcap_topics(tmp_path):
     assert topics["/ground_truth/lane"] == frames and topics["/perception/estimate"] == frames
     assert topics["/camera/front/camera_info"] >= 1
     assert topics["/vehicle/odometry"] >= 5 * frames - 5   # 50 Hz control vs 10 Hz camera
+
+
+def test_drive_video_has_one_fig2_frame_per_camera_frame(tmp_path):
+    import cv2
+
+    video = tmp_path / "out" / "drive.mp4"
+    m = run_drive(model="oracle", agents=0, distance_m=15.0, video=video, progress=False)
+    cap = cv2.VideoCapture(str(video))
+    n, shape = 0, None
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        n, shape = n + 1, img.shape
+    assert n == m["frames"] and shape == (480, 640, 3)   # the 2x2 panels of 640x480 at half size
+    assert [p.name for p in video.parent.iterdir()] == ["drive.mp4"]  # no temp file left
