@@ -66,3 +66,13 @@ def test_drive_camera_blackout_held_slowed_recovered_reported(blackout):
     assert v[np.argmin(np.abs(t - 14.0))] > v_end + 0.5   # speeding up again
     assert e[after].max() < 0.25
     assert not any(math.isnan(x) for x in g["steer_cmd"].astype(float))
+
+
+def test_drive_same_seed_same_run():
+    """Simulated time is decoupled from wall time: two runs with the same seed give identical logs."""
+    setup = DriveSetup(track="track7", agents=3, distance_m=40.0, seed=5)
+    a, b = (run_drive_loop("oracle", setup, progress=False) for _ in range(2))
+    for key in ("lateral_error_rms_m", "lateral_error_max_m", "mae_offset_m", "mae_curvature_1pm", "frames",
+                "distance_m", "sim_time_s"):
+        assert a.metrics[key] == b.metrics[key], key
+    np.testing.assert_array_equal(a.log.arrays("steps")["steer_cmd"], b.log.arrays("steps")["steer_cmd"])
