@@ -60,8 +60,9 @@ class Segmenter:
 
     def __init__(self, model: torch.nn.Module, meta: dict, runtime: Runtime = "torch",
                  threads: int | None = None) -> None:
-        if runtime not in RUNTIMES:
-            raise BadInput(f"--runtime: expected one of {', '.join(RUNTIMES)}, got {runtime!r}")
+        extra = _extra_runtime(runtime) if runtime not in RUNTIMES else None
+        if runtime not in RUNTIMES and extra is None:
+            raise BadInput(f"--runtime: expected one of {', '.join(all_runtimes())}, got {runtime!r}")
         self.meta = meta
         self.name: str = meta["architecture"]
         self.output: str = meta["output"]
@@ -70,7 +71,10 @@ class Segmenter:
         self.threads = threads or torch.get_num_threads()
         hw = (self.transform.height, self.transform.width)
         self._session = None
-        if runtime == "onnxruntime":
+        if extra is not None:  # an add-on runtime (bulletdrive.models.fast): an ORT-like session object
+            self._session = extra(model, self.output, hw, self.threads)
+            self._module = None
+        elif runtime == "onnxruntime":
             import onnxruntime as ort
 
             opts = ort.SessionOptions()
@@ -117,6 +121,25 @@ class Segmenter:
         x = np.stack([self.transform.preprocess(im) for im in rgbs])
         small = self.predict_small(x)
         return [self.transform.postprocess(p, im.shape[:2]) for p, im in zip(small, rgbs)]
+
+
+def _extra_runtime(name: str):
+    """Session factory ``(model, output, (h, w), threads) -> object with run(["prob"], {"input": x})`` of an
+    add-on runtime from :mod:`bulletdrive.models.fast` (``openvino``, ``fast``, ...), or None if unknown."""
+    try:
+        from bulletdrive.models import fast
+    except ImportError:
+        return None
+    return fast.RUNTIMES.get(name)
+
+
+def all_runtimes() -> tuple[str, ...]:
+    """:data:`RUNTIMES` plus the add-on runtimes of :mod:`bulletdrive.models.fast`."""
+    try:
+        from bulletdrive.models import fast
+    except ImportError:
+        return RUNTIMES
+    return RUNTIMES + tuple(k for k in fast.RUNTIMES if k not in RUNTIMES)
 
 
 def load_segmenter(name_or_path: str | Path, runtime: Runtime = "torch",

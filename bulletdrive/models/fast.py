@@ -1,0 +1,129 @@
+"""Faster CPU inference runtimes for :class:`~bulletdrive.models.segmenter.Segmenter` (add-ons; the
+segmenter looks them up in :data:`RUNTIMES` by name, e.g. ``load_segmenter("dsunet", runtime="fast")``).
+
+- ``openvino``: the ONNX graph of :func:`~bulletdrive.models.export.onnx_bytes` compiled by OpenVINO for the
+  CPU in float32 (batch norm folded, conv + activation fusion, blocked memory layouts).
+- ``openvino-bf16``: the same with OpenVINO's bfloat16 inference precision; on CPUs with AMX or AVX512-BF16
+  (Sapphire Rapids and later) the convolutions run on the bf16 units. Weights stay float32 in the file;
+  activations are rounded to bf16 (7-bit mantissa) between layers. On CPUs without bf16 support OpenVINO
+  runs float32. See docs/benchmarks.md for the F1 cost on ``track7``.
+- ``onnxruntime-nospin``: ONNX Runtime as the base ``onnxruntime`` runtime (all graph optimisations), but
+  with intra-op thread spinning off, so that idle inference threads do not steal a core from rendering and
+  physics in the closed loop on a 2-core machine.
+- ``fast``: the fastest of these that is installed (``openvino-bf16`` if OpenVINO is importable, else
+  ``onnxruntime-nospin``).
+
+Every session takes the normalised input (N, 3, h, w) float32 and returns the probability (N, h, w) float32,
+like the ONNX Runtime session the segmenter already uses (``session.run(["prob"], {"input": x})``).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from typing import Callable
+
+import numpy as np
+import torch.nn as nn
+
+from bulletdrive.errors import BadInput
+from bulletdrive.models.export import onnx_bytes
+
+SessionFactory = Callable[[nn.Module, str, tuple[int, int], int], object]
+
+
+def openvino_available() -> bool:
+    """True if the ``openvino`` package can be imported."""
+    try:
+        import openvino  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class OpenVinoSession:
+    """An OpenVINO CPU model of a segmentation network, compiled per batch size (static shapes are faster
+    than a dynamic batch dimension), with an ORT-like ``run`` method.
+
+    Args:
+        onnx: serialized ONNX model (input ``input`` (N, 3, h, w), output ``prob`` (N, h, w)).
+        hw: network input height and width [px].
+        precision: OpenVINO ``INFERENCE_PRECISION_HINT``: ``"f32"`` or ``"bf16"``.
+        threads: ``INFERENCE_NUM_THREADS`` (intra-op threads).
+    """
+
+    def __init__(self, onnx: bytes, hw: tuple[int, int], precision: str, threads: int) -> None:
+        try:
+            import openvino as ov
+        except ImportError:
+            raise BadInput("--runtime openvino: the openvino package is not installed "
+                           "(pip install openvino)") from None
+        self.hw, self.precision, self.threads = (int(hw[0]), int(hw[1])), precision, int(threads)
+        self._core = ov.Core()
+        fd, path = tempfile.mkstemp(suffix=".onnx")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(onnx)
+            self._model = self._core.read_model(path)
+        finally:
+            os.unlink(path)
+        self._requests: dict[int, object] = {}
+
+    def _request(self, batch: int) -> object:
+        req = self._requests.get(batch)
+        if req is None:
+            model = self._model.clone()
+            model.reshape({model.input(0).get_any_name(): [batch, 3, *self.hw]})
+            compiled = self._core.compile_model(model, "CPU", {
+                "INFERENCE_NUM_THREADS": self.threads,
+                "INFERENCE_PRECISION_HINT": self.precision,
+                "PERFORMANCE_HINT": "LATENCY",
+                "NUM_STREAMS": 1,
+            })
+            req = self._requests[batch] = compiled.create_infer_request()
+        return req
+
+    def run(self, names: list[str] | None, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+        """``[prob]`` for ``feeds["input"]`` (N, 3, h, w) float32 (``names`` is ignored: one output)."""
+        x = np.ascontiguousarray(feeds["input"], dtype=np.float32)
+        req = self._request(int(x.shape[0]))
+        req.infer({0: x})
+        return [np.array(req.get_output_tensor(0).data, dtype=np.float32, copy=True)]
+
+
+def _ort_nospin(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.intra_op_num_threads = int(threads)
+    opts.inter_op_num_threads = 1
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(onnx_bytes(model, output, hw), opts, providers=["CPUExecutionProvider"])
+
+
+def _openvino(precision: str) -> SessionFactory:
+    def factory(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
+        return OpenVinoSession(onnx_bytes(model, output, hw), hw, precision, threads)
+
+    return factory
+
+
+def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
+    if openvino_available():
+        return _openvino("bf16")(model, output, hw, threads)
+    return _ort_nospin(model, output, hw, threads)
+
+
+def fast_backend() -> str:
+    """The runtime that ``fast`` resolves to on this installation."""
+    return "openvino-bf16" if openvino_available() else "onnxruntime-nospin"
+
+
+RUNTIMES: dict[str, SessionFactory] = {
+    "openvino": _openvino("f32"),
+    "openvino-bf16": _openvino("bf16"),
+    "onnxruntime-nospin": _ort_nospin,
+    "fast": _fast,
+}
+"""Add-on runtime name -> session factory ``(model, output, (h, w), threads)``."""

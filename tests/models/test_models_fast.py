@@ -1,0 +1,78 @@
+"""The add-on inference runtimes of bulletdrive.models.fast behind Segmenter/load_segmenter: same outputs as
+PyTorch (float32 to rounding, bf16 within its precision), any batch size, clear errors."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from bulletdrive.errors import BadInput
+from bulletdrive.models import fast
+from bulletdrive.models.checkpoint import save_checkpoint
+from bulletdrive.models.registry import create_model, model_info
+from bulletdrive.models.segmenter import RUNTIMES, Segmenter, all_runtimes, load_segmenter
+from bulletdrive.models.transform import InputTransform
+
+TRANSFORM = InputTransform(height=32, width=64)
+
+
+def _trained_like(name: str) -> torch.nn.Module:
+    """A model whose batch-norm statistics are not the identity, so BN folding is actually exercised."""
+    torch.manual_seed(1)
+    m = create_model(name)
+    with torch.no_grad():
+        for mod in m.modules():
+            if isinstance(mod, torch.nn.BatchNorm2d):
+                mod.running_mean.uniform_(-0.2, 0.2)
+                mod.running_var.uniform_(0.5, 2.0)
+                mod.weight.uniform_(0.5, 1.5)
+                mod.bias.uniform_(-0.1, 0.1)
+    return m.eval()
+
+
+def _meta(name: str) -> dict:
+    return {"architecture": name, "output": model_info(name).output, "transform": TRANSFORM.to_dict()}
+
+
+def test_addon_runtimes_are_listed_after_the_builtin_ones():
+    assert all_runtimes()[:len(RUNTIMES)] == RUNTIMES
+    assert {"openvino", "openvino-bf16", "onnxruntime-nospin", "fast"} <= set(all_runtimes())
+    assert fast.fast_backend() in all_runtimes()
+
+
+@pytest.mark.parametrize("name", ["dsunet", "unet"])
+@pytest.mark.parametrize("runtime, atol", [("onnxruntime-nospin", 1e-4), ("openvino", 1e-4),
+                                           ("openvino-bf16", 0.05), ("fast", 0.05)])
+def test_runtime_matches_torch(name, runtime, atol):
+    if runtime.startswith("openvino") and not fast.openvino_available():
+        pytest.skip("openvino not installed")
+    model = _trained_like(name)
+    x = np.random.default_rng(0).standard_normal((3, 3, 32, 64)).astype(np.float32)
+    ref = Segmenter(model, _meta(name), "torch", threads=1).predict_small(x)
+    seg = Segmenter(model, _meta(name), runtime, threads=1)
+    got = seg.predict_small(x)
+    assert got.shape == (3, 32, 64) and got.dtype == np.float32
+    np.testing.assert_allclose(got, ref, atol=atol)
+    # batch 1 after batch 3 (a second compiled shape) gives the first image's map
+    np.testing.assert_allclose(seg.predict_small(x[:1])[0], got[0], atol=1e-5)
+    # thresholded masks agree except where the probability sits within the runtime's error of 0.5
+    near = np.abs(ref - 0.5) < atol
+    assert np.array_equal((got > 0.5)[~near], (ref > 0.5)[~near])
+
+
+def test_load_segmenter_with_a_fast_runtime_predicts_at_camera_resolution(tmp_path):
+    ck = save_checkpoint(tmp_path / "d.safetensors", _trained_like("dsunet"),
+                         {"architecture": "dsunet", "transform": TRANSFORM})
+    seg = load_segmenter(ck, runtime="fast", threads=1)
+    rgb = np.random.default_rng(2).integers(0, 256, (96, 128, 3), dtype=np.uint8)
+    prob = seg.predict(rgb)
+    ref = load_segmenter(ck, runtime="torch", threads=1).predict(rgb)
+    assert prob.shape == (96, 128)
+    r0, _ = TRANSFORM.crop_rows(96)
+    assert np.all(prob[:r0] == 0.0)
+    np.testing.assert_allclose(prob, ref, atol=0.05)
+
+
+def test_unknown_runtime_lists_all_runtimes():
+    with pytest.raises(BadInput, match="openvino-bf16"):
+        Segmenter(create_model("dsunet"), _meta("dsunet"), "tensorrt")
