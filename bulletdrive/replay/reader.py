@@ -61,7 +61,8 @@ class McapLog:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         if not self.path.is_file():
-            raise BadInput(f"{self.path}: no such file")
+            what = "not a file (a folder?)" if self.path.exists() else "no such file"
+            raise BadInput(f"{self.path}: {what}, expected an MCAP log")
         size = self.path.stat().st_size
         if size == 0:
             raise BadInput(f"{self.path}: empty file (0 bytes), expected an MCAP log")
