@@ -42,7 +42,7 @@ SECTIONS: tuple[str, ...] = ("render", "cnn", "collect", "pp", "mpc", "drive")
 """Benchmark sections in run order (``pp`` uses the frames ``collect`` wrote)."""
 MODELS: tuple[str, ...] = ("dsunet", "unet")
 CNN_RUNTIMES: tuple[str, ...] = ("torch", "torch-fused", "torch-bf16", "onnxruntime", "onnxruntime-nospin",
-                                 "openvino", "openvino-bf16")
+                                 "openvino", "openvino-bf16", "openvino-int8")
 """Runtimes timed per model (``fast`` is an alias of one of them; see :func:`bulletdrive.models.fast.fast_backend`)."""
 
 
@@ -80,8 +80,8 @@ class BenchPlan:
 
 
 FULL = BenchPlan()
-QUICK = BenchPlan(render_n=3, cnn_min_iter=3, cnn_max_iter=10, cnn_budget_s=1.0,
-                  cnn_runtimes=(("torch", "torch-fused", "onnxruntime", "openvino-bf16"),
+QUICK = BenchPlan(render_n=3, cnn_min_iter=3, cnn_max_iter=10, cnn_budget_s=0.5,
+                  cnn_runtimes=(("torch", "onnxruntime", "openvino-bf16", "openvino-int8"),
                                 ("onnxruntime", "openvino-bf16")),
                   collect_frames=12, collect_workers=2, pp_frames=12, pp_repeat=2, mpc_seconds=4.0,
                   drive_distance_m=25.0)
@@ -152,7 +152,7 @@ def _model_for_bench(name: str, input_hw: tuple[int, int] | None) -> tuple[Any, 
     return model, meta, weights
 
 
-def _time_calls(fn: Any, min_iter: int, max_iter: int, budget_s: float, warmup: int = 2) -> list[float]:
+def _time_calls(fn: Any, min_iter: int, max_iter: int, budget_s: float, warmup: int = 1) -> list[float]:
     """Wall times [ms] of repeated ``fn()`` calls after ``warmup`` untimed ones."""
     for _ in range(warmup):
         fn()
@@ -185,12 +185,14 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     gpu = torch.cuda.is_available()
     input_size = None
+    backends: dict[str, str] = {}
     for name, runtimes in zip(plan.cnn_models, plan.cnn_runtimes):
         model, meta, weights[name] = _model_for_bench(name, plan.cnn_input)
         params[name] = count_params(model)
         tr = InputTransform.from_dict(meta["transform"])
         input_size = f"{tr.height}x{tr.width}"
         x = rng.standard_normal((1, 3, tr.height, tr.width)).astype(np.float32)
+        backends[name] = fast_backend(model, (tr.height, tr.width))
         for rt in runtimes + (("torch-cuda",) if gpu else ()):
             key = f"{name}_{rt.replace('-', '_')}"
             try:
@@ -225,7 +227,7 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
             speedup[k] = b / a
     out: dict[str, Any] = {"cnn_fps": fps, "cnn_ms": ms, "cnn_detail": detail, "cnn_weights": weights,
                            "cnn_params": params, "cnn_input": input_size, "cnn_threads": plan.threads,
-                           "cnn_prepost_ms": prepost, "cnn_fast_backend": fast_backend(),
+                           "cnn_prepost_ms": prepost, "cnn_fast_backend": backends,
                            "cnn_dsunet_speedup_vs_unet": speedup}
     if "dsunet" in params and "unet" in params:
         out["cnn_unet_to_dsunet_params"] = params["unet"] / params["dsunet"]

@@ -7,11 +7,14 @@ segmenter looks them up in :data:`RUNTIMES` by name, e.g. ``load_segmenter("dsun
   (Sapphire Rapids and later) the convolutions run on the bf16 units. Weights stay float32 in the file;
   activations are rounded to bf16 (7-bit mantissa) between layers. On CPUs without bf16 support OpenVINO
   runs float32. See docs/benchmarks.md for the F1 cost on ``track7``.
+- ``openvino-int8``: a post-training int8 model (per-channel int8 weights, uint8 activations calibrated on
+  camera frames; :mod:`bulletdrive.models.quantize`) compiled by OpenVINO; needs a ``*.int8.onnx`` file made
+  from exactly these weights in ``assets/models`` (or ``$BULLETDRIVE_INT8_DIR``), else BadInput.
 - ``onnxruntime-nospin``: ONNX Runtime as the base ``onnxruntime`` runtime (all graph optimisations), but
   with intra-op thread spinning off, so that idle inference threads do not steal a core from rendering and
   physics in the closed loop on a 2-core machine.
-- ``fast``: the fastest of these that is installed (``openvino-bf16`` if OpenVINO is importable, else
-  ``onnxruntime-nospin``).
+- ``fast``: the fastest of these that is available: ``openvino-int8`` where OpenVINO is installed and an int8
+  file matches the weights, else ``openvino-bf16``, else ``onnxruntime-nospin``.
 
 Every session takes the normalised input (N, 3, h, w) float32 and returns the probability (N, h, w) float32,
 like the ONNX Runtime session the segmenter already uses (``session.run(["prob"], {"input": x})``).
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -109,20 +113,46 @@ def _openvino(precision: str) -> SessionFactory:
     return factory
 
 
+def int8_folders() -> list[Path]:
+    """Where ``openvino-int8`` looks for ``*.int8.onnx`` files: ``$BULLETDRIVE_INT8_DIR``, then the shipped
+    models folder."""
+    from bulletdrive.resources import resource_dir
+
+    extra = os.environ.get("BULLETDRIVE_INT8_DIR")
+    return ([Path(extra)] if extra else []) + [resource_dir("models")]
+
+
+def _openvino_int8(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
+    from bulletdrive.models.quantize import find_int8_model
+
+    path = find_int8_model(model, hw, int8_folders())
+    if path is None:
+        raise BadInput(f"--runtime openvino-int8: no int8 model made from these weights at {hw[0]}x{hw[1]} in "
+                       f"{', '.join(map(str, int8_folders()))}; make one with scripts/quantize_int8.py")
+    return OpenVinoSession(path.read_bytes(), hw, "bf16", threads)
+
+
 def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
-    if openvino_available():
-        return _openvino("bf16")(model, output, hw, threads)
-    return _ort_nospin(model, output, hw, threads)
+    return RUNTIMES[fast_backend(model, hw)](model, output, hw, threads)
 
 
-def fast_backend() -> str:
-    """The runtime that ``fast`` resolves to on this installation."""
-    return "openvino-bf16" if openvino_available() else "onnxruntime-nospin"
+def fast_backend(model: nn.Module | None = None, hw: tuple[int, int] | None = None) -> str:
+    """The runtime that ``fast`` resolves to on this installation (for ``model`` at input ``hw``: int8 only
+    where a matching int8 file exists)."""
+    if not openvino_available():
+        return "onnxruntime-nospin"
+    if model is not None and hw is not None:
+        from bulletdrive.models.quantize import find_int8_model
+
+        if find_int8_model(model, hw, int8_folders()) is not None:
+            return "openvino-int8"
+    return "openvino-bf16"
 
 
 RUNTIMES: dict[str, SessionFactory] = {
     "openvino": _openvino("f32"),
     "openvino-bf16": _openvino("bf16"),
+    "openvino-int8": _openvino_int8,
     "onnxruntime-nospin": _ort_nospin,
     "fast": _fast,
 }

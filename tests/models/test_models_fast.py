@@ -76,3 +76,39 @@ def test_load_segmenter_with_a_fast_runtime_predicts_at_camera_resolution(tmp_pa
 def test_unknown_runtime_lists_all_runtimes():
     with pytest.raises(BadInput, match="openvino-bf16"):
         Segmenter(create_model("dsunet"), _meta("dsunet"), "tensorrt")
+
+
+def _int8_file(tmp_path, model, hw=(32, 64)):
+    from bulletdrive.models.quantize import quantize_int8, write_int8_model
+
+    rng = np.random.default_rng(3)
+    calib = [rng.standard_normal((1, 3, *hw)).astype(np.float32) for _ in range(4)]
+    return write_int8_model(tmp_path / "m.int8.onnx", quantize_int8(model, "sigmoid", hw, calib, {"t": 1}))
+
+
+@pytest.mark.skipif(not fast.openvino_available(), reason="openvino not installed")
+def test_int8_runtime_uses_only_a_file_made_from_the_same_weights(tmp_path, monkeypatch):
+    from bulletdrive.models.quantize import find_int8_model, read_int8_meta, weights_sha256
+
+    model = _trained_like("dsunet")
+    path = _int8_file(tmp_path, model)
+    meta = read_int8_meta(path)
+    assert meta["weights_sha256"] == weights_sha256(model) and meta["input_hw"] == [32, 64]
+    assert meta["calibration_frames"] == 4 and meta["t"] == 1
+    assert find_int8_model(model, (32, 64), [tmp_path]) == path
+    assert find_int8_model(model, (64, 128), [tmp_path]) is None  # another input size
+    other = _trained_like("dsunet")
+    with torch.no_grad():
+        next(other.parameters()).add_(1e-3)
+    assert find_int8_model(other, (32, 64), [tmp_path]) is None  # other weights
+
+    monkeypatch.setenv("BULLETDRIVE_INT8_DIR", str(tmp_path))
+    assert fast.fast_backend(model, (32, 64)) == "openvino-int8"
+    assert fast.fast_backend(other, (32, 64)) == "openvino-bf16"
+    x = np.random.default_rng(4).standard_normal((2, 3, 32, 64)).astype(np.float32)
+    ref = Segmenter(model, _meta("dsunet"), "torch", threads=1).predict_small(x)
+    got = Segmenter(model, _meta("dsunet"), "openvino-int8", threads=1).predict_small(x)
+    assert got.shape == ref.shape
+    assert np.abs(got - ref).mean() < 0.05  # int8 error, averaged over the map
+    with pytest.raises(BadInput, match="quantize_int8"):
+        Segmenter(other, _meta("dsunet"), "openvino-int8", threads=1)
