@@ -2,7 +2,8 @@
 
 Probability maps come from a recorded dataset: its ground-truth masks (default) or, with ``--model``, a CNN's
 outputs computed before timing starts. The maps are then fed through :meth:`Perception.process_probability`
-in frame order, ``--repeat`` times, and the per-frame wall times are summarised.
+in frame order with their time stamps and the recorded odometry (as ``bulletdrive eval`` does), ``--repeat``
+times, and the per-frame wall and thread-CPU times are summarised.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from bulletdrive.io import dumps_json
 def run_benchmark(data: str, model: str = "oracle", frames: int = 200, repeat: int = 3,
                   config: str | None = None) -> dict:
     from bulletdrive.data.dataset import open_dataset
-    from bulletdrive.perception.evaluate import _camera, _config
+    from bulletdrive.perception.evaluate import _camera, _config, _odometry
     from bulletdrive.perception.pipeline import Perception, make_perception
 
     ds = open_dataset(data)
@@ -32,12 +33,14 @@ def run_benchmark(data: str, model: str = "oracle", frames: int = 200, repeat: i
         seg = make_perception(model, cam, cfg).segmenter
         probs = [seg.predict(ds.image(i)) for i in range(n)]
     p = Perception(cam, None, cfg)
+    stamps = [float(ds.frames[i].get("t", float("nan")) or float("nan")) for i in range(n)]
+    odo = [None] + [_odometry(ds.frames[i - 1], ds.frames[i]) for i in range(1, n)]
     times, cpu, valid = [], [], 0
     for _ in range(repeat):
         p.reset()
-        for prob in probs:
+        for k, prob in enumerate(probs):
             t0, c0 = time.perf_counter(), time.thread_time()
-            est = p.process_probability(prob)
+            est = p.process_probability(prob, stamps[k], odo[k])
             times.append(1e3 * (time.perf_counter() - t0))
             cpu.append(1e3 * (time.thread_time() - c0))
             valid += est.valid

@@ -84,6 +84,9 @@ class PerceptionConfig:
     """Nearest longitudinal distance (vehicle frame, from the CG) used for path prediction [m]."""
     x_max_m: float = 30.0
     """Farthest longitudinal distance used for path prediction [m]."""
+    fit_x_max_m: float = 22.0
+    """The parallel fit uses the ego-line points up to this x when they still cover 10 m (points further out
+    still find and associate the lines): on tight curves a quadratic over 30 m bends its ends [m]."""
     y_max_m: float = 12.0
     """Largest lateral distance used for path prediction [m]."""
     bin_x_m: float = 0.5
@@ -135,9 +138,10 @@ class PerceptionConfig:
     measured worse than none (docs/results.md), so the default fits each frame afresh [-]."""
     huber_m: float = 0.03
     """Scale of one Huber reweighting of the fit residuals (points further off count less); 0 disables [m]."""
-    weight_far_m: float = 15.0
+    weight_far_m: float = 7.0
     """Point weight = ground length per sampled row / (1 + (x / weight_far_m)²): equal weight per metre of line
-    near the car, less where a pixel covers more ground [m]."""
+    near the car, less where a pixel covers more ground (track7 validation recording: 15 -> 7 m with
+    ``fit_x_max_m`` 30 -> 22 m took sMAE Δ from 4.9 to 3.8 cm, 8.3 to 5.4 cm without odometry) [m]."""
     curvature_prior_sigma_1pm: float = 0.003
     """Standard deviation of a Gaussian prior on the fit's curvature, centred on the Kalman filter's current κ
     (none before the filter has a value): a pseudo-observation a = κ_prior/2 with the information (2/σ)². Where the lines

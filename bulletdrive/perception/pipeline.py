@@ -177,7 +177,13 @@ class Perception:
         if pair is not None and pair.ok:
             own_left, own_right = pair.left, pair.right
             self._add_memory(pair)
-            theta = self._fit(self.rls, pair.left, pair.right)
+            fl, fr = pair.left, pair.right
+            x_cut = cfg.fit_x_max_m
+            if x_cut < cfg.x_max_m:
+                nl, nr = fl[fl[:, 0] <= x_cut], fr[fr[:, 0] <= x_cut]
+                if min(len(nl), len(nr)) >= cfg.min_line_points and np.ptp(np.r_[nl[:, 0], nr[:, 0]]) >= 10.0:
+                    fl, fr = nl, nr
+            theta = self._fit(self.rls, fl, fr)
             if not np.isfinite(theta).all():
                 theta = None
                 est.reason = "parallel fit is ill posed"
@@ -254,23 +260,24 @@ class Perception:
                 break
         return est
 
-    def _add_memory(self, pair: EgoPair) -> None:
+    def _add_memory(self, pair: EgoPair) -> bool:
         """Join the remembered ego-line points to ``pair`` when they continue this frame's lines (not after a
-        lane change, where they belong to the neighbouring lane's lines)."""
+        lane change, where they belong to the neighbouring lane's lines). True when points were added."""
         cfg = self.config
         if not len(self.memory) or cfg.memory_weight <= 0:
-            return
+            return False
         ml, mr = self.memory.points(cfg.memory_weight, cfg.memory_x_min_m, cfg.x_max_m)
         if len(ml) < 3 or len(mr) < 3 or not np.isfinite(pair.theta).all():
-            return
+            return False
         a, b, cl, cr = pair.theta
         res_l = np.median(np.abs(ml[:, 1] - (a * ml[:, 0] ** 2 + b * ml[:, 0] + cl)))
         res_r = np.median(np.abs(mr[:, 1] - (a * mr[:, 0] ** 2 + b * mr[:, 0] + cr)))
         if max(res_l, res_r) > 0.5:
             self.memory.reset()
-            return
+            return False
         pair.left = np.concatenate([pair.left, ml])
         pair.right = np.concatenate([pair.right, mr])
+        return True
 
     def _pair(self, rows: np.ndarray) -> tuple[EgoPair | None, str]:
         pts, _ = line_points(self.grid, rows >= self.config.threshold, self.config)
