@@ -192,7 +192,7 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
         tr = InputTransform.from_dict(meta["transform"])
         input_size = f"{tr.height}x{tr.width}"
         x = rng.standard_normal((1, 3, tr.height, tr.width)).astype(np.float32)
-        backends[name] = fast_backend(model, (tr.height, tr.width))
+        backends[name] = fast_backend(model, (tr.height, tr.width), float(meta.get("logit_offset", 0.0)))
         for rt in runtimes + (("torch-cuda",) if gpu else ()):
             key = f"{name}_{rt.replace('-', '_')}"
             try:
@@ -269,20 +269,6 @@ def bench_mpc_section(plan: BenchPlan) -> dict[str, Any]:
     return {"mpc_ms_median": r.get("mpc_ms_median"), "mpc_detail": r}
 
 
-@contextlib.contextmanager
-def _perception_runtime(runtime: str) -> Iterator[None]:
-    """Make :func:`bulletdrive.perception.make_perception` build CNN segmenters on ``runtime`` for the
-    duration (the drive runner has no runtime option; it calls make_perception with the default, torch)."""
-    import bulletdrive.perception as perception
-
-    original = perception.make_perception
-    perception.make_perception = functools.partial(original, runtime=runtime)
-    try:
-        yield
-    finally:
-        perception.make_perception = original
-
-
 def bench_drive_section(plan: BenchPlan) -> dict[str, Any]:
     import torch
 
@@ -296,9 +282,8 @@ def bench_drive_section(plan: BenchPlan) -> dict[str, Any]:
         model = "oracle"
     torch.set_num_threads(plan.threads)
     setup = DriveSetup(track="track7", agents=plan.drive_agents, distance_m=plan.drive_distance_m,
-                       camera_hz=10.0, renderer="auto")
-    with _perception_runtime(runtime) if model != "oracle" else contextlib.nullcontext():
-        res = run_drive_loop(model, setup, progress=False)
+                       camera_hz=10.0, renderer="auto", runtime=runtime)
+    res = run_drive_loop(model, setup, progress=False)
     m = res.metrics
     frames = int(m.get("frames") or 0)
     wall = float(m["wall_time_s"])

@@ -40,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
         for i in np.linspace(0, len(ds) - 1, per).round().astype(int):
             calib.append(tr.preprocess(ds.image(int(i)))[None])
     info = {"checkpoint": ckpt.name, "architecture": meta["architecture"], "calibration_data": a.calib}
-    data = quantize_int8(model, meta["output"], (tr.height, tr.width), calib, info)
+    data = quantize_int8(model, meta["output"], (tr.height, tr.width), calib, info,
+                         logit_offset=float(meta.get("logit_offset", 0.0)))
     out = write_int8_model(a.out, data)
     print(f"wrote {out} ({len(data) / 1e6:.1f} MB, {len(calib)} calibration frames)", file=sys.stderr)
     if a.eval:

@@ -32,7 +32,15 @@ import torch.nn as nn
 from bulletdrive.errors import BadInput
 from bulletdrive.models.export import onnx_bytes
 
-SessionFactory = Callable[[nn.Module, str, tuple[int, int], int], object]
+SessionFactory = Callable[..., object]
+"""``factory(model, output, (h, w), threads, logit_offset=0.0) -> session``: ``logit_offset`` is the
+checkpoint's class-prior correction subtracted from the lane logit inside the graph (0: raw output)."""
+
+
+def _onnx(model: nn.Module, output: str, hw: tuple[int, int], logit_offset: float) -> bytes:
+    # the keyword only where it matters, so this also works with an export module without it
+    kw = {"logit_offset": float(logit_offset)} if logit_offset else {}
+    return onnx_bytes(model, output, hw, **kw)
 
 
 def openvino_available() -> bool:
@@ -94,7 +102,8 @@ class OpenVinoSession:
         return [np.array(req.get_output_tensor(0).data, dtype=np.float32, copy=True)]
 
 
-def _ort_nospin(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
+def _ort_nospin(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
+                logit_offset: float = 0.0) -> object:
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -103,12 +112,14 @@ def _ort_nospin(model: nn.Module, output: str, hw: tuple[int, int], threads: int
     opts.intra_op_num_threads = int(threads)
     opts.inter_op_num_threads = 1
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(onnx_bytes(model, output, hw), opts, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(_onnx(model, output, hw, logit_offset), opts,
+                                providers=["CPUExecutionProvider"])
 
 
 def _openvino(precision: str) -> SessionFactory:
-    def factory(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
-        return OpenVinoSession(onnx_bytes(model, output, hw), hw, precision, threads)
+    def factory(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
+                logit_offset: float = 0.0) -> object:
+        return OpenVinoSession(_onnx(model, output, hw, logit_offset), hw, precision, threads)
 
     return factory
 
@@ -122,21 +133,25 @@ def int8_folders() -> list[Path]:
     return ([Path(extra)] if extra else []) + [resource_dir("models")]
 
 
-def _openvino_int8(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
+def _openvino_int8(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
+                   logit_offset: float = 0.0) -> object:
     from bulletdrive.models.quantize import find_int8_model
 
-    path = find_int8_model(model, hw, int8_folders())
+    path = find_int8_model(model, hw, int8_folders(), logit_offset)
     if path is None:
         raise BadInput(f"--runtime openvino-int8: no int8 model made from these weights at {hw[0]}x{hw[1]} in "
                        f"{', '.join(map(str, int8_folders()))}; make one with scripts/quantize_int8.py")
     return OpenVinoSession(path.read_bytes(), hw, "bf16", threads)
 
 
-def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int) -> object:
-    return RUNTIMES[fast_backend(model, hw)](model, output, hw, threads)
+def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
+          logit_offset: float = 0.0) -> object:
+    backend = RUNTIMES[fast_backend(model, hw, logit_offset)]
+    return backend(model, output, hw, threads, logit_offset=logit_offset)
 
 
-def fast_backend(model: nn.Module | None = None, hw: tuple[int, int] | None = None) -> str:
+def fast_backend(model: nn.Module | None = None, hw: tuple[int, int] | None = None,
+                 logit_offset: float = 0.0) -> str:
     """The runtime that ``fast`` resolves to on this installation (for ``model`` at input ``hw``: int8 only
     where a matching int8 file exists)."""
     if not openvino_available():
@@ -144,7 +159,7 @@ def fast_backend(model: nn.Module | None = None, hw: tuple[int, int] | None = No
     if model is not None and hw is not None:
         from bulletdrive.models.quantize import find_int8_model
 
-        if find_int8_model(model, hw, int8_folders()) is not None:
+        if find_int8_model(model, hw, int8_folders(), logit_offset) is not None:
             return "openvino-int8"
     return "openvino-bf16"
 

@@ -40,10 +40,10 @@ def weights_sha256(model: nn.Module) -> str:
 
 
 def quantize_int8(model: nn.Module, output: str, input_hw: tuple[int, int], calib: Iterable[np.ndarray],
-                  info: dict | None = None) -> bytes:
+                  info: dict | None = None, logit_offset: float = 0.0) -> bytes:
     """Serialized QDQ int8 ONNX model of ``model`` (with the probability head). ``calib`` yields normalised
     network inputs (1, 3, h, w) float32 for the activation ranges; ``info`` is stored in the metadata beside
-    ``weights_sha256`` and ``input_hw``."""
+    ``weights_sha256``, ``input_hw`` and ``logit_offset`` (the class-prior correction built into the graph)."""
     import onnx
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -62,12 +62,14 @@ def quantize_int8(model: nn.Module, output: str, input_hw: tuple[int, int], cali
 
     with tempfile.TemporaryDirectory() as d:
         f32, pre, q = Path(d) / "f32.onnx", Path(d) / "pre.onnx", Path(d) / "int8.onnx"
-        f32.write_bytes(onnx_bytes(model, output, input_hw))
+        kw = {"logit_offset": float(logit_offset)} if logit_offset else {}
+        f32.write_bytes(onnx_bytes(model, output, input_hw, **kw))
         quant_pre_process(str(f32), str(pre))
         quantize_static(str(pre), str(q), _Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
         proto = onnx.load(str(q))
     meta = dict(info or {}, weights_sha256=weights_sha256(model), input_hw=list(input_hw),
+                logit_offset=float(logit_offset),
                 calibration_frames=len(batches))
     entry = proto.metadata_props.add()
     entry.key, entry.value = META_KEY, json.dumps(meta, sort_keys=True)
@@ -85,15 +87,18 @@ def read_int8_meta(path: str | Path) -> dict:
     return {}
 
 
-def find_int8_model(model: nn.Module, input_hw: tuple[int, int], folders: Sequence[Path]) -> Path | None:
-    """The ``*.int8.onnx`` file in ``folders`` made from exactly ``model``'s weights at ``input_hw``."""
+def find_int8_model(model: nn.Module, input_hw: tuple[int, int], folders: Sequence[Path],
+                    logit_offset: float = 0.0) -> Path | None:
+    """The ``*.int8.onnx`` file in ``folders`` made from exactly ``model``'s weights at ``input_hw`` with
+    ``logit_offset``."""
     files = [f for d in folders if Path(d).is_dir() for f in sorted(Path(d).glob("*.int8.onnx"))]
     if not files:
         return None
     digest = weights_sha256(model)
     for f in files:
         meta = read_int8_meta(f)
-        if meta.get("weights_sha256") == digest and list(meta.get("input_hw", [])) == list(input_hw):
+        if (meta.get("weights_sha256") == digest and list(meta.get("input_hw", [])) == list(input_hw)
+                and abs(float(meta.get("logit_offset", 0.0)) - float(logit_offset)) < 1e-9):
             return f
     return None
 
