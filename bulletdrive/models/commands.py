@@ -64,7 +64,8 @@ def _train(args: argparse.Namespace) -> int:
                     resume=args.resume, init=args.init, val_every=args.val_every,
                     max_val_frames=args.val_frames, crop_top=args.crop_top, precision=args.precision,
                     device=args.device, seed=args.seed, half_weights=args.half, threads=args.threads,
-                    augment=not args.no_augment, max_frames=args.max_frames, progress=not args.quiet)
+                    augment=not args.no_augment, max_frames=args.max_frames,
+                    prior_correction=not args.no_prior_correction, progress=not args.quiet)
     brief = {k: v for k, v in res.items() if k != "history"}
     if args.json:
         print(dumps_json(brief))
@@ -80,7 +81,8 @@ def _eval_seg(args: argparse.Namespace) -> int:
     from bulletdrive.models.evaluation import PAPER_TABLE2_TORCS, run_eval_seg, table2
 
     res = run_eval_seg(model=args.model, data=args.data, out=args.out, runtime=args.runtime,
-                       max_frames=args.max_frames, batch=args.batch, progress=not args.quiet)
+                       max_frames=args.max_frames, batch=args.batch, progress=not args.quiet,
+                       logit_offset=0.0 if args.raw else None)
     rows = {f"{res['architecture']} (ours)": res}
     if res["architecture"] in PAPER_TABLE2_TORCS:
         rows[f"{res['architecture']} (paper)"] = PAPER_TABLE2_TORCS[res["architecture"]]
@@ -106,7 +108,7 @@ def run_export(model: str, out: str | Path, input_hw: tuple[int, int] | None = N
         raise BadInput(f"--out {out}: expected a file name such as model.onnx")
     model, meta = load_checkpoint(resolve_checkpoint(model))
     hw = input_hw or (meta["transform"]["height"], meta["transform"]["width"])
-    return export_onnx(model, meta["output"], hw, out, meta=meta)
+    return export_onnx(model, meta["output"], hw, out, meta=meta, logit_offset=meta.get("logit_offset", 0.0))
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -151,6 +153,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
     p.add_argument("--half", action="store_true", help="store float16 weights")
     p.add_argument("--no-augment", action="store_true", help="no photometric/mirror augmentation")
+    p.add_argument("--no-prior-correction", action="store_true",
+                   help="store logit_offset 0 (raw eq.-1 output) instead of log(N/P) of the training data")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -165,6 +169,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runtime", default="torch", choices=("torch", "torch-fused", "torch-bf16", "onnxruntime"))
     p.add_argument("--max-frames", type=int, help="score at most N frames")
     p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--raw", action="store_true",
+                   help="score the raw sigmoid/softmax output (no class-prior logit correction)")
     p.add_argument("--json", action="store_true", help="print JSON on stdout (table on stderr)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_eval_seg)

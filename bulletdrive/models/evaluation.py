@@ -49,7 +49,7 @@ def table2(rows: dict[str, dict]) -> str:
 
 def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str | Path | None = None,
                  runtime: Runtime = "torch", max_frames: int | None = None, batch: int = 8,
-                 threshold: float = 0.5, progress: bool = True) -> dict:
+                 threshold: float = 0.5, progress: bool = True, logit_offset: float | None = None) -> dict:
     """Evaluate ``model`` (shipped name or checkpoint path) on one or more dataset folders.
 
     Returns (and writes to ``out/metrics.json`` when ``out`` is given) the design §14 keys ``model``,
@@ -61,7 +61,7 @@ def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str |
     if max_frames is not None and max_frames <= 0:
         raise BadInput(f"--max-frames: expected a positive count, got {max_frames}")
     datasets = [(open_lane_data(d), str(d)) for d in dirs]
-    seg = load_segmenter(model, runtime=runtime)
+    seg = load_segmenter(model, runtime=runtime, logit_offset=logit_offset)
     sources = []
     left = max_frames
     for ds, name in datasets:
@@ -75,6 +75,7 @@ def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str |
     rgb0 = datasets[0][0].image(0)
     res = counts.as_dict()
     res.update(model=str(model), architecture=seg.name, data=[str(d) for d in dirs], runtime=runtime,
+               logit_offset=seg.logit_offset,
                resolution=[int(rgb0.shape[1]), int(rgb0.shape[0])], seconds=time.perf_counter() - t0)
     if out is not None:
         out = Path(out)

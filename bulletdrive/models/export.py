@@ -23,12 +23,12 @@ OPSET = 17
 class ProbabilityHead(nn.Module):
     """Wraps a network so that it outputs the lane probability (N, H, W) instead of logits."""
 
-    def __init__(self, net: nn.Module, output: str) -> None:
+    def __init__(self, net: nn.Module, output: str, logit_offset: float = 0.0) -> None:
         super().__init__()
-        self.net, self.output = net, output
+        self.net, self.output, self.logit_offset = net, output, float(logit_offset)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return lane_probability(self.output, self.net(x))
+        return lane_probability(self.output, self.net(x), self.logit_offset)
 
 
 def fuse_batchnorm(model: nn.Module) -> nn.Module:
@@ -47,12 +47,13 @@ def fuse_batchnorm(model: nn.Module) -> nn.Module:
     return model
 
 
-def onnx_bytes(model: nn.Module, output: str, input_hw: tuple[int, int], meta: dict | None = None) -> bytes:
+def onnx_bytes(model: nn.Module, output: str, input_hw: tuple[int, int], meta: dict | None = None,
+               logit_offset: float = 0.0) -> bytes:
     """Serialized ONNX model (opset 17, dynamic batch) of ``model`` with the probability head; ``meta`` is
     stored as the model's ``bulletdrive`` metadata property (JSON)."""
     import onnx
 
-    head = ProbabilityHead(copy.deepcopy(model).float().cpu().eval(), output).eval()
+    head = ProbabilityHead(copy.deepcopy(model).float().cpu().eval(), output, logit_offset).eval()
     dummy = torch.zeros(1, 3, *input_hw)
     buf = io.BytesIO()
     with torch.no_grad(), warnings.catch_warnings():
@@ -68,7 +69,7 @@ def onnx_bytes(model: nn.Module, output: str, input_hw: tuple[int, int], meta: d
 
 
 def export_onnx(model: nn.Module, output: str, input_hw: tuple[int, int], path: str | Path,
-                meta: dict | None = None) -> Path:
+                meta: dict | None = None, logit_offset: float = 0.0) -> Path:
     """Write the ONNX model of :func:`onnx_bytes` atomically to ``path``."""
-    atomic_write_bytes(path, onnx_bytes(model, output, input_hw, meta))
+    atomic_write_bytes(path, onnx_bytes(model, output, input_hw, meta, logit_offset))
     return Path(path)

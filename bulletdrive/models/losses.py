@@ -12,6 +12,8 @@ UNet the same weights multiply the softmax cross entropy of each pixel's true cl
 """
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -57,8 +59,26 @@ def segmentation_loss(output: str, logits: torch.Tensor, target: torch.Tensor) -
     raise ValueError(f"unknown output kind {output!r}")
 
 
-def lane_probability(output: str, logits: torch.Tensor) -> torch.Tensor:
-    """Lane probability (B, H, W) from logits (B, C, H, W) of a registry ``output`` kind."""
+def lane_probability(output: str, logits: torch.Tensor, logit_offset: float = 0.0) -> torch.Tensor:
+    """Lane probability (B, H, W) from logits (B, C, H, W) of a registry ``output`` kind.
+
+    ``logit_offset`` is subtracted from the lane logit (sigmoid) or from the lane-minus-background logit
+    difference (softmax, where softmax[1] = sigmoid(x1 - x0)); see :func:`prior_logit_offset`."""
     if output == "sigmoid":
-        return torch.sigmoid(logits[:, 0])
-    return torch.softmax(logits, dim=1)[:, 1]
+        x = logits[:, 0]
+    else:
+        x = logits[:, 1] - logits[:, 0]
+    if logit_offset:
+        x = x - logit_offset
+    return torch.sigmoid(x)
+
+
+def prior_logit_offset(positive_fraction: float) -> float:
+    """The class-prior correction of eq. 1's weighting: log(N/P) for a positive pixel share P/(P+N).
+
+    Weighting positives by N/(P+N) and negatives by P/(P+N) moves the loss-minimising logit of a pixel
+    whose true lane probability is q from logit(q) to logit(q) + log(N/P) (a prior shift), so thin lines
+    come out too wide at threshold 0.5. Subtracting log(N/P) from the logit recovers the calibrated
+    probability q. The offset depends only on the training data's class balance, not on the weights."""
+    pf = min(max(float(positive_fraction), 1e-6), 1 - 1e-6)
+    return math.log((1.0 - pf) / pf)

@@ -56,10 +56,13 @@ class Segmenter:
         meta: checkpoint metadata (``architecture``, ``output``, ``transform``, ...).
         runtime: one of :data:`RUNTIMES`.
         threads: intra-op threads (default: torch's current setting).
+        logit_offset: override of the checkpoint's ``logit_offset`` (the class-prior correction of the
+            eq.-1 weighting, :func:`~bulletdrive.models.losses.prior_logit_offset`); 0 gives the raw
+            sigmoid/softmax output.
     """
 
     def __init__(self, model: torch.nn.Module, meta: dict, runtime: Runtime = "torch",
-                 threads: int | None = None) -> None:
+                 threads: int | None = None, logit_offset: float | None = None) -> None:
         extra = _extra_runtime(runtime) if runtime not in RUNTIMES else None
         if runtime not in RUNTIMES and extra is None:
             raise BadInput(f"--runtime: expected one of {', '.join(all_runtimes())}, got {runtime!r}")
@@ -69,10 +72,11 @@ class Segmenter:
         self.transform = InputTransform.from_dict(meta["transform"])
         self.runtime = runtime
         self.threads = threads or torch.get_num_threads()
+        self.logit_offset = float(meta.get("logit_offset", 0.0) if logit_offset is None else logit_offset)
         hw = (self.transform.height, self.transform.width)
         self._session = None
         if extra is not None:  # an add-on runtime (bulletdrive.models.fast): an ORT-like session object
-            self._session = extra(model, self.output, hw, self.threads)
+            self._session = extra(model, self.output, hw, self.threads, logit_offset=self.logit_offset)
             self._module = None
         elif runtime == "onnxruntime":
             import onnxruntime as ort
@@ -80,13 +84,14 @@ class Segmenter:
             opts = ort.SessionOptions()
             opts.intra_op_num_threads = self.threads
             opts.inter_op_num_threads = 1
-            self._session = ort.InferenceSession(onnx_bytes(model, self.output, hw), opts,
+            self._session = ort.InferenceSession(onnx_bytes(model, self.output, hw,
+                                                            logit_offset=self.logit_offset), opts,
                                                  providers=["CPUExecutionProvider"])
             self._module = None
         else:
             fast = runtime in ("torch-fused", "torch-bf16")
             net = fuse_batchnorm(model) if fast else model.eval()
-            self._module = ProbabilityHead(net, self.output).eval()
+            self._module = ProbabilityHead(net, self.output, self.logit_offset).eval()
             self._device = next(model.parameters()).device
             self._bf16 = runtime == "torch-bf16"
             self._channels_last = fast
@@ -142,8 +147,8 @@ def all_runtimes() -> tuple[str, ...]:
     return RUNTIMES + tuple(k for k in fast.RUNTIMES if k not in RUNTIMES)
 
 
-def load_segmenter(name_or_path: str | Path, runtime: Runtime = "torch",
-                   threads: int | None = None) -> Segmenter:
+def load_segmenter(name_or_path: str | Path, runtime: Runtime = "torch", threads: int | None = None,
+                   logit_offset: float | None = None) -> Segmenter:
     """A Segmenter from a checkpoint path or a shipped model name (``dsunet``, ``unet``)."""
     model, meta = load_checkpoint(resolve_checkpoint(name_or_path))
-    return Segmenter(model, meta, runtime=runtime, threads=threads)
+    return Segmenter(model, meta, runtime=runtime, threads=threads, logit_offset=logit_offset)

@@ -26,7 +26,7 @@ from bulletdrive.models.augment import AugmentConfig, augment_batch
 from bulletdrive.models.checkpoint import load_checkpoint, save_checkpoint
 from bulletdrive.models.evaluation import evaluate
 from bulletdrive.models.frames import LaneFrames, SmallFrames, cache_small, open_lane_data, split_blocks
-from bulletdrive.models.losses import segmentation_loss
+from bulletdrive.models.losses import prior_logit_offset, segmentation_loss
 from bulletdrive.models.registry import create_model, model_info
 from bulletdrive.models.segmenter import Segmenter
 from bulletdrive.models.transform import InputTransform
@@ -68,6 +68,10 @@ class TrainConfig:
     seed: int = 0
     half_weights: bool = False
     """Store the checkpoints' weights as float16."""
+    prior_correction: bool = True
+    """Store logit_offset = log(N/P) of the training targets in the checkpoints, so that inference (and
+    validation) report the calibrated probability instead of eq. 1's prior-shifted one
+    (:func:`~bulletdrive.models.losses.prior_logit_offset`)."""
     model_kwargs: dict = field(default_factory=dict)
 
     def transform(self) -> InputTransform:
@@ -219,7 +223,10 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
 
-    base_meta = {"architecture": cfg.model, "kwargs": dict(cfg.model_kwargs), "transform": transform.to_dict()}
+    pos_frac = float(train_frames.targets.mean())
+    base_meta = {"architecture": cfg.model, "kwargs": dict(cfg.model_kwargs), "transform": transform.to_dict(),
+                 "logit_offset": prior_logit_offset(pos_frac) if cfg.prior_correction else 0.0,
+                 "train_positive_fraction": pos_frac}
 
     def training_meta() -> dict:
         d = asdict(cfg)
@@ -349,7 +356,7 @@ def run_train(model: str = "dsunet", data: str | Path | Sequence[str | Path] = (
               init: str | Path | None = None, val_every: int | None = None, max_val_frames: int = 120,
               crop_top: float = 0.40, precision: str = "auto", device: str = "auto", seed: int = 0,
               half_weights: bool = False, threads: int | None = None, augment: bool = True,
-              max_frames: int | None = None, progress: bool = True) -> dict:
+              max_frames: int | None = None, prior_correction: bool = True, progress: bool = True) -> dict:
     """``bulletdrive train``: open the dataset folders (bulletdrive or TuSimple format), hold out
     validation frames (``val`` folders, else 10% of the data in blocks) and :func:`train`."""
     model_info(model)
@@ -360,7 +367,8 @@ def run_train(model: str = "dsunet", data: str | Path | Sequence[str | Path] = (
     cfg = TrainConfig(model=model, epochs=epochs, batch=batch, lr=lr, input_hw=tuple(input_hw),
                       crop_top=crop_top, max_steps=max_steps, time_budget_s=time_budget_s,
                       max_val_frames=max_val_frames, val_every=val_every, augment=augment,
-                      precision=precision, device=device, seed=seed, half_weights=half_weights)
+                      precision=precision, device=device, seed=seed, half_weights=half_weights,
+                      prior_correction=prior_correction)
     cfg.transform()  # validates the input size and crop
     train_sources, val_sources = [], []
     for d in dirs:

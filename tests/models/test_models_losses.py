@@ -53,3 +53,23 @@ def test_softmax_equals_sigmoid_for_logit_difference():
     two = torch.cat([torch.zeros_like(x), x], dim=1)
     assert weighted_softmax_ce(two, y[:, 0]).item() == pytest.approx(weighted_bce_with_logits(x, y).item(),
                                                                     rel=1e-5)
+
+
+def test_prior_correction_recovers_the_calibrated_probability():
+    """Minimising eq. 1 for a pixel that is a lane with probability q gives σ(x) = w_pos q / (w_pos q +
+    w_neg (1-q)); subtracting log(N/P) from the logit gives q back."""
+    from bulletdrive.models.losses import lane_probability, prior_logit_offset
+
+    pf = 0.02  # P/(P+N)
+    assert prior_logit_offset(pf) == pytest.approx(math.log(49.0))
+    w_pos, w_neg = 1 - pf, pf
+    for q in (0.1, 0.5, 0.9):
+        # stationary point of w_pos q (-log σ(x)) + w_neg (1-q) (-log(1-σ(x))) over x
+        x = torch.tensor(math.log(w_pos * q / (w_neg * (1 - q))), requires_grad=True)
+        loss = -w_pos * q * torch.log(torch.sigmoid(x)) - w_neg * (1 - q) * torch.log(1 - torch.sigmoid(x))
+        loss.backward()
+        assert abs(x.grad.item()) < 1e-6
+        p = lane_probability("sigmoid", x.detach().reshape(1, 1, 1, 1), prior_logit_offset(pf))
+        assert p.item() == pytest.approx(q, rel=1e-5)
+        two = torch.stack([torch.zeros(()), x.detach()]).reshape(1, 2, 1, 1)
+        assert lane_probability("softmax", two, prior_logit_offset(pf)).item() == pytest.approx(q, rel=1e-5)

@@ -99,6 +99,12 @@ def test_torch_and_onnxruntime_agree(name):
     assert np.abs(p_torch - p_ort).max() < 1e-4
     assert np.abs(p_torch - p_fused).max() < 1e-4
     assert p_torch.std() > 1e-3  # a non-trivial output, so the agreement means something
+    # with the class-prior logit offset (the shipped checkpoints store one) the runtimes still agree
+    meta = {**meta, "logit_offset": 2.5}
+    q_torch = Segmenter(model, meta, "torch").predict(rgb)
+    q_ort = Segmenter(model, meta, "onnxruntime").predict(rgb)
+    assert np.abs(q_torch - q_ort).max() < 1e-4
+    assert np.all(q_torch[p_torch > 0] < p_torch[p_torch > 0])  # the offset lowers every probability
 
 
 def test_models_command_table_and_json(capsys):

@@ -44,6 +44,8 @@ def test_outputs_written(trained):
     assert meta["architecture"] == "dsunet"
     assert meta["transform"]["height"] == 16 and meta["transform"]["width"] == 32
     assert meta["training"]["lr"] == 1e-3
+    pf = meta["train_positive_fraction"]
+    assert 0.01 < pf < 0.2 and meta["logit_offset"] == pytest.approx(np.log((1 - pf) / pf))
     last = read_metadata(out.parent / "d.last.safetensors")
     assert last["training"]["steps"] == 12
     assert meta["training"]["steps"] == meta["metrics"]["best_val"]["step"]  # best = best validation F1
@@ -90,6 +92,11 @@ def test_cli_train_and_eval(tiny_dataset, tiny_val_dataset, tmp_path, capsys):
     assert res["frames"] == 12 and res["resolution"] == [128, 96]
     assert json.loads((tmp_path / "ev" / "metrics.json").read_text())["f1"] == res["f1"]
     assert "Accuracy" in captured.err and "dsunet (paper)" in captured.err
+    assert res["logit_offset"] == pytest.approx(read_metadata(out)["logit_offset"]) and res["logit_offset"] > 1
+    assert main(["eval-seg", "--model", str(out), "--data", str(tiny_val_dataset), "--raw", "--json",
+                 "--quiet"]) == 0
+    raw = json.loads(capsys.readouterr().out)
+    assert raw["logit_offset"] == 0.0 and raw["recall"] >= res["recall"]
     rc = main(["export", "--model", str(out), "--out", str(tmp_path / "m.onnx")])
     assert rc == 0 and (tmp_path / "m.onnx").stat().st_size > 1e6
     # --init from another architecture's checkpoint
