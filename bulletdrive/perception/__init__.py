@@ -6,8 +6,18 @@ from bulletdrive.perception.config import PerceptionConfig, load_perception_conf
 from bulletdrive.perception.pipeline import OracleSegmenter, Perception, Segmenter, make_perception
 from bulletdrive.types import PathEstimate
 
-__all__ = ["OracleSegmenter", "PathEstimate", "Perception", "PerceptionConfig", "Segmenter",
-           "load_perception_config", "make_perception", "render_panels", "run_eval", "run_calibrate"]
+__all__ = [
+    "OracleSegmenter",
+    "PathEstimate",
+    "Perception",
+    "PerceptionConfig",
+    "Segmenter",
+    "load_perception_config",
+    "make_perception",
+    "render_panels",
+    "run_calibrate",
+    "run_eval",
+]
 
 
 def __getattr__(name: str):  # heavy helpers (cv2 drawing, matplotlib) load on first use

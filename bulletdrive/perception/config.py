@@ -6,6 +6,7 @@ Clustering and fitting happen in the metric top-down (bird's-eye) view, so their
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -211,8 +212,8 @@ class PerceptionConfig:
 
     def roi_row_range(self, height: int) -> tuple[int, int]:
         """Inclusive RoI rows (r0, r1) for an image ``height`` rows tall [px]."""
-        r0 = int(round(self.roi_rows[0] * height))
-        r1 = int(round(self.roi_rows[1] * height))
+        r0 = round(self.roi_rows[0] * height)
+        r1 = round(self.roi_rows[1] * height)
         return min(r0, height - 1), min(max(r1, r0), height - 1)
 
 
@@ -235,7 +236,7 @@ def _attribute_docs() -> dict[str, str]:
     tree = ast.parse(inspect.getsource(PerceptionConfig))
     body = tree.body[0].body  # type: ignore[attr-defined]
     docs: dict[str, str] = {}
-    for node, nxt in zip(body, body[1:]):
+    for node, nxt in itertools.pairwise(body):
         if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr)
                 and isinstance(getattr(nxt, "value", None), ast.Constant) and isinstance(nxt.value.value, str)):
             docs[node.target.id] = " ".join(nxt.value.value.split())

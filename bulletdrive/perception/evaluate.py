@@ -16,9 +16,10 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -232,8 +233,8 @@ def table3_text(m: dict[str, Any]) -> str:
              f"{'κ':<14}{f(m['avail_curvature_pct'], '.2f'):>{w}}",
              f"{'Δ':<14}{f(m['avail_offset_pct'], '.2f'):>{w}}",
              f"{'Δ RoI':<14}{f(m['avail_offset_roi_pct'], '.2f'):>{w}}",
-             f"track {m['track']}, {m['frames']} frames, Δ from {m.get('offset_source_counts', {})}, "
-             f"PP {f(m['pp_ms_median'], '.2f')} ms median"]
+             (f"track {m['track']}, {m['frames']} frames, Δ from {m.get('offset_source_counts', {})}, "
+              f"PP {f(m['pp_ms_median'], '.2f')} ms median")]
     return "\n".join(lines)
 
 
@@ -310,6 +311,8 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
                 img = render_panels(rgb, prob, est, perception.camera, cfg)
                 if panels_dir is not None:
                     ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+                    if not ok:
+                        raise WorkFailed("cv2.imencode(.png) failed for a panel image")
                     atomic_write_bytes(panels_dir / f"{rows[-1]['id']:06d}.png" if isinstance(rows[-1]["id"], int)
                                        else panels_dir / f"{i:06d}.png", buf.tobytes())
                 if sink is not None:
@@ -373,7 +376,7 @@ def run_calibrate(data: str | Path, out: str | Path, model: str = "oracle",
     fitted = replace(base, alpha=alpha, beta=beta)
     result = {
         "alpha": alpha, "beta": beta, "frames": len(ds) if limit is None else min(limit, len(ds)),
-        "frames_alpha": int(len(r_a)), "frames_beta": int(len(k_a)), "model": str(model), "data": str(data),
+        "frames_alpha": len(r_a), "frames_beta": len(k_a), "model": str(model), "data": str(data),
         "mae_offset_roi_m_before": float(np.mean(np.abs(base.alpha * r_a - go_a))),
         "mae_offset_roi_m_after": float(np.mean(np.abs(alpha * r_a - go_a))),
         "mae_curvature_raw_1pm_before": float(np.mean(np.abs(base.beta * k_a - gk_a))) if len(k_a) else math.nan,

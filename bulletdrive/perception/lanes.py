@@ -26,9 +26,9 @@ class RowGrid:
         sampled on them stays valid when only the camera mount changes."""
         H, W = camera.height, camera.width
         scale = config.scale_px(H)
-        self.stride = stride = max(1, int(round(config.row_stride_px * scale)))
+        self.stride = stride = max(1, round(config.row_stride_px * scale))
         horizon = camera.horizon_v()
-        v0 = int(math.ceil(horizon + config.horizon_margin_px * scale)) if math.isfinite(horizon) else 0
+        v0 = math.ceil(horizon + config.horizon_margin_px * scale) if math.isfinite(horizon) else 0
         v0 = min(max(v0, 0), H - 1)
         rows_given = rows
         # Rows from the bottom up, every ``stride`` rows, but every row where that would skip more than
@@ -90,7 +90,7 @@ def line_points(grid: RowGrid, lane: np.ndarray, config: PerceptionConfig) -> tu
     padded[:, 1:-1] = lane
     d = np.diff(padded, axis=1)
     rs, cs = np.nonzero(d == 1)
-    re, ce = np.nonzero(d == -1)
+    _, ce = np.nonzero(d == -1)
     if rs.size == 0:
         return np.zeros((0, 3)), np.zeros((0, 2))
     u = 0.5 * (cs + ce - 1)

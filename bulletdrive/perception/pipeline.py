@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from pathlib import Path
 from typing import Protocol
 
 import cv2
@@ -22,8 +21,14 @@ import numpy as np
 
 from bulletdrive.errors import BadInput
 from bulletdrive.perception.config import PerceptionConfig
-from bulletdrive.perception.fitting import (ParallelQuadraticRLS, center_path, curvature_at, fit_fixed_shape,
-                                            heading_from_path, offset_from_path)
+from bulletdrive.perception.fitting import (
+    ParallelQuadraticRLS,
+    center_path,
+    curvature_at,
+    fit_fixed_shape,
+    heading_from_path,
+    offset_from_path,
+)
 from bulletdrive.perception.kalman import CurvatureKalman
 from bulletdrive.perception.lanes import EgoPair, RowGrid, cluster_points, line_points, select_ego_pair
 from bulletdrive.perception.memory import LineMemory
@@ -98,7 +103,7 @@ class Perception:
                 prob = self.segmenter.predict(rgb)
         except BadInput:
             raise
-        except Exception as e:  # a segmenter failure on one frame must not end a drive
+        except Exception as e:  # noqa: BLE001 - a segmenter failure on one frame must not end a drive
             est = self._invalid(f"segmentation failed: {type(e).__name__}: {e}", t)
             self.kalman.step(None)
             self.memory.advance(t, odometry)
@@ -315,10 +320,10 @@ class Perception:
             w = w * np.minimum(1.0, self.config.huber_m / np.maximum(r, 1e-9))
             now = ParallelQuadraticRLS.solve(x, y, is_left, self.config.rls_ridge, w, prior)
         prev = rls.theta
-        if rls.frames and np.isfinite(prev).all():
-            # A lane change or a re-picked pair moves c_l/c_r by about a lane width: start the fit afresh.
-            if not np.isfinite(now).all() or max(abs(now[2] - prev[2]), abs(now[3] - prev[3])) > 1.0:
-                rls.reset()
+        # A lane change or a re-picked pair moves c_l/c_r by about a lane width: start the fit afresh.
+        if rls.frames and np.isfinite(prev).all() and (
+                not np.isfinite(now).all() or max(abs(now[2] - prev[2]), abs(now[3] - prev[3])) > 1.0):
+            rls.reset()
         return rls.update(x, y, is_left, w, prior)
 
 
@@ -332,5 +337,5 @@ def make_perception(model: str, camera: Camera, config: PerceptionConfig | None 
         raise BadInput("--model: expected dsunet, unet, oracle or a checkpoint path")
     from bulletdrive.models import load_segmenter  # lazy: torch is heavy and perception works without it
 
-    segmenter = load_segmenter(str(model) if not isinstance(model, Path) else str(model), runtime)
+    segmenter = load_segmenter(str(model), runtime)
     return Perception(camera, segmenter, config)

@@ -23,7 +23,7 @@ CLUSTER_RIGHT = (255, 80, 200)
 
 
 def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, color=WHITE) -> None:
-    th = max(1, int(round(scale * 2)))
+    th = max(1, round(scale * 2))
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), th + 2, cv2.LINE_AA)
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, color, th, cv2.LINE_AA)
 
@@ -54,11 +54,11 @@ def probability_panel(prob: np.ndarray, estimate: PathEstimate, camera: Camera, 
     img = cv2.cvtColor(grey, cv2.COLOR_GRAY2RGB)
     r0, r1 = estimate.roi_rows_px if estimate.roi_rows_px[0] >= 0 else config.roi_row_range(H)
     cv2.rectangle(img, (0, r0), (W - 1, r1), YELLOW, max(1, H // 240))
-    cx = int(round(camera.cx))
+    cx = round(camera.cx)
     cv2.line(img, (cx, r0 - H // 20), (cx, r1 + H // 20), RED, max(1, H // 240))
     for x in estimate.roi_centroids_px:
         if math.isfinite(x):
-            cv2.circle(img, (int(round(x)), (r0 + r1) // 2), max(3, H // 80), GREEN, -1, cv2.LINE_AA)
+            cv2.circle(img, (round(x), (r0 + r1) // 2), max(3, H // 80), GREEN, -1, cv2.LINE_AA)
     return img
 
 
@@ -75,7 +75,7 @@ def topdown_panel(estimate: PathEstimate, size: tuple[int, int], config: Percept
 
     scale = H / 480
     for x in np.arange(0, x_max + 1e-9, 5.0):
-        v = int(round((H - 1) - x * sx))
+        v = round((H - 1) - x * sx)
         cv2.line(img, (0, v), (W - 1, v), (60, 60, 60), 1)
         _text(img, f"{x:.0f} m", (4, max(12, v - 3)), 0.35 * scale, GREY)
     for pts, color in ((estimate.points_other, GREY), (estimate.points_left, CLUSTER_LEFT),

@@ -87,7 +87,7 @@ def test_ego_pair_and_delta0_on_real_frames(tusimple) -> None:
 
 
 def test_panels_on_a_real_frame(tusimple) -> None:
-    rec, rgb, ids, _, _ = tusimple[0]
+    _, rgb, ids, _, _ = tusimple[0]
     cam = Camera(width=1280, height=720)
     p = Perception(cam)
     prob = (ids > 0).astype(np.float32)

@@ -9,8 +9,14 @@ import pytest
 from bulletdrive.config import dump_toml, to_dict
 from bulletdrive.errors import BadInput
 from bulletdrive.perception import OracleSegmenter, Perception, PerceptionConfig, load_perception_config
-from bulletdrive.perception.fitting import (ParallelQuadraticRLS, center_path, curvature_at, fit_fixed_shape,
-                                            heading_from_path, offset_from_path)
+from bulletdrive.perception.fitting import (
+    ParallelQuadraticRLS,
+    center_path,
+    curvature_at,
+    fit_fixed_shape,
+    heading_from_path,
+    offset_from_path,
+)
 from bulletdrive.perception.kalman import CurvatureKalman
 from bulletdrive.sim.camera import Camera
 
@@ -357,7 +363,7 @@ def test_line_memory_forgets_without_odometry_or_after_a_gap() -> None:
     m.advance(0.0, (10.0, 0.0))
     m.push(np.array([[5.0, 1.0, 1.0]]), np.array([[5.0, -1.0, 1.0]]))
     m.advance(0.1, (10.0, 0.0))
-    left, right = m.points(0.5, -5, 30)
+    left, _ = m.points(0.5, -5, 30)
     np.testing.assert_allclose(left, [[4.0, 1.0, 0.5]])
     m.advance(0.9, (10.0, 0.0))  # 0.8 s later: too long
     assert len(m) == 0
