@@ -116,3 +116,18 @@ def test_moving_average_ignores_nan() -> None:
     x = np.array([1.0, np.nan, 3.0, 5.0])
     np.testing.assert_allclose(moving_average(x, 3), [1.0, 2.0, 4.0, 4.0])
     assert np.isnan(moving_average(np.array([np.nan, np.nan]), 11)).all()
+
+
+def test_eval_with_a_cnn_checkpoint(dataset: Path, tmp_path: Path) -> None:
+    """The same command with a network: the CNN time is measured apart from PP (random weights here)."""
+    torch = pytest.importorskip("torch")
+    from bulletdrive.models.checkpoint import save_checkpoint
+    from bulletdrive.models.registry import create_model
+
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "net.safetensors", create_model("dsunet").eval(), {"architecture": "dsunet"})
+    m = run_eval(str(ckpt), dataset, out=tmp_path / "cnn", limit=3, progress=False, print_table=False)
+    assert m["model"] == "net" and m["frames"] == 3 and m["runtime"] == "torch"
+    assert m["cnn_ms_median"] > 0 and m["pp_ms_median"] > 0
+    rows = list(csv.DictReader((tmp_path / "cnn" / "frames.csv").open()))
+    assert len(rows) == 3 and all(float(r["cnn_ms"]) > 0 for r in rows)
