@@ -118,6 +118,11 @@ class PerceptionConfig:
     truth's definition, but it needs an extrapolation that flips lines while crossing them)."""
     seed_reach_m: float = 15.0
     """Seed clusters for the ego pair must start within this distance of the nearest visible ground [m]."""
+    pair_candidates: int = 3
+    """How many plausible ego-line pairs (nearest the reference first) are grown; the best supported wins."""
+    prev_match_m: float = 0.8
+    """After a valid frame, candidate ego lines within this of last frame's lines (at the reference point) are
+    tried first, nearest first, so a blob between the lines does not replace the ego line [m]."""
     assoc_tol_m: float = 0.35
     """Other clusters join an ego line when their median distance to its seed fit is below this [m]."""
     min_lane_width_m: float = 2.2

@@ -250,21 +250,35 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         return sorted(near, key=lambda i: abs(clusters[i][2] - y_ref))
 
     lefts, rights = candidates(+1), candidates(-1)
-    pair = None
+    if usable_prev:
+        # Lines persist from frame to frame, blobs and glare do not: rank by the distance to last frame's lines.
+        a, b, cl, cr = prev
+        base = a * x_ref ** 2 + b * x_ref
+
+        def near_prev(cands: list[int], c: float) -> list[int]:
+            close = sorted((i for i in cands if abs(clusters[i][2] - (base + c)) <= config.prev_match_m),
+                           key=lambda i: abs(clusters[i][2] - (base + c)))
+            return close + [i for i in cands if i not in close]
+
+        lefts, rights = near_prev(lefts, cl), near_prev(rights, cr)
+    # Candidate pairs in rank order (nearest the reference first) with a plausible width; the first few are
+    # grown and the one whose lines find the most support (1 m bins of x covered) wins, so a compact blob
+    # between the lines does not beat the real line when the real one is seen further ahead.
+    ranked: list[tuple[int, int]] = []
     for rank in range(len(lefts) + len(rights)):
         for i in range(min(rank + 1, len(lefts))):
             j = rank - i
-            if j >= len(rights):
-                continue
-            width = clusters[lefts[i]][2] - clusters[rights[j]][2]
-            if config.min_lane_width_m <= width <= config.max_lane_width_m:
-                pair = (lefts[i], rights[j])
-                break
-        if pair:
-            break
+            if j < len(rights) and config.min_lane_width_m <= clusters[lefts[i]][2] - clusters[rights[j]][2] \
+                    <= config.max_lane_width_m:
+                ranked.append((lefts[i], rights[j]))
+    pair, res, best = None, None, -1.0
+    for cand in ranked[: max(1, config.pair_candidates)]:
+        grown = _grow(clusters, cand, [clusters[cand[0]][0]], [clusters[cand[1]][0]], pts, labels, config,
+                      prev if usable_prev else None)
+        score = _support(grown[0]) + _support(grown[1])
+        if score > best + 1e-9:
+            pair, res, best = cand, grown, score
     if pair is not None:
-        res = _grow(clusters, pair, [clusters[pair[0]][0]], [clusters[pair[1]][0]], pts, labels, config,
-                    prev if usable_prev else None)
         left_p, right_p, other_p, theta = res
         weak = [len(left_p) < config.min_line_points, len(right_p) < config.min_line_points]
         if not any(weak):
@@ -330,6 +344,11 @@ def _grow(clusters: list, used: tuple[int, ...], left: list[np.ndarray], right: 
             other.append(p)
     other_p = np.concatenate(other) if other else np.zeros((0, 3))
     return np.concatenate(left), np.concatenate(right), other_p, theta
+
+
+def _support(p: np.ndarray) -> float:
+    """Evidence for a line: the number of 1 m bins of x its points cover."""
+    return float(len(np.unique(np.floor(p[:, 0])))) if len(p) else 0.0
 
 
 def _checked(pair: EgoPair, config: PerceptionConfig) -> EgoPair:

@@ -370,3 +370,20 @@ def test_line_memory_forgets_without_odometry_or_after_a_gap() -> None:
     m.push(np.array([[5.0, 1.0, 1.0]]), np.array([[5.0, -1.0, 1.0]]))
     m.advance(1.0, None)
     assert len(m) == 0
+
+
+def test_a_blob_between_the_lines_does_not_replace_an_ego_line() -> None:
+    """False-positive blobs (glare, a CNN's speckle) near the image centre: after a valid frame the lines that
+    continue last frame's win over a blob nearer the centre."""
+    import cv2
+
+    p = Perception(CAM)
+    good = render_lane_mask(CAM, 1 / 250, -0.4, 0.0, dashed=(True, False))
+    first = p.process_probability(good)
+    assert first.valid
+    noisy = good.copy()
+    for u, v in ((330, 470), (300, 430), (345, 400)):
+        cv2.circle(noisy, (u, v), 6, 1, -1)
+    est = p.process_probability(noisy)
+    assert est.valid and est.offset_m == pytest.approx(-0.4, abs=0.03)
+    assert est.lane_width_m == pytest.approx(3.5, abs=0.1)
