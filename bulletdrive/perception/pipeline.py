@@ -211,7 +211,6 @@ class Perception:
             est.valid, est.reason = True, ""
             est.lines_observed = pair.observed
             est.coeffs = (a, b, cl, cr)
-            est.center = tuple(float(v) for v in center)
             est.x_range_m = (x_s, x_f)
             est.curvature_raw_1pm = kappa_raw
             near = center
@@ -231,6 +230,8 @@ class Perception:
                     if np.isfinite(th_near).all():
                         near = center_path(th_near, x_s, min(x_f, cfg.near_fit_m))
             self._prev_b = float(near[1])
+            # The reported path is the one Δ and ψ come from (controllers read Δ = -c, ψ = -atan(b) off it).
+            est.center = tuple(float(v) for v in near)
             est.heading_rad = heading_from_path(near)
             est.heading_available = True
             est.offset_fit_m = offset_from_path(near)
@@ -239,7 +240,7 @@ class Perception:
             base = a * xs * xs + b * xs
             est.left_line = np.column_stack([xs, base + cl])
             est.right_line = np.column_stack([xs, base + cr])
-            est.center_line = np.column_stack([xs, center[0] * xs * xs + center[1] * xs + center[2]])
+            est.center_line = np.column_stack([xs, near[0] * xs * xs + near[1] * xs + near[2]])
         self._since_fit = 0 if theta is not None else self._since_fit + 1
         if theta is not None:
             self.memory.push(own_left, own_right)
