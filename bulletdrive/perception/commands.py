@@ -18,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, help="dataset folder (bulletdrive collect output or TuSimple)")
     p.add_argument("--out", default=None, help="output folder (default runs/eval-<model>-<data>)")
     p.add_argument("--config", default=None, help="perception TOML (default: built-in defaults)")
-    p.add_argument("--runtime", default="torch", choices=("torch", "onnxruntime"), help="CNN runtime")
+    p.add_argument("--runtime", default="torch",
+                   help="CNN runtime (torch, torch-fused, torch-bf16, onnxruntime, or an add-on one; see models)")
     p.add_argument("--panels", default=None, help="write the paper's Fig. 2 panels as PNGs into this folder")
     p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (mp4v)")
     p.add_argument("--limit", type=int, default=None, help="only the first N frames")
@@ -38,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--out", required=True, help="perception TOML to write")
     c.add_argument("--model", default="oracle", help="dsunet | unet | oracle | checkpoint path (default oracle)")
     c.add_argument("--config", default=None, help="base perception TOML (other parameters are kept)")
-    c.add_argument("--runtime", default="torch", choices=("torch", "onnxruntime"), help="CNN runtime")
+    c.add_argument("--runtime", default="torch", help="CNN runtime (as for eval)")
     c.add_argument("--limit", type=int, default=None, help="only the first N frames")
     c.add_argument("--no-beta", action="store_true", help="fit α only, keep β")
     c.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
