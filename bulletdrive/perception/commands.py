@@ -12,7 +12,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "eval", help="static CNN-PP evaluation on a recorded sequence (sMAE and Avail of κ and Δ)",
         description="Run the CNN-PP pipeline over a recorded dataset in frame order and report the static half "
-        "of the paper's Table 3: sMAE of κ [1/m] and Δ [m], Avail [%%] of κ and Δ, for the default lateral "
+        "of the paper's Table 3: sMAE of κ [1/m] and Δ [m], Avail [%] of κ and Δ, for the default lateral "
         "estimate and the paper's RoI method. Writes metrics.json, frames.csv, fig4.png into --out.")
     p.add_argument("--model", required=True, help="dsunet | unet | oracle (ground-truth masks) | checkpoint path")
     p.add_argument("--data", required=True, help="dataset folder (bulletdrive collect output or TuSimple)")
