@@ -34,7 +34,7 @@ import tempfile
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from bulletdrive.errors import BadInput
 
@@ -199,7 +199,10 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
                 t0 = time.perf_counter()
                 if rt == "torch-cuda":
                     seg = Segmenter(model.to("cuda"), meta, "torch")
-                    call = lambda: (seg.predict_small(x), torch.cuda.synchronize())  # noqa: E731
+
+                    def call(seg: Segmenter = seg, x: np.ndarray = x) -> None:
+                        seg.predict_small(x)
+                        torch.cuda.synchronize()
                 else:
                     seg = Segmenter(model.to("cpu"), meta, rt, threads=plan.threads)
                     call = functools.partial(seg.predict_small, x)
@@ -215,9 +218,9 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
             rgb = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
             small = np.zeros((tr.height, tr.width), np.float32)
             prepost["preprocess_640x480"] = statistics.median(
-                _time_calls(lambda: tr.preprocess(rgb), 5, 20, 0.2))
+                _time_calls(functools.partial(tr.preprocess, rgb), 5, 20, 0.2))
             prepost["postprocess_640x480"] = statistics.median(
-                _time_calls(lambda: tr.postprocess(small, (480, 640)), 5, 20, 0.2))
+                _time_calls(functools.partial(tr.postprocess, small, (480, 640)), 5, 20, 0.2))
     fps = {k: (1e3 / v if v else None) for k, v in ms.items()}
     speedup = {}
     for rt in CNN_RUNTIMES + ("torch-cuda",):
@@ -369,8 +372,8 @@ def _fmt(v: Any, unit: str = "", digits: int = 1) -> str:
 def format_table(r: dict[str, Any]) -> str:
     """The human-readable summary of a :func:`run_bench` result."""
     m = r.get("machine", {})
-    lines = [f"machine: {m.get('cpu')}, {m.get('cpu_count')} cores; load average {r.get('load_average_start')}"
-             f" -> {r.get('load_average_end')}; {_fmt(r.get('total_s'), ' s')} in all",
+    lines = [(f"machine: {m.get('cpu')}, {m.get('cpu_count')} cores; load average "
+              f"{r.get('load_average_start')} -> {r.get('load_average_end')}; {_fmt(r.get('total_s'), ' s')} in all"),
              f"{'figure':40s} {'value':>14s}"]
     for k, v in sorted(r.get("render_ms", {}).items()):
         lines.append(f"{'render ' + k:40s} {_fmt(v, ' ms'):>14s}")

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
-import torch.nn as nn
+from torch import nn
 
 from bulletdrive.errors import BadInput
 from bulletdrive.models.export import onnx_bytes

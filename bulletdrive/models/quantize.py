@@ -13,11 +13,11 @@ from __future__ import annotations
 import hashlib
 import json
 import tempfile
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
-import torch.nn as nn
+from torch import nn
 
 from bulletdrive.errors import BadInput
 from bulletdrive.io import atomic_write_bytes
