@@ -42,6 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--runtime", default="torch", help="CNN runtime (as for eval)")
     c.add_argument("--limit", type=int, default=None, help="only the first N frames")
     c.add_argument("--no-beta", action="store_true", help="fit α only, keep β")
+    c.add_argument("--nominal-camera", action="store_true", help="as for eval")
+    c.add_argument("--no-odometry", action="store_true", help="as for eval")
     c.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_calibrate)
@@ -70,7 +72,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         raise BadInput("--limit: expected a positive number of frames")
     result = run_calibrate(data=args.data, out=args.out, model=args.model, config=args.config,
                            runtime=args.runtime, limit=args.limit, fit_beta=not args.no_beta,
-                           progress=not args.quiet)
+                           progress=not args.quiet, frame_camera=not args.nominal_camera,
+                           odometry=not args.no_odometry)
     if args.json:
         print(dumps_json(result))
     else:
