@@ -103,8 +103,7 @@ def _lead_vehicle(world: Any, host: Any, lane: int) -> tuple[float | None, float
 
 
 def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), progress: bool = True,
-                   video: str | Path | None = None, record: str | Path | None = None,
-                   keep_frames: bool = False) -> DriveResult:
+                   video: str | Path | None = None, record: str | Path | None = None) -> DriveResult:
     """Run the closed loop and return its metrics and log (no files written except ``video``/``record``)."""
     from bulletdrive.perception import make_perception
     from bulletdrive.sim.labels import make_labels
@@ -170,7 +169,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                     render_ms = 1e3 * (time.perf_counter() - t_r)
                     rgb = res.rgb
                     blank = any(a <= t < b for a, b in setup.blank_camera)
-                    if oracle or keep_frames:
+                    if oracle:  # the oracle needs the label mask; CNN models only the ground truth
                         labels = make_labels(world, host, camera, res.seg)
                         gt = labels.gt
                         mask = labels.mask
