@@ -35,9 +35,9 @@ def register(subparsers: Any) -> None:
                    help="camera and perception rate [Hz] (default 10)")
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"), help="rendering back end")
     p.add_argument("--perception-config", default=None, metavar="TOML", help="perception config file")
-    p.add_argument("--runtime", default="onnxruntime",
-                   choices=("torch", "torch-fused", "torch-bf16", "onnxruntime"),
-                   help="segmenter runtime (default: onnxruntime, ~5x faster than torch on CPU)")
+    p.add_argument("--runtime", default="fast",
+                   help="segmenter runtime: torch, onnxruntime, openvino, openvino-int8, ... or fast "
+                        "(default: the fastest available, OpenVINO int8 where installed)")
     p.add_argument("--report", default=None, metavar="DIR",
                    help="write metrics.json, CSV logs, Fig. 4, the trajectory map and report.md here")
     p.add_argument("--video", default=None, metavar="FILE", help="write the Fig. 2 panels per frame (.mp4)")

@@ -56,9 +56,10 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
-    runtime: str = "onnxruntime"
-    """Segmenter runtime (``torch``, ``torch-fused``, ``torch-bf16``, ``onnxruntime``). ONNX Runtime is the
-    default: on the 2-core CPU machine it runs DSUNet about 5x faster than PyTorch (docs/benchmarks.md)."""
+    runtime: str = "fast"
+    """Segmenter runtime (see ``bulletdrive.models.segmenter``: torch, onnxruntime, openvino, ..., fast).
+    ``fast`` (OpenVINO int8 where available) is the default: on the 2-core CPU machine it runs DSUNet about
+    5x faster than ONNX Runtime and 25x faster than PyTorch (docs/benchmarks.md)."""
 
 
 @dataclass
@@ -332,7 +333,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               record: str | Path | None = None, camera_hz: float = 10.0, renderer: str = "auto",
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
-              runtime: str = "onnxruntime", command: str = "") -> dict[str, Any]:
+              runtime: str = "fast", command: str = "") -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
@@ -346,9 +347,6 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
             raise BadInput(f"{flag} {target}: is a folder, expected a file name")
     if record is not None and Path(record).suffix.lower() != ".mcap":
         raise BadInput(f"--record {record}: expected a .mcap file name")
-    if runtime not in ("torch", "torch-fused", "torch-bf16", "onnxruntime"):
-        raise BadInput(f"--runtime: expected torch, torch-fused, torch-bf16 or onnxruntime, "
-                       f"got {runtime!r}")
     if renderer not in ("auto", "egl", "tiny"):
         raise BadInput(f"--renderer: expected auto, egl or tiny, got {renderer!r}")
     setup = DriveSetup(track=str(track), agents=int(agents), distance_m=distance_m, laps=float(laps),
