@@ -57,9 +57,9 @@ class BenchPlan:
     cnn_models: tuple[str, ...] = MODELS
     cnn_runtimes: tuple[tuple[str, ...], ...] = (CNN_RUNTIMES, CNN_RUNTIMES)
     """Runtimes per entry of ``cnn_models``."""
-    cnn_min_iter: int = 5
+    cnn_min_iter: int = 3
     cnn_max_iter: int = 40
-    cnn_budget_s: float = 4.0
+    cnn_budget_s: float = 3.0
     """Timed runs per model and runtime: at least ``cnn_min_iter``, then until ``cnn_budget_s`` [s] is spent."""
     cnn_input: tuple[int, int] | None = None
     """Network input (h, w) [px]; None: the shipped checkpoint's (else the default transform's, 128x256)."""
