@@ -81,8 +81,7 @@ class BenchPlan:
 
 FULL = BenchPlan()
 QUICK = BenchPlan(render_n=3, cnn_min_iter=3, cnn_max_iter=10, cnn_budget_s=0.5,
-                  cnn_runtimes=(("torch", "onnxruntime", "openvino-bf16", "openvino-int8"),
-                                ("onnxruntime", "openvino-bf16")),
+                  cnn_runtimes=(("torch", "onnxruntime", "openvino-bf16", "openvino-int8"), ("openvino-bf16",)),
                   collect_frames=12, collect_workers=2, pp_frames=12, pp_repeat=2, mpc_seconds=4.0,
                   drive_distance_m=25.0)
 

@@ -37,10 +37,24 @@ SessionFactory = Callable[..., object]
 checkpoint's class-prior correction subtracted from the lane logit inside the graph (0: raw output)."""
 
 
+_LAST_EXPORT: list = []  # [(weakref to the module, key, onnx bytes)]: the last export
+
+
 def _onnx(model: nn.Module, output: str, hw: tuple[int, int], logit_offset: float) -> bytes:
+    """ONNX bytes of ``model``; the last export is reused while the same (live) module object with unchanged
+    parameters and buffers (tensor version counters) is asked for again (several runtimes of one model in
+    ``bench``)."""
+    import weakref
+
+    key = (tuple(int(t._version) for t in (*model.parameters(), *model.buffers())), output, tuple(hw),
+           float(logit_offset))
+    if _LAST_EXPORT and _LAST_EXPORT[0][0]() is model and _LAST_EXPORT[0][1] == key:
+        return _LAST_EXPORT[0][2]
     # the keyword only where it matters, so this also works with an export module without it
     kw = {"logit_offset": float(logit_offset)} if logit_offset else {}
-    return onnx_bytes(model, output, hw, **kw)
+    data = onnx_bytes(model, output, hw, **kw)
+    _LAST_EXPORT[:] = [(weakref.ref(model), key, data)]
+    return data
 
 
 def openvino_available() -> bool:

@@ -112,3 +112,17 @@ def test_int8_runtime_uses_only_a_file_made_from_the_same_weights(tmp_path, monk
     assert np.abs(got - ref).mean() < 0.05  # int8 error, averaged over the map
     with pytest.raises(BadInput, match="quantize_int8"):
         Segmenter(other, _meta("dsunet"), "openvino-int8", threads=1)
+
+
+def test_export_reuse_follows_the_weights():
+    model = _trained_like("dsunet")
+    a = fast._onnx(model, "sigmoid", (32, 64), 0.0)
+    assert fast._onnx(model, "sigmoid", (32, 64), 0.0) is a  # same module, same weights: reused
+    assert fast._onnx(model, "sigmoid", (64, 128), 0.0) is not a  # other input size
+    b = fast._onnx(model, "sigmoid", (32, 64), 0.0)
+    with torch.no_grad():
+        next(model.parameters()).add_(0.5)
+    assert fast._onnx(model, "sigmoid", (32, 64), 0.0) != b  # weights changed in place: exported again
+    c = fast._onnx(model, "sigmoid", (32, 64), 0.0)
+    other = _trained_like("dsunet")  # another module object: never served the first one's export
+    assert fast._onnx(other, "sigmoid", (32, 64), 0.0) is not c
