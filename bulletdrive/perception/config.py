@@ -183,6 +183,12 @@ class PerceptionConfig:
     # --- output
     offset_default: Literal["fit", "roi"] = "fit"
     """Which lateral estimate is ``PathEstimate.offset_m`` (design §9 item 4)."""
+    offset_to_cg_lane: bool = True
+    """When the fitted Δ says the CG lies outside the lane its two lines bound (during a lane change the camera,
+    ahead of the CG, sees the next lane's lines first), express Δ and the path in the lane containing the CG
+    (design §3's definition) by shifting them one lane width."""
+    cg_lane_margin_m: float = 0.0
+    """``offset_to_cg_lane`` acts only beyond half a lane width plus this (estimation noise near a line) [m]."""
     offset_fallback: bool = True
     """Use the other lateral estimate when the default one is unavailable in a frame."""
     line_samples: int = 20

@@ -177,6 +177,8 @@ class EgoPair:
     """One-frame parallel fit (a, b, c_l, c_r) of ``left``/``right``."""
     observed: int = 2
     """Ego lines seen in the image: 2, or 1 when the other was placed at the previous lane width."""
+    short: bool = False
+    """Rejected only because the lines cover less than ``min_line_span_m`` (remembered points may fix it)."""
 
 
 def _intercept(p: np.ndarray, x_eval: float, shape: np.ndarray | None = None) -> float:
@@ -355,5 +357,5 @@ def _checked(pair: EgoPair, config: PerceptionConfig) -> EgoPair:
     span = np.ptp(np.concatenate([pair.left[:, 0], pair.right[:, 0]]))
     if span < config.min_line_span_m:
         return EgoPair(False, f"ego lines cover only {span:.1f} m", pair.left, pair.right, pair.other, pair.theta,
-                       pair.observed)
+                       pair.observed, short=True)
     return pair

@@ -179,9 +179,14 @@ class Perception:
 
         # Step 2-3: parallel quadratics by RLS, centre path, curvature, heading, Δ_fit.
         theta = None
-        if pair is not None and pair.ok:
-            own_left, own_right = pair.left, pair.right
+        own_left, own_right = (pair.left, pair.right) if pair is not None else (None, None)
+        if pair is not None and not pair.ok and pair.short and self._add_memory(pair):
+            # One dash per line in this frame: with the remembered dashes the lines cover enough after all.
+            if np.ptp(np.r_[pair.left[:, 0], pair.right[:, 0]]) >= cfg.min_line_span_m:
+                pair.ok, est.reason = True, ""
+        elif pair is not None and pair.ok:
             self._add_memory(pair)
+        if pair is not None and pair.ok:
             fl, fr = pair.left, pair.right
             x_cut = cfg.fit_x_max_m
             if x_cut < cfg.x_max_m:
@@ -236,6 +241,15 @@ class Perception:
             est.heading_available = True
             est.offset_fit_m = offset_from_path(near)
             est.lane_width_m = (cl - cr) / math.sqrt(1 + b * b)
+            w = est.lane_width_m
+            if cfg.offset_to_cg_lane and w > 0 and abs(est.offset_fit_m) > 0.5 * w + cfg.cg_lane_margin_m:
+                # The CG is outside the lane the two lines bound (a lane change: the camera, ahead of the CG,
+                # has crossed the line first): express Δ and the path in the lane that contains the CG.
+                k = round(est.offset_fit_m / w)
+                est.offset_fit_m -= k * w
+                nb = near[1]
+                near = np.array([near[0], nb, near[2] + k * w * math.sqrt(1 + nb * nb)])
+                est.center = tuple(float(v) for v in near)
             xs = np.linspace(x_s, x_f, cfg.line_samples)
             base = a * xs * xs + b * xs
             est.left_line = np.column_stack([xs, base + cl])

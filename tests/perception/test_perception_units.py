@@ -387,3 +387,15 @@ def test_a_blob_between_the_lines_does_not_replace_an_ego_line() -> None:
     est = p.process_probability(noisy)
     assert est.valid and est.offset_m == pytest.approx(-0.4, abs=0.03)
     assert est.lane_width_m == pytest.approx(3.5, abs=0.1)
+
+
+def test_offset_is_expressed_in_the_lane_that_contains_the_cg() -> None:
+    """Camera ahead of the CG: near a line at a heading, the image shows a lane the CG is not in (yet). Δ and
+    the path are then given for the lane containing the CG (design §3); the plain pair offset on request."""
+    mask = render_lane_mask(CAM, 0.0, 1.9, math.radians(-8.0))  # CG 0.15 m left of the left line
+    est = Perception(CAM).process_probability(mask)
+    assert est.valid
+    assert est.offset_m == pytest.approx(1.9 - 3.5, abs=0.05)
+    assert est.center_y(0.0) == pytest.approx(-est.offset_m, abs=0.05)
+    plain = Perception(CAM, config=PerceptionConfig(offset_to_cg_lane=False)).process_probability(mask)
+    assert plain.offset_m == pytest.approx(1.9, abs=0.05)
