@@ -49,7 +49,10 @@ class PathHoldConfig:
     new image's frame (1: no fusion). The road does not move, so this averages perception noise without
     lagging the car's own motion."""
     outlier_gate_m: float = 0.6
-    """A measurement whose offset differs from the predicted one by more than this is ignored [m] ..."""
+    """A measurement whose path differs from the predicted one by more than this, at the vehicle or
+    ``outlier_gate_ahead_m`` ahead, is ignored [m] ..."""
+    outlier_gate_ahead_m: float = 10.0
+    """Distance ahead of the image's vehicle position where the outlier gate is also checked [m]."""
     outlier_reset: int = 3
     """... unless this many come in a row: then the tracker starts over from the measurement."""
     lost_steer_tau_s: float = 1.0
@@ -180,7 +183,10 @@ class PathTracker:
         w = cfg.fusion_gain
         if w < 1.0 and self._quad is not None and t_img - self._path_t <= cfg.hold_s:
             pred = self._moved(pose, max(0.0, min(x_start, 5.0)), max(x_end, 10.0))
-            if abs(pred[2] - c) > cfg.outlier_gate_m:
+            # Disagreement at the vehicle and one gate distance ahead (catches heading outliers too).
+            xg = cfg.outlier_gate_ahead_m
+            dev = max(abs(pred[2] - c), abs((pred[0] - a) * xg * xg + (pred[1] - b) * xg + (pred[2] - c)))
+            if dev > cfg.outlier_gate_m:
                 self.outliers += 1
                 self._outlier_run += 1
                 if self._outlier_run < cfg.outlier_reset:

@@ -115,6 +115,19 @@ def test_control_path_outlier_is_ignored_then_accepted():
     assert ys[2] == pytest.approx(3.5, abs=1e-9) and tr.outliers == 3
 
 
+def test_control_path_heading_outlier_is_ignored():
+    """A frame with the right offset but a wild heading (0.27 rad, seen with the CNN on track7) is gated
+    by its disagreement 10 m ahead; ordinary heading noise is fused."""
+    tr = PathTracker(PathHoldConfig(outlier_gate_m=0.6, fusion_gain=0.4))
+    for i in range(3):
+        st = VehicleState(x=2.0 * i, t=0.1 * i)
+        tr.update(st, PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
+    local = tr.update(VehicleState(x=6.0, t=0.3), PathEstimate.from_ground_truth(-0.1, 0.27, 0.0, t=0.3))
+    assert local.e_psi == pytest.approx(0.0, abs=1e-9) and tr.outliers == 1
+    local = tr.update(VehicleState(x=8.0, t=0.4), PathEstimate.from_ground_truth(0.0, 0.03, 0.0, t=0.4))
+    assert local.e_psi == pytest.approx(0.4 * 0.03, abs=1e-3) and tr.outliers == 1
+
+
 @pytest.mark.parametrize("name", ["mpc", "pure_pursuit", "stanley"])
 def test_control_blanked_camera_holds_lane_on_curve(name):
     """1 s without any path in a 100 m radius curve at 70 km/h: the held path keeps the car in its lane."""
