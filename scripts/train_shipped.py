@@ -61,6 +61,8 @@ def main() -> int:
     ap.add_argument("--epochs", type=int, default=100, help="upper bound; the time budget ends the run")
     ap.add_argument("--val-every", type=int, default=150)
     ap.add_argument("--eval-frames", type=int, help="score only the first N track7 frames")
+    ap.add_argument("--fp32-eval-frames", type=int,
+                    help="score the float32 checkpoint (for the float16 check) on only the first N frames")
     ap.add_argument("--assets", type=Path, default=REPO / "assets" / "models")
     ap.add_argument("--retrain", action="store_true", help="train again even if the final checkpoint exists")
     args = ap.parse_args()
@@ -102,7 +104,7 @@ def main() -> int:
             sh(cmd)
             (work / f"{name}.done").write_text("trained\n")
         train_wall = time.time() - t0
-        m32 = eval_seg(str(ckpt), test_dir, work / f"eval_{name}_fp32", args.eval_frames)
+        m32 = eval_seg(str(ckpt), test_dir, work / f"eval_{name}_fp32", args.fp32_eval_frames or args.eval_frames)
         model, meta = load_checkpoint(ckpt)
         half_tmp = work / f"{name}.fp16.safetensors"
         save_checkpoint(half_tmp, model, meta, half=True)
@@ -111,15 +113,20 @@ def main() -> int:
         keys = ("frames", "accuracy", "precision", "recall", "f1")
         meta["metrics"] = dict(meta.get("metrics") or {})
         meta["metrics"]["track7"] = {**{k: m16[k] for k in keys}, "resolution": m16["resolution"],
-                                     "data": str(test_dir), "renderer": "egl", "f1_fp32": m32["f1"]}
+                                     "data": str(test_dir), "renderer": "egl", "f1_fp32": m32["f1"],
+                                     "f1_fp32_frames": m32["frames"]}
         meta["metrics"]["track7_tiny"] = {**{k: m16t[k] for k in keys}, "data": str(test_tiny),
                                           "renderer": "tiny"}
         meta.setdefault("training", {})["recipe"] = "scripts/train_shipped.py"
         out = args.assets / f"{name}.safetensors"
         save_checkpoint(out, model, meta, half=True)
+        m16_same = m16
+        if m32["frames"] != m16["frames"]:  # the float16 check on the frames the float32 run scored
+            m16_same = eval_seg(str(half_tmp), test_dir, work / f"eval_{name}_fp16_first", m32["frames"])
         summary[name] = {"fp32": {k: m32[k] for k in keys}, "fp16": {k: m16[k] for k in keys},
+                         "fp16_on_fp32_frames": {k: m16_same[k] for k in keys},
                          "fp16_tiny": {k: m16t[k] for k in keys},
-                         "f1_delta_fp16": m16["f1"] - m32["f1"], "size_bytes": out.stat().st_size,
+                         "f1_delta_fp16": m16_same["f1"] - m32["f1"], "size_bytes": out.stat().st_size,
                          "train_steps": meta["training"].get("steps"),
                          "train_seconds": meta["training"].get("train_seconds"),
                          "wall_s_this_run": round(train_wall), "budget_min": budget, "out": str(out)}
