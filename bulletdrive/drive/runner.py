@@ -78,6 +78,22 @@ class DriveResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+class _Odometry:
+    """(speed [m/s], yaw rate [rad/s]) averaged since the previous camera frame, from the host's own poses:
+    what the perception's line memory needs to move the last frames' line points into the current one."""
+
+    def __init__(self) -> None:
+        self._last: tuple[float, float, float, float] | None = None
+
+    def update(self, t: float, st: Any) -> tuple[float, float] | None:
+        last, self._last = self._last, (t, st.x, st.y, st.yaw)
+        if last is None or t <= last[0]:
+            return None
+        dt = t - last[0]
+        dyaw = math.atan2(math.sin(st.yaw - last[3]), math.cos(st.yaw - last[3]))
+        return math.hypot(st.x - last[1], st.y - last[2]) / dt, dyaw / dt
+
+
 def _lead_vehicle(world: Any, host: Any, lane: int) -> tuple[float | None, float | None]:
     """Bumper-to-bumper gap [m] and speed [m/s] of the nearest car ahead that occupies the host's lane (or a
     lane the host body overlaps) — the host's "radar"."""
@@ -152,6 +168,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         recorder = _open_recorder(record, camera) if record else None
         writer = _VideoWriter(video, camera) if video else None
         queue: deque[_Queued] = deque()
+        odo = _Odometry()
         path: PathEstimate | None = None
         s_prev = float(world.lane_coordinates()[0][host.index])
         driven = 0.0
@@ -180,7 +197,8 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                     if blank:
                         rgb = np.zeros_like(rgb)
                         mask = np.zeros_like(mask) if mask is not None else None
-                    est = perception.process(rgb, t=t, gt_mask=mask if oracle else None)
+                    est = perception.process(rgb, t=t, gt_mask=mask if oracle else None,
+                                             odometry=odo.update(t, host.state))
                     dlog.add_frame(t, gt, est, render_ms, blank)
                     queue.append(_Queued(t + setup.perception_latency_s, est, frame))
                     if recorder is not None:
