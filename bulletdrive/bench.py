@@ -164,8 +164,35 @@ def _time_calls(fn: Any, min_iter: int, max_iter: int, budget_s: float, warmup: 
     return times
 
 
+def _round_robin(calls: dict[str, Any], min_iter: int, max_iter: int, budget_s: float,
+                 errors: dict[str, str]) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Wall and process-CPU times [ms] of the ``calls``, one call of each per round; a call leaves the rounds
+    once it has ``min_iter`` runs and has used ``budget_s`` [s], or ``max_iter`` runs. Failures go to
+    ``errors``."""
+    wall: dict[str, list[float]] = {k: [] for k in calls}
+    cpu: dict[str, list[float]] = {k: [] for k in calls}
+    active = list(calls)
+    while active:
+        for key in list(active):
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                calls[key]()
+            except Exception as e:  # noqa: BLE001
+                errors[key] = _one_line(e)
+                active.remove(key)
+                continue
+            wall[key].append(1e3 * (time.perf_counter() - t0))
+            cpu[key].append(1e3 * (time.process_time() - c0))
+            n, used = len(wall[key]), 1e-3 * sum(wall[key])
+            if n >= max_iter or (n >= min_iter and used >= budget_s):
+                active.remove(key)
+    return wall, cpu
+
+
 def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
-    """Latency of each model on each runtime at the shipped input size, one image per call."""
+    """Latency of each model on each runtime at the shipped input size, one image per call. All sessions are
+    built first, then timed round-robin (one call of each per round), so that a change of the machine's load
+    during the run hits every model and runtime alike and the ratios between them hold."""
     import numpy as np
     import torch
 
@@ -185,6 +212,7 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
     gpu = torch.cuda.is_available()
     input_size = None
     backends: dict[str, str] = {}
+    calls: dict[str, Any] = {}
     for name, runtimes in zip(plan.cnn_models, plan.cnn_runtimes):
         model, meta, weights[name] = _model_for_bench(name, plan.cnn_input)
         params[name] = count_params(model)
@@ -205,14 +233,12 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
                 else:
                     seg = Segmenter(model.to("cpu"), meta, rt, threads=plan.threads)
                     call = functools.partial(seg.predict_small, x)
-                build_s = time.perf_counter() - t0
-                times = _time_calls(call, plan.cnn_min_iter, plan.cnn_max_iter, plan.cnn_budget_s)
+                call()  # warm-up
+                detail[key] = {"build_s": time.perf_counter() - t0}
+                calls[key] = call
             except Exception as e:  # noqa: BLE001 - one runtime failing must not hide the others
                 ms[key] = None
                 errors[key] = _one_line(e)
-                continue
-            ms[key] = statistics.median(times)
-            detail[key] = {"ms_median": ms[key], "ms_min": min(times), "runs": len(times), "build_s": build_s}
         if name == plan.cnn_models[0]:
             rgb = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
             small = np.zeros((tr.height, tr.width), np.float32)
@@ -220,6 +246,14 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
                 _time_calls(functools.partial(tr.preprocess, rgb), 5, 20, 0.2))
             prepost["postprocess_640x480"] = statistics.median(
                 _time_calls(functools.partial(tr.postprocess, small, (480, 640)), 5, 20, 0.2))
+    wall, cpu = _round_robin(calls, plan.cnn_min_iter, plan.cnn_max_iter, plan.cnn_budget_s, errors)
+    for key in calls:
+        if key in errors:
+            ms[key] = None
+            continue
+        ms[key] = statistics.median(wall[key])
+        detail[key].update(ms_median=ms[key], ms_min=min(wall[key]), runs=len(wall[key]),
+                           cpu_ms_median=statistics.median(cpu[key]))
     fps = {k: (1e3 / v if v else None) for k, v in ms.items()}
     speedup = {}
     for rt in CNN_RUNTIMES + ("torch-cuda",):
@@ -227,7 +261,8 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
         a, b = ms.get(f"dsunet_{k}"), ms.get(f"unet_{k}")
         if a and b:
             speedup[k] = b / a
-    out: dict[str, Any] = {"cnn_fps": fps, "cnn_ms": ms, "cnn_detail": detail, "cnn_weights": weights,
+    cpu_ms = {k: detail[k].get("cpu_ms_median") for k in ms if k in detail}
+    out: dict[str, Any] = {"cnn_fps": fps, "cnn_ms": ms, "cnn_cpu_ms": cpu_ms, "cnn_detail": detail, "cnn_weights": weights,
                            "cnn_params": params, "cnn_input": input_size, "cnn_threads": plan.threads,
                            "cnn_prepost_ms": prepost, "cnn_fast_backend": backends,
                            "cnn_dsunet_speedup_vs_unet": speedup}

@@ -32,6 +32,7 @@ def test_cnn_and_mpc_sections_keys_and_consistency(tmp_path):
         assert _positive(fps)
         assert fps == pytest.approx(1e3 / r["cnn_ms"][k])
         assert r["cnn_detail"][k]["runs"] == 2
+        assert _positive(r["cnn_cpu_ms"][k])  # process CPU time of the call (all its threads)
     assert r["cnn_input"] == "32x64"
     assert r["cnn_params"] == {"dsunet": 6_013_121, "unet": 31_043_586}
     assert r["cnn_unet_to_dsunet_params"] == pytest.approx(31_043_586 / 6_013_121)
