@@ -145,7 +145,7 @@ def test_control_mpc_solve_time_is_small():
     c = make_controller("mpc", P)
     tr = drive(c, VehicleState(y=0.5, vx=19.4), straight_errors, 3.0)
     ms = np.array([r["solve_ms"] for r in tr.records])
-    assert np.median(ms) < 3.0  # ~0.2 ms on a quiet core; loose for a shared CI machine
+    assert np.median(ms) < 20.0  # ~0.2 ms on a quiet core; only catches a rebuild-per-step regression
 
 
 def test_control_kinematic_model_converges_at_low_speed():
