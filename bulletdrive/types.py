@@ -155,6 +155,17 @@ class PathEstimate:
     roi_centroids_px: tuple[float, float] = (math.nan, math.nan)
     """RoI centroid columns (x̄l, x̄r) [px]."""
 
+    def summary(self) -> dict[str, float | bool | str]:
+        """The scalar results (validity, Δ estimates, ψ, κ, lane width, availability flags) as a flat dict,
+        in a fixed order: what logs and per-frame CSVs record of an estimate."""
+        return {"valid": bool(self.valid), "reason": self.reason or "", "offset_m": self.offset_m,
+                "offset_source": self.offset_source or "", "offset_roi_m": self.offset_roi_m,
+                "offset_roi_px": self.offset_roi_px, "offset_fit_m": self.offset_fit_m,
+                "heading_rad": self.heading_rad, "curvature_1pm": self.curvature_1pm,
+                "curvature_raw_1pm": self.curvature_raw_1pm, "lane_width_m": self.lane_width_m,
+                "offset_available": bool(self.offset_available),
+                "curvature_available": bool(self.curvature_available)}
+
     def center_y(self, x: np.ndarray | float) -> np.ndarray | float:
         """Lateral position of the centre path at longitudinal distance x [m]."""
         a, b, c = self.center
