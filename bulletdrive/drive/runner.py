@@ -22,6 +22,7 @@ import numpy as np
 from bulletdrive.control import load_preset, make_controller, make_longitudinal
 from bulletdrive.drive.metrics import DriveLog
 from bulletdrive.errors import BadInput
+from bulletdrive.perception.memory import odometry_between
 from bulletdrive.sim.agents import lane_occupancy, nearest_in_lanes, signed_gap_s
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import PathEstimate
@@ -79,19 +80,16 @@ class DriveResult:
 
 
 class _Odometry:
-    """(speed [m/s], yaw rate [rad/s]) averaged since the previous camera frame, from the host's own poses:
-    what the perception's line memory needs to move the last frames' line points into the current one."""
+    """(speed [m/s], yaw rate [rad/s], sideslip [rad]) of the CG since the previous camera frame, from the
+    host's own poses: what the perception's line memory needs to move the last frames' line points into the
+    current one."""
 
     def __init__(self) -> None:
         self._last: tuple[float, float, float, float] | None = None
 
-    def update(self, t: float, st: Any) -> tuple[float, float] | None:
+    def update(self, t: float, st: Any) -> tuple[float, float, float] | None:
         last, self._last = self._last, (t, st.x, st.y, st.yaw)
-        if last is None or t <= last[0]:
-            return None
-        dt = t - last[0]
-        dyaw = math.atan2(math.sin(st.yaw - last[3]), math.cos(st.yaw - last[3]))
-        return math.hypot(st.x - last[1], st.y - last[2]) / dt, dyaw / dt
+        return None if last is None else odometry_between(*last, t, st.x, st.y, st.yaw)
 
 
 def _lead_vehicle(world: Any, host: Any, lane: int) -> tuple[float | None, float | None]:

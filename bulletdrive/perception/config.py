@@ -58,10 +58,12 @@ class PerceptionConfig:
     the far field at 70 km/h and 10 Hz) and lags behind heading changes, so "fallback" measures best
     (docs/results.md); it still bridges a frame of occlusion or worn paint."""
 
-    memory_frames: int = 5
-    """With odometry (``process(..., odometry=(speed, yaw_rate))``), the ego-line points of this many earlier
-    frames, moved into the current vehicle frame, join this frame's fit (the paper's 5-map average, with the
-    motion undone); 0 disables [frames]."""
+    memory_frames: int = 8
+    """With odometry (``process(..., odometry=(speed, yaw_rate[, sideslip]))``), the ego-line points of this
+    many earlier frames, moved into the current vehicle frame, join this frame's fit (the paper's 5-map
+    average, with the motion undone). 8 frames at 10 Hz span one period of the dashes (3 m paint, 9 m gap) at
+    60 km/h, so a dash beside the CG is remembered while both lines show a gap near the car; 0 disables
+    [frames]."""
     memory_weight: float = 1.0
     """Weight of a remembered point relative to one of this frame [-]."""
     memory_x_min_m: float = -4.0
@@ -187,8 +189,9 @@ class PerceptionConfig:
     """When the fitted Δ says the CG lies outside the lane its two lines bound (during a lane change the camera,
     ahead of the CG, sees the next lane's lines first), express Δ and the path in the lane containing the CG
     (design §3's definition) by shifting them one lane width."""
-    cg_lane_margin_m: float = 0.0
-    """``offset_to_cg_lane`` acts only beyond half a lane width plus this (estimation noise near a line) [m]."""
+    cg_lane_margin_m: float = 0.1
+    """``offset_to_cg_lane`` acts only beyond half a lane width plus this: with the CG on a line, estimation
+    noise alone would otherwise move Δ by a lane width [m]."""
     offset_fallback: bool = True
     """Use the other lateral estimate when the default one is unavailable in a frame."""
     line_samples: int = 20

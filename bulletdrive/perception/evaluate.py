@@ -26,6 +26,7 @@ import numpy as np
 from bulletdrive.errors import BadInput, WorkFailed
 from bulletdrive.io import atomic_write_bytes, atomic_write_text, dumps_json, write_json
 from bulletdrive.perception.config import PerceptionConfig, config_to_toml, load_perception_config
+from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception, make_perception
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import PathEstimate
@@ -73,19 +74,15 @@ def _sequence_key(frame: dict[str, Any]) -> tuple[Any, Any]:
     return frame.get("track"), frame.get("unit")
 
 
-def _odometry(prev: dict[str, Any], cur: dict[str, Any]) -> tuple[float, float] | None:
-    """(speed, yaw rate) over the interval between two frame records, from their recorded poses: what wheel
-    odometry and a gyro give a real car."""
+def _odometry(prev: dict[str, Any], cur: dict[str, Any]) -> tuple[float, float, float] | None:
+    """(speed, yaw rate, sideslip) over the interval between two frame records, from their recorded poses: what
+    wheel odometry, a gyro and a sideslip estimate give a real car."""
     try:
         p0, p1 = prev["pose"], cur["pose"]
-        dt = float(cur["t"]) - float(prev["t"])
-        dist = math.hypot(float(p1["x"]) - float(p0["x"]), float(p1["y"]) - float(p0["y"]))
-        dyaw = math.remainder(float(p1["yaw"]) - float(p0["yaw"]), 2 * math.pi)
+        return odometry_between(float(prev["t"]), float(p0["x"]), float(p0["y"]), float(p0["yaw"]),
+                                float(cur["t"]), float(p1["x"]), float(p1["y"]), float(p1["yaw"]))
     except (KeyError, TypeError, ValueError):
         return None
-    if not dt > 0:
-        return None
-    return dist / dt, dyaw / dt
 
 
 def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | None = None,

@@ -286,14 +286,12 @@ class Perception:
         cfg = self.config
         if not len(self.memory) or cfg.memory_weight <= 0:
             return False
-        ml, mr = self.memory.points(cfg.memory_weight, cfg.memory_x_min_m, cfg.x_max_m)
-        if len(ml) < 3 or len(mr) < 3 or not np.isfinite(pair.theta).all():
+        if not np.isfinite(pair.theta).all():
             return False
-        a, b, cl, cr = pair.theta
-        res_l = np.median(np.abs(ml[:, 1] - (a * ml[:, 0] ** 2 + b * ml[:, 0] + cl)))
-        res_r = np.median(np.abs(mr[:, 1] - (a * mr[:, 0] ** 2 + b * mr[:, 0] + cr)))
-        if max(res_l, res_r) > 0.5:
-            self.memory.reset()
+        # Half a lane width decides between "the same line" and "the neighbouring line" (a lane change).
+        tol = 0.5 * abs(float(pair.theta[2] - pair.theta[3]))
+        ml, mr = self.memory.matched(pair.theta, tol, cfg.memory_weight, cfg.memory_x_min_m, cfg.x_max_m)
+        if len(ml) < 3 and len(mr) < 3:
             return False
         pair.left = np.concatenate([pair.left, ml])
         pair.right = np.concatenate([pair.right, mr])

@@ -135,7 +135,7 @@ def test_shipped_config_loads() -> None:
     from importlib import resources
     shipped = resources.files("bulletdrive.perception") / "perception.toml"
     cfg = load_perception_config(str(shipped))
-    assert isinstance(cfg, PerceptionConfig)
+    assert cfg == PerceptionConfig()  # the shipped file documents the defaults: keep it in step
 
 
 def test_roi_rows_scale_with_height() -> None:
@@ -354,6 +354,76 @@ def test_line_memory_bridges_dash_gaps_with_odometry() -> None:
     assert with_mem.max() < 0.02 and with_mem.mean() < 0.01
     assert without.max() > 0.05  # what the memory fixes
     assert with_mem.mean() < 0.5 * without.mean()
+
+
+def test_odometry_between_poses_undoes_the_rigid_motion_exactly() -> None:
+    """Speed, yaw rate and the CG's sideslip from two poses move a world point's vehicle-frame coordinates
+    from the first frame into the second exactly, whatever the motion (here 1.7 m with 0.03 rad of slip)."""
+    from bulletdrive.perception.memory import motion_transform, odometry_between
+
+    def to_vehicle(pose: tuple[float, float, float], p: np.ndarray) -> np.ndarray:
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        d = p - [x, y]
+        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+
+    world = np.array([[30.0, 12.0], [18.0, 3.5], [25.0, 9.0]])
+    p0 = (20.0, 5.0, 0.4)
+    heading = 0.4 + 0.5 * 0.028 + 0.03  # chord direction: mean heading plus the slip
+    p1 = (20.0 + 1.7 * math.cos(heading), 5.0 + 1.7 * math.sin(heading), 0.4 + 0.028)
+    odo = odometry_between(1.0, *p0, 1.1, *p1)
+    assert odo is not None
+    assert odo[0] == pytest.approx(17.0) and odo[1] == pytest.approx(0.28) and odo[2] == pytest.approx(0.03)
+    moved = motion_transform(to_vehicle(p0, world), odo[0] * 0.1, odo[1] * 0.1, odo[2])
+    np.testing.assert_allclose(moved, to_vehicle(p1, world), atol=1e-9)
+    assert odometry_between(1.0, *p0, 1.0, *p1) is None
+
+
+def test_line_memory_keeps_a_line_through_a_lane_change() -> None:
+    """After a change to the left lane the old left line is the new right line: it is kept as such; the old
+    right line (now the next lane's) is dropped; a stored line well off both is dropped."""
+    from bulletdrive.perception.memory import LineMemory
+
+    m = LineMemory(frames=5, max_gap_s=0.5)
+    x = np.linspace(2.0, 12.0, 6)
+    m.advance(0.0, (10.0, 0.0))
+    m.push(np.column_stack([x, 1.75 + 0 * x, 1 + 0 * x]), np.column_stack([x, -1.75 + 0 * x, 1 + 0 * x]))
+    m.advance(0.1, (10.0, 0.0, 0.0))
+    theta_same = np.array([0.0, 0.0, 1.75, -1.75])
+    left, right = m.matched(theta_same, 1.75, 1.0, -5, 30)
+    np.testing.assert_allclose(left[:, 1], 1.75)
+    np.testing.assert_allclose(right[:, 1], -1.75)
+    theta_changed = np.array([0.0, 0.0, 5.25, 1.75])  # the host now one lane to the left
+    left, right = m.matched(theta_changed, 1.75, 0.5, -5, 30)
+    assert len(left) == 0
+    np.testing.assert_allclose(right[:, 1], 1.75)
+    np.testing.assert_allclose(right[:, 0], x - 1.0)
+    np.testing.assert_allclose(right[:, 2], 0.5)
+    left, right = m.matched(np.array([0.0, 0.0, 9.0, 5.5]), 1.75, 1.0, -5, 30)
+    assert len(left) == len(right) == 0
+
+
+def test_line_memory_needs_the_cg_sideslip_on_a_curve() -> None:
+    """Steady cornering on R = 60 m: the CG moves along the lane while the body points 0.015 rad inwards of
+    it (sideslip). With the slip in the odometry the remembered dashes land where they are; with speed and
+    yaw rate alone every frame of age moves them 2.6 cm sideways."""
+    R, off, v, dt, psi = 60.0, 0.3, 17.0, 0.1, 0.015
+
+    def run(slip: bool) -> np.ndarray:
+        p = Perception(CAM)
+        errs = []
+        for k in range(20):
+            s_centre = v * dt * k * R / (R - off)
+            mask = render_lane_mask(CAM, 1 / R, off, psi, dashed=(True, True), dash_phase_m=-s_centre)
+            odo = (v, v / (R - off), -psi) if slip else (v, v / (R - off))
+            est = p.process_probability(mask, t=dt * k, odometry=odo)
+            assert est.valid, est.reason
+            errs.append(abs(est.offset_m - off))
+        return np.array(errs[8:])  # once the memory is full
+
+    with_slip, without = run(True), run(False)
+    assert with_slip.mean() < 0.01 and with_slip.max() < 0.02
+    assert without.mean() > 2 * with_slip.mean()
 
 
 def test_line_memory_forgets_without_odometry_or_after_a_gap() -> None:
