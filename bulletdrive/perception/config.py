@@ -189,9 +189,10 @@ class PerceptionConfig:
     """When the fitted Δ says the CG lies outside the lane its two lines bound (during a lane change the camera,
     ahead of the CG, sees the next lane's lines first), express Δ and the path in the lane containing the CG
     (design §3's definition) by shifting them one lane width."""
-    cg_lane_margin_m: float = 0.1
-    """``offset_to_cg_lane`` acts only beyond half a lane width plus this: with the CG on a line, estimation
-    noise alone would otherwise move Δ by a lane width [m]."""
+    cg_lane_margin_m: float = 0.0
+    """``offset_to_cg_lane`` acts only beyond half a lane width plus this. With the CG on a line either side is
+    a few centimetres of noise away; on track7 a margin of 0.1 m spared the oracle one such frame but cost
+    DSUNet 13 (its masks show the lane the camera, ahead of the CG, is in) [m]."""
     offset_fallback: bool = True
     """Use the other lateral estimate when the default one is unavailable in a frame."""
     line_samples: int = 20
