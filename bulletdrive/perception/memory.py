@@ -107,15 +107,3 @@ class LineMemory:
                     q[:, 2] *= weight
                     out[side].append(q)
         return tuple(np.concatenate(o) if o else np.zeros((0, 3)) for o in out)  # type: ignore[return-value]
-
-    def points(self, weight: float, x_min: float, x_max: float) -> tuple[np.ndarray, np.ndarray]:
-        """All stored points with x in [x_min, x_max], their weights scaled by ``weight``: (left, right)."""
-        if not len(self):
-            return np.zeros((0, 3)), np.zeros((0, 3))
-        out = []
-        for side in (0, 1):
-            p = np.concatenate([item[side] for item in self._items])
-            p = p[(p[:, 0] >= x_min) & (p[:, 0] <= x_max)].copy()
-            p[:, 2] *= weight
-            out.append(p)
-        return out[0], out[1]

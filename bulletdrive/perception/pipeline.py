@@ -281,12 +281,11 @@ class Perception:
         return est
 
     def _add_memory(self, pair: EgoPair) -> bool:
-        """Join the remembered ego-line points to ``pair`` when they continue this frame's lines (not after a
-        lane change, where they belong to the neighbouring lane's lines). True when points were added."""
+        """Join the remembered ego-line points to the lines of ``pair`` they continue (after a lane change the
+        old left line is the new right one; the old lane's other line is dropped). True when points were
+        added."""
         cfg = self.config
-        if not len(self.memory) or cfg.memory_weight <= 0:
-            return False
-        if not np.isfinite(pair.theta).all():
+        if not len(self.memory) or cfg.memory_weight <= 0 or not np.isfinite(pair.theta).all():
             return False
         # Half a lane width decides between "the same line" and "the neighbouring line" (a lane change).
         tol = 0.5 * abs(float(pair.theta[2] - pair.theta[3]))

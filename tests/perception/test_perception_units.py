@@ -433,7 +433,7 @@ def test_line_memory_forgets_without_odometry_or_after_a_gap() -> None:
     m.advance(0.0, (10.0, 0.0))
     m.push(np.array([[5.0, 1.0, 1.0]]), np.array([[5.0, -1.0, 1.0]]))
     m.advance(0.1, (10.0, 0.0))
-    left, _ = m.points(0.5, -5, 30)
+    left, _ = m.matched(np.array([0.0, 0.0, 1.0, -1.0]), 1.0, 0.5, -5, 30)
     np.testing.assert_allclose(left, [[4.0, 1.0, 0.5]])
     m.advance(0.9, (10.0, 0.0))  # 0.8 s later: too long
     assert len(m) == 0
