@@ -71,6 +71,7 @@ def test_write_meshes_is_byte_identical(track, tmp_path):
     a = write_meshes(track, tmp_path / "a")
     b = write_meshes(generate_track(SPEC), tmp_path / "b")
     assert set(a) == {"road", "ground"} | {f"line_{j}" for j in range(4)}
+    assert set(b) == set(a)
     files_a = sorted(f.name for f in (tmp_path / "a").iterdir())
     assert files_a == sorted(f.name for f in (tmp_path / "b").iterdir())
     assert {"asphalt.png", "paint.png", "ground.png", "road.mtl", "meshes.json"} <= set(files_a)
