@@ -94,7 +94,7 @@ def main() -> int:
 
         # the plumbing alone: a perception that costs nothing, to price read + decode + annotated write
         class _Null:
-            def process(self, rgb: np.ndarray, t: float = math.nan) -> PathEstimate:
+            def process(self, rgb: np.ndarray, t: float = math.nan, odometry: tuple | None = None) -> PathEstimate:
                 est = PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=t)
                 est.timings_ms = {"cnn": 0.0, "pp": 0.0, "total": 0.0}
                 return est

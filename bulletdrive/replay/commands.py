@@ -83,6 +83,11 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--no-annotate", action="store_true", help="do not write annotated.mcap")
     p.add_argument(
+        "--no-odometry",
+        action="store_true",
+        help="do not feed the logged vehicle motion (nav_msgs/Odometry poses) to the perception's line memory",
+    )
+    p.add_argument(
         "--out",
         metavar="DIR",
         help="output folder (default runs/replay/<log name>); with --record-dataset: the MCAP path",
@@ -143,6 +148,7 @@ def handle(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         camera_height_m=args.camera_height_m,
         camera_pitch_deg=args.camera_pitch_deg,
+        odometry=not args.no_odometry,
     )
     if args.json:
         print(dumps_json(metrics))

@@ -104,6 +104,8 @@ def replay_metrics(
         "camera_schema": cam_ch.schema_name,
         "camera_encoding": cam_ch.message_encoding,
         "camera_source": cam_src,
+        "odometry_topic": aux.odometry_topic or None,
+        "odometry_frames": sum(bool(r["odometry"]) for r in rows),
         "ground_truth": has_gt,
         "ground_truth_source": aux.ground_truth_source(),
         "ground_truth_note": None

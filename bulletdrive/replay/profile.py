@@ -112,6 +112,9 @@ class ReplayProfile:
     """Road-wheel steering angle [rad], positive left (a steering-wheel angle needs 1/steering ratio)."""
     ground_truth_topic: str = ""
     """A bulletdrive_msgs/msg/LaneGroundTruth topic; empty: found by schema."""
+    odometry_topic: str = ""
+    """A nav_msgs/msg/Odometry topic whose poses (world frame) give the vehicle's motion between frames for the
+    perception's line memory, as in a live drive; empty: found by schema."""
     gt_offset: Signal = field(default_factory=Signal)
     """Ground-truth lateral offset Δ [m] from another message type (when there is no LaneGroundTruth)."""
     gt_curvature: Signal = field(default_factory=Signal)

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from bulletdrive.errors import BadInput
 from bulletdrive.io import write_json
+from bulletdrive.perception.memory import odometry_between
 from bulletdrive.replay import labels as tl
 from bulletdrive.replay.images import ImageDecodeError, decode_compressed, decode_raw
 from bulletdrive.replay.metrics import replay_metrics, write_csv
@@ -141,8 +142,13 @@ def run_replay(
     vehicle_params: VehicleParams | None = None,
     camera_height_m: float | None = None,
     camera_pitch_deg: float | None = None,
+    odometry: bool = True,
 ) -> dict[str, Any]:
     """Replay ``log`` through the perception of ``model``; returns the metrics dict (design §14 keys).
+
+    With ``odometry`` (default) and a nav_msgs/Odometry topic in the log, the vehicle's motion between frames
+    (from the logged poses, as :func:`~bulletdrive.perception.memory.odometry_between` makes it in a live
+    drive) feeds the perception's line memory, so a drive's recording replays through the same pipeline.
 
     ``perception_factory(camera)`` replaces ``make_perception(model, camera, runtime=runtime)`` (tests, custom
     pipelines). ``out``: folder for metrics.json, frames.csv and annotated.mcap (None: nothing written).
@@ -175,6 +181,7 @@ def run_replay(
     cam_src = ""
     recorder: McapRecorder | None = None
     ctrl, ctrl_note, prev_t = None, None, None
+    prev_pose: tuple[float, tuple[float, float, float]] | None = None
     fault: str | None = aux.fault
     skipped: list[str] = []
     tol_ns = int(prof.gt_tolerance_s * 1e9)
@@ -238,7 +245,13 @@ def run_replay(
             t_s = t_ns * 1e-9
             if mask_row is not None:
                 rgb[mask_row:] = 0
-            est = perception.process(rgb, t=t_s)
+            odo = None
+            if odometry:
+                pose = aux.pose(t_ns)
+                if pose is not None and prev_pose is not None:
+                    odo = odometry_between(prev_pose[0], *prev_pose[1], t_s, *pose)
+                prev_pose = (t_s, pose) if pose is not None else None
+            est = perception.process(rgb, t=t_s, odometry=odo)
             t2 = time.perf_counter()
             gt_off, gt_psi, gt_k, gt_lane, gt_rec = aux.ground_truth(t_ns)
             speed = aux.series["speed"].at(t_ns, tol_ns) if "speed" in aux.series else math.nan
@@ -269,6 +282,7 @@ def run_replay(
                     "gt_heading_rad": gt_psi,
                     "gt_curvature_1pm": gt_k,
                     "gt_lane": gt_lane,
+                    "odometry": odo is not None,
                     "speed_mps": speed,
                     "steer_rad": steer,
                     "steer_cmd_rad": steer_cmd,

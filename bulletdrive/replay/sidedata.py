@@ -18,6 +18,7 @@ from bulletdrive.types import LaneGroundTruth
 GT_SCHEMA = "bulletdrive_msgs/msg/LaneGroundTruth"
 ESTIMATE_SCHEMA = "bulletdrive_msgs/msg/PathEstimate"
 CAMERA_INFO_SCHEMA = "sensor_msgs/msg/CameraInfo"
+ODOMETRY_SCHEMA = "nav_msgs/msg/Odometry"
 
 
 @dataclass
@@ -81,6 +82,11 @@ class SideData:
             if prof.camera_info_topic in topics
             else next((c.topic for c in mlog.channels.values() if c.schema_name == CAMERA_INFO_SCHEMA), "")
         )
+        self.odometry_topic = (
+            prof.odometry_topic
+            if prof.odometry_topic in topics
+            else next((c.topic for c in mlog.channels.values() if c.schema_name == ODOMETRY_SCHEMA and c.count), "")
+        )
         self.estimate_topic = next(
             (c.topic for c in mlog.channels.values() if c.schema_name == ESTIMATE_SCHEMA and c.count), ""
         )
@@ -121,12 +127,13 @@ class SideData:
         self.series: dict[str, Series] = {}
         self.gt: list[tuple[int, LaneGroundTruth]] = []
         self.camera_info: dict[str, Any] | None = None
+        self._pose_t, self._pose = np.zeros(0, np.int64), np.zeros((0, 3))
         self.fault: str | None = None
         self._read(mlog)
 
     def _read(self, mlog: McapLog) -> None:
         wanted = {s.topic for s in self.signals.values()} | {
-            t for t in (self.gt_topic, self.info_topic, self.estimate_topic) if t
+            t for t in (self.gt_topic, self.info_topic, self.estimate_topic, self.odometry_topic) if t
         }
         if not wanted:
             return
@@ -141,6 +148,7 @@ class SideData:
         if not wanted:
             return
         raw: dict[str, tuple[list[int], list[float]]] = {k: ([], []) for k in self.signals}
+        poses: list[tuple[int, float, float, float]] = []
         if self.estimate_topic:
             raw["rec_offset"], raw["rec_curvature"] = ([], []), ([], [])
         try:
@@ -165,6 +173,10 @@ class SideData:
                             ),
                         )
                     )
+                if ch.topic == self.odometry_topic:
+                    pos, q = msg["pose"]["pose"]["position"], msg["pose"]["pose"]["orientation"]
+                    yaw = math.atan2(2 * (q["w"] * q["z"] + q["x"] * q["y"]), 1 - 2 * (q["y"] ** 2 + q["z"] ** 2))
+                    poses.append((t_ns, pos["x"], pos["y"], yaw))
                 if ch.topic == self.estimate_topic:
                     raw["rec_offset"][0].append(t_ns)
                     raw["rec_offset"][1].append(msg["offset_m"] if msg["offset_available"] else math.nan)
@@ -182,8 +194,30 @@ class SideData:
             order = np.argsort(np.asarray(ts, np.int64), kind="stable")
             topic = self.signals[k].topic if k in self.signals else self.estimate_topic
             self.series[k] = Series(topic, np.asarray(ts, np.int64)[order], np.asarray(vs, float)[order])
+        poses.sort(key=lambda p: p[0])
+        self._pose_t = np.asarray([p[0] for p in poses], np.int64)
+        self._pose = np.asarray([p[1:] for p in poses], float).reshape(-1, 3)
+        if len(poses):
+            self._pose[:, 2] = np.unwrap(self._pose[:, 2])
         self.gt.sort(key=lambda g: g[0])
         self._gt_t = np.asarray([g[0] for g in self.gt], np.int64)
+
+    def pose(self, t_ns: int) -> tuple[float, float, float] | None:
+        """World pose (x [m], y [m], yaw [rad]) of the vehicle at ``t_ns`` from the odometry topic: linear
+        interpolation between samples at most 2x ``gt_tolerance_s`` apart, the nearest sample within it at the
+        ends; None without one."""
+        t, P = self._pose_t, self._pose
+        if not len(t):
+            return None
+        tol = int(self.prof.gt_tolerance_s * 1e9)
+        k = int(np.searchsorted(t, t_ns))
+        if k < len(t) and t[k] == t_ns:
+            return tuple(float(v) for v in P[k])  # type: ignore[return-value]
+        if 0 < k < len(t) and t[k] - t[k - 1] <= 2 * tol:
+            w = (t_ns - t[k - 1]) / (t[k] - t[k - 1])
+            return tuple(float(v) for v in P[k - 1] * (1 - w) + P[k] * w)  # type: ignore[return-value]
+        j = min((i for i in (k - 1, k) if 0 <= i < len(t)), key=lambda i: abs(int(t[i]) - t_ns))
+        return tuple(float(v) for v in P[j]) if abs(int(t[j]) - t_ns) <= tol else None  # type: ignore[return-value]
 
     def ground_truth(self, t_ns: int) -> tuple[float, float, float, int | None, LaneGroundTruth | None]:
         """(Δ, ψ, κ, lane, record) matched to a frame at ``t_ns`` (NaN where there is none)."""

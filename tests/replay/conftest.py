@@ -70,7 +70,7 @@ class FakePerception:
         self.camera = camera
         self.frames = 0
 
-    def process(self, rgb: np.ndarray, t: float = math.nan) -> PathEstimate:
+    def process(self, rgb: np.ndarray, t: float = math.nan, odometry: tuple | None = None) -> PathEstimate:
         self.frames += 1
         g = rgb[rgb.shape[0] // 2 :].astype(float).mean(axis=2)
         cols = np.arange(g.shape[1])
@@ -233,10 +233,12 @@ class RecordingPerception(FakePerception):
         super().__init__(camera)
         self.seen: list[np.ndarray] = []
         self.times: list[float] = []
+        self.odometry: list[tuple | None] = []
 
-    def process(self, rgb: np.ndarray, t: float = math.nan) -> PathEstimate:
+    def process(self, rgb: np.ndarray, t: float = math.nan, odometry: tuple | None = None) -> PathEstimate:
         self.seen.append(rgb)
         self.times.append(t)
+        self.odometry.append(odometry)
         return super().process(rgb, t)
 
 

@@ -22,9 +22,9 @@ def test_comma2k19_replays_to_completion(real_data, tmp_path) -> None:
     seen = []
 
     class Spy(Perception):
-        def process(self, rgb, t=float("nan"), gt_mask=None):
+        def process(self, rgb, t=float("nan"), gt_mask=None, odometry=None):
             seen.append(rgb)
-            return super().process(rgb, t)
+            return super().process(rgb, t, odometry=odometry)
 
     m = run_replay(
         real_data / LOG,

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from bulletdrive.perception.evaluate import _odometry
+from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception
 from bulletdrive.replay.record import McapRecorder
 from bulletdrive.replay.replay import run_replay
@@ -41,7 +43,9 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
         for i, g in enumerate(gts):
             t = 0.1 * i
             rgb = make_road(cam, g.offset_m, g.heading_rad, g.curvature_1pm, seed=i)
-            est = live.process(rgb, t=t)
+            # the motion of the logged poses below (2 m per frame), as replay reads it from /vehicle/odometry
+            est = live.process(rgb, t=t, odometry=odometry_between(t - 0.1, 2.0 * (i - 1), 0, 0, t, 2.0 * i, 0, 0)
+                               if i else None)
             live_off.append(est.offset_m if est.offset_available else math.nan)
             live_k.append(est.curvature_1pm if est.curvature_available else math.nan)
             rec.write_image(t, rgb)
@@ -61,6 +65,7 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
     )
     assert m["profile"] == "bulletdrive" and m["camera_source"] == "log metadata bulletdrive.camera"
     assert m["frames"] == 16 and m["ground_truth"] and m["complete"]
+    assert m["odometry_topic"] == "/vehicle/odometry" and m["odometry_frames"] == 15
     design_keys = {
         "model",
         "track",
@@ -137,7 +142,8 @@ def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
     live = Perception(ds.camera, ThresholdSegmenter(ds.camera))
     live_off, live_k = [], []
     for i in range(len(ds)):
-        est = live.process(ds.image(i), t=ds.frames[i]["t"])
+        odo = _odometry(ds.frames[i - 1], ds.frames[i]) if i else None  # what replay gets from the logged poses
+        est = live.process(ds.image(i), t=ds.frames[i]["t"], odometry=odo)
         live_off.append(est.offset_m if est.offset_available else math.nan)
         live_k.append(est.curvature_1pm if est.curvature_available else math.nan)
     log = tmp_path / "sim.mcap"
