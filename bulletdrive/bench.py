@@ -4,7 +4,8 @@ ratios between them hold (same load, same minute).
 Figures (medians; design §14 keys first):
 
 - ``render_ms``: one labelled render (RGB + segmentation) per renderer and resolution, keys ``egl_640x480``,
-  ``tiny_320x240``, ... on a track scene with 6 agents (:func:`bulletdrive.data.benchmark.bench_render`).
+  ``tiny_320x240``, ... on a track scene with 6 agents (:func:`bulletdrive.data.benchmark.bench_render`);
+  ``render_rgb_ms``: the same without the segmentation pass (what a drive with a CNN renders).
 - ``cnn_fps`` / ``cnn_ms``: network latency per model and runtime at the shipped input size (network call
   only; pre/post-processing apart in ``cnn_prepost_ms``), keys ``dsunet_torch``, ``dsunet_onnxruntime``,
   ``unet_openvino_bf16``, ...; shipped weights where present, else freshly initialised weights of the same
@@ -278,7 +279,8 @@ def bench_render_section(plan: BenchPlan) -> dict[str, Any]:
     from bulletdrive.data.benchmark import bench_render
 
     detail = bench_render(kinds=plan.renderers, sizes=plan.sizes, n=plan.render_n)
-    return {"render_ms": {k: v.get("render_ms_median") for k, v in detail.items()}, "render_detail": detail}
+    return {"render_ms": {k: v.get("render_ms_median") for k, v in detail.items()},
+            "render_rgb_ms": {k: v.get("rgb_only_ms_median") for k, v in detail.items()}, "render_detail": detail}
 
 
 def bench_collect_section(plan: BenchPlan, work: Path) -> dict[str, Any]:
@@ -351,7 +353,7 @@ def run_bench(quick: bool = False, out: str | Path | None = None, sections: tupl
     result: dict[str, Any] = {
         "machine": machine_info(), "load_average_start": load_average(), "quick": bool(quick),
         "sections": list(sections), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "render_ms": {}, "cnn_fps": {}, "pp_ms_median": None, "mpc_ms_median": None,
+        "render_ms": {}, "render_rgb_ms": {}, "cnn_fps": {}, "pp_ms_median": None, "mpc_ms_median": None,
         "drive_realtime_factor": None, "collect_fps": None, "errors": {}, "section_s": {},
         "load_average_per_section": {},
     }
@@ -411,6 +413,8 @@ def format_table(r: dict[str, Any]) -> str:
              f"{'figure':40s} {'value':>14s}"]
     for k, v in sorted(r.get("render_ms", {}).items()):
         lines.append(f"{'render ' + k:40s} {_fmt(v, ' ms'):>14s}")
+    for k, v in sorted(r.get("render_rgb_ms", {}).items()):
+        lines.append(f"{'render ' + k + ', RGB only':40s} {_fmt(v, ' ms'):>14s}")
     ms = r.get("cnn_ms", {})
     for k, v in r.get("cnn_fps", {}).items():
         lines.append(f"{'cnn ' + k:40s} {_fmt(v, ' fps'):>14s}  ({_fmt(ms.get(k), ' ms')})")

@@ -27,8 +27,9 @@ def bench_render(
     agents: int = 6,
     seed: int = 0,
 ) -> dict[str, dict[str, float]]:
-    """Median/min wall time [ms] of ``Renderer.render`` (RGB + segmentation) and of ``make_labels`` on a track
-    scene with agents, per renderer and size. Renderers that cannot load are reported as null."""
+    """Median/min wall time [ms] of ``Renderer.render`` (RGB + segmentation, what collect needs; and RGB only,
+    what a drive with a CNN needs) and of ``make_labels`` on a track scene with agents, per renderer and size.
+    Renderers that cannot load are reported as null."""
     from bulletdrive.sim.camera import Camera
     from bulletdrive.sim.labels import make_labels
     from bulletdrive.sim.render import Renderer
@@ -53,17 +54,21 @@ def bench_render(
                 r = Renderer(world, cam, kind)
                 T = host.pose_matrix()
                 r.render(T)
-                rt, lt = [], []
+                rt, lt, ct = [], [], []
                 for _ in range(n):
                     t0 = time.perf_counter()
                     res = r.render(T)
                     t1 = time.perf_counter()
                     make_labels(world, host, cam, res.seg)
-                    lt.append(time.perf_counter() - t1)
+                    t2 = time.perf_counter()
+                    r.render(T, segmentation=False)
+                    ct.append(time.perf_counter() - t2)
+                    lt.append(t2 - t1)
                     rt.append(t1 - t0)
                 out[f"{kind}_{w}x{h}"] = {
                     "render_ms_median": 1e3 * statistics.median(rt),
                     "render_ms_min": 1e3 * min(rt),
+                    "rgb_only_ms_median": 1e3 * statistics.median(ct),
                     "labels_ms_median": 1e3 * statistics.median(lt),
                 }
     return out

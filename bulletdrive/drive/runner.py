@@ -181,7 +181,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                 if k % cam_every == 0:
                     t_r = time.perf_counter()
                     T = host.pose_matrix()
-                    res = renderer.render(T)
+                    res = renderer.render(T, segmentation=oracle)  # only the oracle's labels need it
                     render_ms = 1e3 * (time.perf_counter() - t_r)
                     rgb = res.rgb
                     blank = any(a <= t < b for a, b in setup.blank_camera)

@@ -61,6 +61,16 @@ def test_both_back_ends_render_rgb_and_segmentation(client: int, kind: str) -> N
     assert abs(uu.mean() - CAM.cx) < 0.5
 
 
+@pytest.mark.parametrize("kind", ["tiny", "egl"])
+def test_rgb_only_render_skips_segmentation(client: int, kind: str) -> None:
+    render.prepare_client(client, kind)
+    _scene(client)
+    r = Renderer(client, CAM, kind)
+    full, rgb_only = r.render(np.eye(4)), r.render(np.eye(4), segmentation=False)
+    assert rgb_only.seg is None
+    np.testing.assert_array_equal(rgb_only.rgb, full.rgb)
+
+
 def test_tiny_and_egl_segment_the_same_pixels(client: int) -> None:
     render.prepare_client(client, "egl")
     _scene(client)
