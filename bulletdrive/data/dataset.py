@@ -28,8 +28,10 @@ FORMAT_VERSION = 1
 DATASET_JSON = "dataset.json"
 FRAMES_JSONL = "frames.jsonl"
 
-#: PNG parameters used for every image written (fixed, so the bytes are reproducible).
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+#: PNG parameters used for every image written (fixed, so the bytes are reproducible). zlib level 1 with the
+#: RLE strategy: on rendered 640x480 frames 10 ms and 143 kB per image against 14 ms and 163 kB for level 1's
+#: default strategy (masks: the same time, half the size).
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
 JPEG_PARAMS = [cv2.IMWRITE_JPEG_QUALITY, 95]
 
 
