@@ -32,3 +32,14 @@ def test_oracle_on_track7(track7_recording: Path, tmp_path: Path) -> None:
     assert m["mae_curvature_1pm"] <= 0.002
     assert m["avail_offset_pct"] >= 99.0 and m["avail_curvature_pct"] >= 99.0
     assert m["mae_offset_roi_m"] == m["mae_offset_roi_m"] or m["avail_offset_roi_pct"] == 0.0
+
+
+@pytest.mark.slow
+def test_shipped_dsunet_on_track7(track7_recording: Path, tmp_path: Path) -> None:
+    """The shipped DSUNet through the same pipeline on the same stretch: the issue's DSUNet-PP targets (sMAE Δ
+    <= 8 cm, sMAE κ <= 0.004 1/m, Avail(Δ) >= 95 %; the full-size figures are in docs/results.md)."""
+    m = run_eval("dsunet", track7_recording, out=tmp_path / "ev", progress=False, print_table=False)
+    assert m["frames"] == 60
+    assert m["mae_offset_m"] <= 0.08
+    assert m["mae_curvature_1pm"] <= 0.004
+    assert m["avail_offset_pct"] >= 95.0
