@@ -1,6 +1,7 @@
-"""Oracle CNN-PP on a short real `collect` recording of track7 with agents (rendered by PyBullet, labelled by
-the simulator): sMAE Δ <= 3 cm, sMAE κ <= 0.002 1/m, Avail >= 99% (design §9 acceptance, small version; the
-full-size figure is in docs/results.md). The 6 s stretch is the hard case: almost all of it on a R = 61 m
+"""Oracle and shipped-DSUNet CNN-PP on a short real `collect` recording of track7 with agents (rendered by
+PyBullet, labelled by the simulator): oracle sMAE Δ <= 3 cm, sMAE κ <= 0.002 1/m, Avail >= 99%; DSUNet sMAE Δ
+<= 8 cm, sMAE κ <= 0.004 1/m, Avail(Δ) >= 95% (design §9 acceptance, small version; the full-size figures are
+in docs/results.md). The 6 s stretch is the hard case: almost all of it on a R = 61 m
 curve, with a lane change."""
 from __future__ import annotations
 
