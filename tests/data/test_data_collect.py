@@ -22,6 +22,14 @@ from bulletdrive.data.dataset import open_dataset
 from tests.data.conftest import SMALL, collect_small
 
 
+def small_argv(seed: int = SMALL["seed"]) -> list[str]:
+    """The CLI arguments of the SMALL configuration (``seed`` replaced)."""
+    w, h = SMALL["resolution"]
+    return ["--tracks", SMALL["tracks"], "--frames", str(SMALL["frames"]), "--resolution", f"{w}x{h}",
+            "--agents", str(SMALL["agents"]), "--frames-per-unit", str(SMALL["frames_per_unit"]),
+            "--renderer", SMALL["renderer"], "--seed", str(seed)]
+
+
 def _tree(root: Path) -> dict[str, bytes]:
     """Every dataset file (the run-log in .collect/last_run.json excluded) -> bytes."""
     return {
@@ -132,20 +140,7 @@ def test_interrupt_and_rerun_gives_exactly_n_frames(
         "-m",
         "bulletdrive",
         "collect",
-        "--tracks",
-        SMALL["tracks"],
-        "--frames",
-        str(SMALL["frames"]),
-        "--resolution",
-        "160x120",
-        "--agents",
-        str(SMALL["agents"]),
-        "--frames-per-unit",
-        str(SMALL["frames_per_unit"]),
-        "--renderer",
-        SMALL["renderer"],
-        "--seed",
-        str(SMALL["seed"]),
+        *small_argv(),
         "--out",
         str(out),
         "--workers",
@@ -207,25 +202,7 @@ def test_bad_arguments_exit_2_and_write_nothing(args, message, tmp_path: Path, c
 def test_folder_with_a_different_dataset_is_refused(small_dataset: Path, capsys) -> None:
     before = _tree(small_dataset)
     code, line = _cli(
-        [
-            "--tracks",
-            SMALL["tracks"],
-            "--frames",
-            "8",
-            "--resolution",
-            "160x120",
-            "--agents",
-            "2",
-            "--frames-per-unit",
-            "2",
-            "--renderer",
-            "auto",
-            "--seed",
-            "8",
-            "--quiet",
-            "--out",
-            str(small_dataset),
-        ],
+        [*small_argv(seed=8), "--quiet", "--out", str(small_dataset)],
         capsys,
     )
     assert code == 2 and "different dataset" in line
@@ -261,20 +238,7 @@ def test_cli_json_summary_on_a_finished_dataset(small_dataset: Path, capsys) -> 
     code = main(
         [
             "collect",
-            "--tracks",
-            SMALL["tracks"],
-            "--frames",
-            "8",
-            "--resolution",
-            "160x120",
-            "--agents",
-            "2",
-            "--frames-per-unit",
-            "2",
-            "--renderer",
-            "auto",
-            "--seed",
-            "7",
+            *small_argv(),
             "--out",
             str(small_dataset),
             "--quiet",
