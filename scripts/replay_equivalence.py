@@ -22,7 +22,7 @@ import numpy as np
 
 from bulletdrive.data.collect import run_collect
 from bulletdrive.data.dataset import open_dataset
-from bulletdrive.perception.evaluate import _odometry
+from bulletdrive.perception.evaluate import frame_odometry
 from bulletdrive.perception.pipeline import Perception
 from bulletdrive.replay.from_dataset import record_dataset
 from bulletdrive.replay.replay import run_replay
@@ -87,7 +87,7 @@ def main() -> int:
         lo, lk = [], []
         for i in range(len(ds)):
             # the motion between frames from the recorded poses, as replay reads it from /vehicle/odometry
-            odo = _odometry(ds.frames[i - 1], ds.frames[i]) if i else None
+            odo = frame_odometry(ds.frames[i - 1], ds.frames[i]) if i else None
             e = live.process(ds.image(i), t=ds.frames[i]["t"], odometry=odo)
             lo.append(e.offset_m if e.offset_available else math.nan)
             lk.append(e.curvature_1pm if e.curvature_available else math.nan)

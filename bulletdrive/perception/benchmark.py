@@ -20,7 +20,7 @@ from bulletdrive.io import dumps_json
 def run_benchmark(data: str, model: str = "oracle", frames: int = 200, repeat: int = 3,
                   config: str | None = None) -> dict:
     from bulletdrive.data.dataset import open_dataset
-    from bulletdrive.perception.evaluate import _camera, _config, _odometry
+    from bulletdrive.perception.evaluate import _camera, _config, frame_odometry
     from bulletdrive.perception.pipeline import Perception, make_perception
 
     ds = open_dataset(data)
@@ -34,7 +34,7 @@ def run_benchmark(data: str, model: str = "oracle", frames: int = 200, repeat: i
         probs = [seg.predict(ds.image(i)) for i in range(n)]
     p = Perception(cam, None, cfg)
     stamps = [float(ds.frames[i].get("t", float("nan")) or float("nan")) for i in range(n)]
-    odo = [None] + [_odometry(ds.frames[i - 1], ds.frames[i]) for i in range(1, n)]
+    odo = [None] + [frame_odometry(ds.frames[i - 1], ds.frames[i]) for i in range(1, n)]
     times, cpu, valid = [], [], 0
     for _ in range(repeat):
         p.reset()

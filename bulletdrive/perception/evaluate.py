@@ -74,7 +74,7 @@ def _sequence_key(frame: dict[str, Any]) -> tuple[Any, Any]:
     return frame.get("track"), frame.get("unit")
 
 
-def _odometry(prev: dict[str, Any], cur: dict[str, Any]) -> tuple[float, float, float] | None:
+def frame_odometry(prev: dict[str, Any], cur: dict[str, Any]) -> tuple[float, float, float] | None:
     """(speed, yaw rate, sideslip) over the interval between two frame records, from their recorded poses: what
     wheel odometry, a gyro and a sideslip estimate give a real car."""
     try:
@@ -111,7 +111,7 @@ def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | 
             if cam is not None and cam != perception.camera:
                 perception.set_camera(cam)
         rgb = ds.image(i) if need_rgb or not oracle else None  # the oracle reads only masks unless drawing
-        odo = _odometry(ds.frames[i - 1], frame) if odometry and i > 0 and not reset else None
+        odo = frame_odometry(ds.frames[i - 1], frame) if odometry and i > 0 and not reset else None
         est = perception.process(rgb, t=t, gt_mask=ds.mask(i) if oracle else None, odometry=odo)
         yield i, rgb, perception.last_prob, est
 

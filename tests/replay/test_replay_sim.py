@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from bulletdrive.perception.evaluate import _odometry
+from bulletdrive.perception.evaluate import frame_odometry
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception
 from bulletdrive.replay.record import McapRecorder
@@ -142,7 +142,7 @@ def test_rendered_sim_dataset_recorded_and_replayed(tmp_path) -> None:
     live = Perception(ds.camera, ThresholdSegmenter(ds.camera))
     live_off, live_k = [], []
     for i in range(len(ds)):
-        odo = _odometry(ds.frames[i - 1], ds.frames[i]) if i else None  # what replay gets from the logged poses
+        odo = frame_odometry(ds.frames[i - 1], ds.frames[i]) if i else None  # what replay gets from the logged poses
         est = live.process(ds.image(i), t=ds.frames[i]["t"], odometry=odo)
         live_off.append(est.offset_m if est.offset_available else math.nan)
         live_k.append(est.curvature_1pm if est.curvature_available else math.nan)
