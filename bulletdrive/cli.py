@@ -2,8 +2,13 @@
 and call plain keyword functions (``run_collect``, ``run_drive``, ...) that tests call directly.
 
 A subsystem module exposes ``register(subparsers)``; each parser it adds sets ``func=handler`` where
-``handler(args) -> int`` returns the exit code. :class:`~bulletdrive.errors.BadInput` raised anywhere below
-becomes one line on stderr and exit code 2.
+``handler(args) -> int`` returns the exit code. Exit codes (docs/formats.md): :class:`~bulletdrive.errors.
+BadInput` raised anywhere below becomes one line on stderr and exit code 2, :class:`~bulletdrive.errors.
+WorkFailed` one line and 1, any other exception one line naming a crash log (the traceback, written outside
+``--out``) and 3.
+
+This module is also where process-wide settings belong (logging, torch's thread count through
+``--threads`` flags of the subcommands); library functions leave them alone.
 """
 from __future__ import annotations
 
@@ -13,7 +18,8 @@ import logging
 import sys
 
 from bulletdrive import __version__
-from bulletdrive.errors import BadInput, WorkFailed
+from bulletdrive.errors import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERNAL, EXIT_INTERRUPTED, BadInput,
+                                WorkFailed, one_line, write_crash_log)
 
 # Modules that contribute subcommands, in the order they appear in --help.
 COMMAND_MODULES = (
@@ -60,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command line; returns the exit code (0 done, 1 failed or ended early, 2 bad input, 3 internal
+    error with a crash log, 130 interrupted)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
@@ -70,14 +78,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except BadInput as e:
-        print(f"bulletdrive {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        print(f"bulletdrive {args.command}: error: {one_line(e, 2000)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except WorkFailed as e:
-        print(f"bulletdrive {args.command}: failed: {e}", file=sys.stderr)
-        return 1
+        print(f"bulletdrive {args.command}: failed: {one_line(e, 2000)}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"bulletdrive {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except Exception as e:  # noqa: BLE001 - an internal error: one line here, the traceback in a crash log
+        log = write_crash_log(e, str(args.command), argv)
+        where = f"traceback in {log}" if log is not None else "no crash log could be written"
+        print(f"bulletdrive {args.command}: internal error: {type(e).__name__}: {one_line(e, 300)} ({where})",
+              file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

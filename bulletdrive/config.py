@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 import sys
 import typing
 from pathlib import Path
@@ -20,6 +21,9 @@ else:  # pragma: no cover
 from bulletdrive.errors import BadInput
 
 T = TypeVar("T")
+
+MAX_TOML_BYTES = 1_000_000
+"""Largest config file read [bytes]."""
 
 
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
@@ -37,10 +41,29 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         kwargs[name] = _convert(hints.get(name, Any), value, f"{where}.{name}")
+        if isinstance(kwargs[name], float) and not math.isfinite(kwargs[name]) and _finite_default(fields[name]):
+            raise BadInput(f"{where}.{name}: expected a finite number, got {value!r}")
     try:
         return cls(**kwargs)
-    except (TypeError, ValueError) as e:
-        raise BadInput(f"{where}: {e}") from None
+    except (TypeError, ValueError, OverflowError) as e:
+        raise BadInput(f"{where}: {' '.join(str(e).split())}") from None
+
+
+def _finite_default(f: dataclasses.Field) -> bool:
+    """True when a float field's default is a finite number (then NaN/inf are refused: TOML has ``nan`` and
+    ``inf`` literals); fields whose default is NaN use it as "not set"."""
+    d = f.default
+    return not (isinstance(d, float) and not math.isfinite(d))
+
+
+def check_ranges(obj: Any, ranges: dict[str, tuple[float, float]], where: str = "") -> None:
+    """``ValueError`` naming the first field of ``obj`` whose value is not a finite number in its closed
+    range ``(lo, hi)`` (``math.inf`` for an open end). For configs' ``__post_init__``."""
+    for name, (lo, hi) in ranges.items():
+        v = getattr(obj, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+            rng = f">= {lo:g}" if hi == math.inf else f"<= {hi:g}" if lo == -math.inf else f"in [{lo:g}, {hi:g}]"
+            raise ValueError(f"{where}{name}: expected a finite number {rng}, got {v!r}")
 
 
 def _convert(tp: Any, value: Any, where: str) -> Any:
@@ -68,13 +91,21 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, str):
             raise BadInput(f"{where}: expected a string, got {value!r}")
         return value
-    if origin is tuple and isinstance(value, (list, tuple)):
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise BadInput(f"{where}: expected a list, got {value!r}")
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, where) for v in value)
-        if len(args) != len(value):
+            out = tuple(_convert(args[0], v, where) for v in value)
+        elif len(args) != len(value):
             raise BadInput(f"{where}: expected {len(args)} values, got {len(value)}")
-        return tuple(_convert(a, v, where) for a, v in zip(args, value))
+        else:
+            out = tuple(_convert(a, v, where) for a, v in zip(args, value))
+        if any(isinstance(v, float) and not math.isfinite(v) for v in out):
+            raise BadInput(f"{where}: expected finite numbers, got {list(value)!r}")
+        return out
+    if origin is dict and not isinstance(value, dict):
+        raise BadInput(f"{where}: expected a table, got {value!r}")
     if origin is typing.Literal:
         if value not in typing.get_args(tp):
             raise BadInput(f"{where}: {value!r} is not one of {list(typing.get_args(tp))}")
@@ -100,13 +131,27 @@ def to_dict(obj: Any) -> dict[str, Any]:
 def load_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file; a missing or malformed file is a :class:`BadInput` naming the file."""
     p = Path(path)
+    if p.is_dir():
+        raise BadInput(f"{p}: is a folder, expected a TOML file")
     try:
         with open(p, "rb") as f:
-            return tomllib.load(f)
+            raw = f.read(MAX_TOML_BYTES + 1)
     except FileNotFoundError:
         raise BadInput(f"{p}: no such file") from None
+    except OSError as e:
+        raise BadInput(f"{p}: cannot be read ({e.strerror or e})") from None
+    if len(raw) > MAX_TOML_BYTES:
+        raise BadInput(f"{p}: larger than {MAX_TOML_BYTES} bytes, not a config file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadInput(f"{p}: not valid UTF-8 (byte {e.start}), expected a TOML file") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise BadInput(f"{p}: not valid TOML ({e})") from None
+        raise BadInput(f"{p}: not valid TOML ({' '.join(str(e).split())})") from None
+    except RecursionError:
+        raise BadInput(f"{p}: not valid TOML (nested too deeply)") from None
 
 
 def dump_toml(data: dict[str, Any]) -> str:
@@ -134,4 +179,4 @@ def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T
     data = load_toml(path)
     if section is not None:
         data = data.get(section, {})
-    return from_dict(cls, data, where=str(path))
+    return from_dict(cls, data, where=f"{path}:{section}" if section else str(path))

@@ -1,30 +1,79 @@
-"""Small file helpers shared by every writer: atomic writes (temp name, then rename) and JSON output."""
+"""Small file helpers shared by every writer: atomic outputs (temporary name, fsync, rename, fsync of the
+folder), output-folder checks, JSON output and JSON input with a nesting cap."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import re
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from bulletdrive.errors import BadInput
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and an atomic rename, so a reader
-    never sees a truncated file, even if the process is killed mid-write."""
+MAX_JSON_DEPTH = 64
+"""Deepest nesting of arrays/objects accepted in any JSON input (track.json, label files, camera files,
+checkpoint metadata, log metadata) [levels]."""
+
+PARTIAL_SUFFIX = ".partial"
+"""Suffix of the data files of a run that ended early (``frames.csv.partial``); its ``metrics.json`` says
+``complete: false``."""
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Flush a folder's entries (the rename) to disk; a no-op where folders cannot be opened (Windows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path, suffix: str = ".tmp", mode: int | None = None) -> Iterator[Path]:
+    """Write ``path`` atomically: yields a temporary path in the same folder for the caller (or a library:
+    torch.save, cv2.VideoWriter, a zip writer) to write; on a normal exit the file is fsynced, given normal
+    permissions (0666 less the umask, or ``mode``) and renamed over ``path``, then the folder is fsynced, so a
+    reader never sees a truncated file even after a crash or power loss. On an exception the temporary file
+    is removed and ``path`` is left as it was. ``suffix`` ends the temporary name (``.tmp.mp4`` for writers
+    that pick the format from the extension)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the file normal permissions
+        yield tmp
+        _fsync_path(tmp)
+        os.chmod(tmp, (0o666 & ~_umask()) if mode is None else mode)  # mkstemp creates 0600
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through :func:`atomic_output`, so a reader never sees a truncated file,
+    even if the process is killed mid-write."""
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
 
 
 def _umask() -> int:
@@ -45,6 +94,106 @@ def write_json(path: str | Path, obj: Any) -> None:
 def dumps_json(obj: Any) -> str:
     """Key-sorted JSON with NaN/inf written as null (standard JSON has no NaN)."""
     return json.dumps(_clean(obj), indent=2, sort_keys=True, allow_nan=False, default=_default)
+
+
+# ---------------------------------------------------------------------------------------------- JSON input
+_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.S)
+
+
+def json_depth(text: str | bytes) -> int:
+    """Deepest nesting of ``[``/``{`` in JSON text (brackets inside strings do not count) [levels]."""
+    import numpy as np
+
+    raw = text.encode("utf-8", "surrogatepass") if isinstance(text, str) else bytes(text)
+    b = np.frombuffer(_STRING.sub(b'""', raw), dtype=np.uint8)
+    step = np.isin(b, (ord("["), ord("{"))).astype(np.int32) - np.isin(b, (ord("]"), ord("}"))).astype(np.int32)
+    return int(np.cumsum(step).max(initial=0)) if len(step) else 0
+
+
+def loads_json(text: str | bytes, where: str, max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """Parse JSON text from ``where`` (a file name, a flag, a metadata key) strictly: nesting deeper than
+    ``max_depth``, invalid UTF-8, NaN/Infinity literals and malformed JSON are one-line :class:`BadInput`
+    errors naming ``where``."""
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise BadInput(f"{where}: not valid UTF-8 (byte {e.start})") from None
+    depth = json_depth(text)
+    if depth > max_depth:
+        raise BadInput(f"{where}: JSON nested {depth} levels deep (at most {max_depth} are accepted)")
+
+    def no_constant(name: str) -> Any:
+        raise ValueError(f"{name} is not a JSON number")
+
+    try:
+        return json.loads(text, parse_constant=no_constant)
+    except json.JSONDecodeError as e:
+        raise BadInput(f"{where}: not valid JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
+    except (ValueError, RecursionError) as e:
+        raise BadInput(f"{where}: not valid JSON ({' '.join(str(e).split())})") from None
+
+
+def read_json(path: str | Path, where: str | None = None) -> Any:
+    """Read and parse a JSON file with :func:`loads_json`; a missing file or a folder is :class:`BadInput`."""
+    p = Path(path)
+    name = where or str(p)
+    if p.is_dir():
+        raise BadInput(f"{name}: is a folder, expected a JSON file")
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise BadInput(f"{name}: no such file") from None
+    except OSError as e:
+        raise BadInput(f"{name}: cannot be read ({e.strerror or e})") from None
+    return loads_json(data, name)
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+_SYSTEM_ROOTS = ("/proc", "/sys")
+
+
+def check_output_path(path: str | Path, flag: str = "--out", folder: bool = True) -> Path:
+    """Refuse an output path that cannot be written, before any work is done: a folder output (``folder``)
+    that is an existing file, a path under a file, under /proc or /sys, or in a folder where no file
+    can be created (checked by creating and removing a probe file, since permissions alone do not stop
+    root). Creates nothing that stays. Returns the path; raises :class:`BadInput` naming ``flag``."""
+    p = Path(path)
+    ap = Path(os.path.abspath(p))
+    if any(str(ap) == r or str(ap).startswith(r + "/") for r in _SYSTEM_ROOTS):
+        raise BadInput(f"{flag} {p}: is under {ap.parts[0]}{ap.parts[1]}, a system folder; give a folder "
+                       f"of your own")
+    if ap.exists():
+        if folder and not ap.is_dir():
+            raise BadInput(f"{flag} {p}: exists and is a file, expected a folder")
+        if not folder and ap.is_dir():
+            raise BadInput(f"{flag} {p}: is a folder, expected a file name")
+    anc = ap if (folder and ap.is_dir()) else ap.parent
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise BadInput(f"{flag} {p}: {anc} is a file, so nothing can be written under it")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".bulletdrive-probe-", dir=anc)
+    except OSError as e:
+        raise BadInput(f"{flag} {p}: {anc} is not writable ({e.strerror or e})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return p
+
+
+def partial_name(path: str | Path) -> Path:
+    """``frames.csv`` -> ``frames.csv.partial``: the name of a data file of a run that ended early."""
+    p = Path(path)
+    return p.with_name(p.name + PARTIAL_SUFFIX)
+
+
+def remove_stale(paths: list[Path]) -> None:
+    """Remove files an earlier run left where this (failed) run would have written, so that no file claiming
+    to be whole remains; missing files are fine."""
+    for p in paths:
+        with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+            p.unlink()
 
 
 def _clean(o: Any) -> Any:

@@ -47,6 +47,15 @@ class LongitudinalConfig:
     held_min_speed_mps: float = 8.0
     """While the path is held the car slows to at most this speed (once lost, to a stop) [m/s]."""
 
+    def __post_init__(self) -> None:
+        from bulletdrive.config import check_ranges
+
+        pos = (1e-6, math.inf)
+        check_ranges(self, {"target_speed_mps": (0.1, 100.0), "lat_accel_max_mps2": pos, "curve_decel_mps2": pos,
+                            "accel_mps2": pos, "comfort_decel_mps2": pos, "speed_gain_1ps": (0, math.inf),
+                            "idm_delta": (0.1, 100.0), "time_gap_s": (0, 100.0), "min_gap_m": (0, 1000.0),
+                            "lost_decel_mps2": (0, math.inf), "held_min_speed_mps": (0, 100.0)})
+
 
 class LongitudinalController:
     """``update(state, path, lead_gap_m, lead_speed_mps, dt) -> accel_mps2``; ``last_record``: the log."""

@@ -30,11 +30,16 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
+from bulletdrive.config import check_ranges
 from bulletdrive.control.base import LateralController, register_controller
 from bulletdrive.control.lateral_model import (NX, ModelKind, continuous_matrices, discretize, measured_state,
                                                propagate, steady_state_per_curvature)
 from bulletdrive.control.path_hold import LocalPath, PathHoldConfig
 from bulletdrive.types import VehicleParams, VehicleState
+
+
+MAX_HORIZON_STEPS = 200
+"""Most prediction steps (``horizon_s / dt_s``) an MPC preset may ask for [steps]."""
 
 
 @dataclass(frozen=True)
@@ -78,8 +83,18 @@ class MPCConfig:
     """Iteration limit of the QP solver (a solve hitting it counts as failed)."""
 
     def __post_init__(self) -> None:
+        inf = math.inf
+        check_ranges(self, {"horizon_s": (1e-3, 60.0), "dt_s": (1e-3, 60.0), "q_lateral": (0, inf),
+                            "q_lateral_rate": (0, inf), "q_heading": (0, inf), "q_heading_rate": (0, inf),
+                            "r_steer": (0, inf), "r_steer_rate": (0, inf), "terminal_weight": (0, inf),
+                            "steer_limit_rad": (0, 1.5), "steer_rate_limit_radps": (0, 100.0),
+                            "latency_s": (0, 1.0), "v_min_mps": (0, 100.0), "speed_quantum_mps": (0, 100.0),
+                            "max_iter": (1, 100_000)})
         if not (0.0 < self.dt_s <= self.horizon_s):
             raise ValueError("need 0 < dt_s <= horizon_s")
+        if self.horizon_s / self.dt_s > MAX_HORIZON_STEPS + 0.5:
+            raise ValueError(f"horizon_s / dt_s = {self.horizon_s / self.dt_s:.0f} steps; at most "
+                             f"{MAX_HORIZON_STEPS} are allowed (the QP grows with the square of the steps)")
         if min(self.q_lateral, self.q_lateral_rate, self.q_heading, self.q_heading_rate, self.r_steer,
                self.r_steer_rate, self.terminal_weight) < 0:
             raise ValueError("weights must be >= 0")

@@ -58,6 +58,17 @@ class PathHoldConfig:
     lost_steer_tau_s: float = 1.0
     """Once the path is lost, the steering command relaxes to zero with this time constant [s]."""
 
+    def __post_init__(self) -> None:
+        from bulletdrive.config import check_ranges
+
+        inf = math.inf
+        check_ranges(self, {"hold_s": (0, 60.0), "decay_m": (1e-3, inf), "fresh_s": (0, 60.0),
+                            "preview_m": (1.0, 1000.0), "step_m": (0.05, 100.0), "history_s": (0, 60.0),
+                            "fusion_gain": (0, 1.0), "outlier_gate_m": (0, inf), "outlier_gate_ahead_m": (0, inf),
+                            "outlier_reset": (1, 1_000_000), "lost_steer_tau_s": (0, 600.0)})
+        if self.preview_m / self.step_m > 20_000:
+            raise ValueError(f"preview_m / step_m = {self.preview_m / self.step_m:.0f} samples; at most 20000")
+
 
 @dataclass(frozen=True)
 class LocalPath:

@@ -16,6 +16,9 @@ from bulletdrive.config import from_dict, load_toml
 
 REFERENCE_HEIGHT_PX = 480
 """Image height the pixel-valued parameters refer to [px]."""
+MAX_HISTORY = 50
+"""Most probability maps (``history``) and remembered frames (``memory_frames``) a config may ask for: each
+map is a float32 image [frames]."""
 
 
 @dataclass(frozen=True)
@@ -199,8 +202,21 @@ class PerceptionConfig:
     """Points per sampled line in the output [points]."""
 
     def __post_init__(self) -> None:
+        import dataclasses
+
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            if any(isinstance(x, float) and not math.isfinite(x) for x in vals):
+                raise ValueError(f"{f.name}: expected a finite number, got {v!r}")
         r0, r1 = self.roi_rows
         checks = [
+            (self.history <= MAX_HISTORY, f"history must be <= {MAX_HISTORY} [frames]"),
+            (0 <= self.memory_frames <= MAX_HISTORY, f"memory_frames must be in [0, {MAX_HISTORY}] [frames]"),
+            (2 <= self.line_samples <= 1000, "line_samples must be in [2, 1000]"),
+            (1 <= self.pair_candidates <= 20, "pair_candidates must be in [1, 20]"),
+            (self.lane_width_m > 0, "lane_width_m must be > 0"),
+            (self.min_lane_width_m > 0, "min_lane_width_m must be > 0"),
             (0.0 < self.threshold < 1.0, "threshold must be in (0, 1)"),
             (0.0 < self.max_lane_fraction <= 1.0, "max_lane_fraction must be in (0, 1]"),
             (0.0 <= r0 <= r1 < 1.0, "roi_rows must be fractions 0 <= first <= last < 1"),

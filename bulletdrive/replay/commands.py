@@ -5,7 +5,6 @@ holds),
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -51,9 +50,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
     p.add_argument(
         "--runtime",
-        choices=("torch", "torch-fused", "torch-bf16", "onnxruntime"),
-        default="torch",
-        help="CNN runtime",
+        default="fast",
+        help="CNN runtime: fast (default: the fastest installed, as for drive), torch, torch-fused, torch-bf16, "
+        "onnxruntime, openvino, openvino-bf16, openvino-int8, onnxruntime-nospin",
     )
     p.add_argument("--camera-topic", metavar="T", help="camera topic (default: found by schema)")
     p.add_argument(
@@ -98,17 +97,20 @@ def register(subparsers: Any) -> None:
 
 
 def _load_camera(path: str):
+    from bulletdrive.errors import one_line
+    from bulletdrive.io import read_json
     from bulletdrive.sim.camera import Camera
 
+    d = read_json(path, f"--camera {path}")
     try:
-        d = json.loads(Path(path).read_text())
-        d = d.get("camera", d)
-        return Camera.from_dict(d)
-    except FileNotFoundError:
-        raise BadInput(f"--camera {path}: no such file") from None
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
+        d = d.get("camera", d) if isinstance(d, dict) else d
+        cam = Camera.from_dict(d)
+        cam.check_ground_view()
+        return cam
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, ZeroDivisionError, OverflowError) as e:
+        what = f"missing field {e}" if isinstance(e, KeyError) else one_line(e)
         raise BadInput(
-            f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({e})"
+            f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({what})"
         ) from None
 
 

@@ -10,7 +10,6 @@ Problems that leave nothing usable (empty file, not an MCAP) raise :class:`~bull
 from __future__ import annotations
 
 import io
-import json
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -308,7 +307,10 @@ def camera_metadata(log: McapLog) -> dict[str, Any] | None:
     md = log.metadata.get("bulletdrive.camera")
     if not md or "camera" not in md:
         return None
-    try:
-        return json.loads(md["camera"])
-    except json.JSONDecodeError:
-        return None
+    from bulletdrive.io import loads_json
+
+    d = loads_json(md["camera"], f"{log.path}: log metadata bulletdrive.camera")
+    if not isinstance(d, dict):
+        raise BadInput(f"{log.path}: log metadata bulletdrive.camera: expected a JSON object, got "
+                       f"{type(d).__name__}")
+    return d

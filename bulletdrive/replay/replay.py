@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from bulletdrive.errors import BadInput
-from bulletdrive.io import write_json
+from bulletdrive.errors import BadInput, WorkFailed, one_line
+from bulletdrive.io import PARTIAL_SUFFIX, check_output_path, partial_name, remove_stale, write_json
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.replay import labels as tl
 from bulletdrive.replay.images import ImageDecodeError, decode_compressed, decode_raw
@@ -54,26 +54,60 @@ ANNOTATED_TOPICS = Topics(
 
 
 def _resolve_camera(
-    camera: Camera | None, prof: ReplayProfile, mlog: McapLog, aux: SideData, width: int, height: int
+    camera: Camera | None, prof: ReplayProfile, mlog: McapLog, aux: SideData, width: int, height: int,
+    height_m: float | None = None, pitch_deg: float | None = None,
 ) -> tuple[Camera, str]:
-    """Camera model for frames of ``width`` x ``height`` and where it came from."""
+    """Camera model for frames of ``width`` x ``height`` and where it came from (mount overridden by
+    ``height_m`` / ``pitch_deg`` where given). A camera that is degenerate (zero, negative or non-finite
+    intrinsics, a malformed matrix) or that cannot see the ground is :class:`BadInput` naming its source."""
+    where = ["the camera model"]
+    try:
+        cam, src = _camera_source(camera, prof, mlog, aux, width, height, where)
+        where[0] = src
+        if height_m is not None or pitch_deg is not None:
+            mt = cam.mount
+            cam = cam.with_mount(replace(
+                mt,
+                z_m=mt.z_m if height_m is None else float(height_m),
+                pitch_rad=mt.pitch_rad if pitch_deg is None else math.radians(pitch_deg),
+            ))
+            src += " + mount flags"
+            where[0] = src
+        cam.check_ground_view()
+    except (KeyError, TypeError, ValueError, IndexError, ZeroDivisionError, OverflowError,
+            np.linalg.LinAlgError) as e:
+        what = f"missing field {e}" if isinstance(e, KeyError) else one_line(e)
+        raise BadInput(f"{mlog.path}: camera from {where[0]}: {what}") from None
+    return cam, src
+
+
+def _camera_source(
+    camera: Camera | None, prof: ReplayProfile, mlog: McapLog, aux: SideData, width: int, height: int,
+    where: list[str],
+) -> tuple[Camera, str]:
+    """(camera, source); ``where[0]`` names the source being read (for an error message)."""
     base_mount = CameraMount()
     if camera is not None:
         cam, src = camera, "argument"
     elif prof.camera.width > 0:
-        cam, src = prof.camera.camera(base_mount), f"profile {prof.name}"
+        src = where[0] = f"profile {prof.name}"
+        cam = prof.camera.camera(base_mount)
     elif (md := camera_metadata(mlog)) is not None:
-        cam, src = Camera.from_dict(md), "log metadata bulletdrive.camera"
+        src = where[0] = "log metadata bulletdrive.camera"
+        cam = Camera.from_dict(md)
         if prof.camera.has_mount:
             cam, src = (
                 cam.with_mount(prof.camera.mount(cam.mount)),
                 src + f" + mount from profile {prof.name}",
             )
-    elif aux.camera_info is not None and int(aux.camera_info.get("width", 0)) > 0:
+    elif aux.camera_info is not None and _int(aux.camera_info.get("width", 0)) > 0:
         ci = aux.camera_info
-        K = np.asarray(ci["k"], float).reshape(3, 3)
+        where[0] = f"CameraInfo {aux.info_topic}"
+        K = np.asarray(ci["k"], float)
+        if K.size != 9:
+            raise ValueError(f"k: expected 9 numbers, got {K.size}")
         cam = Camera.from_intrinsics(
-            K, int(ci["width"]), int(ci["height"]), mount=prof.camera.mount(base_mount)
+            K.reshape(3, 3), _int(ci["width"]), _int(ci["height"]), mount=prof.camera.mount(base_mount)
         )
         src = f"CameraInfo {aux.info_topic}" + (
             f" + mount from profile {prof.name}" if prof.camera.has_mount else " + default mount"
@@ -88,6 +122,12 @@ def _resolve_camera(
         cam = cam.scaled(width, height)
         src += f" scaled to {width}x{height}"
     return cam, src
+
+
+def _int(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+        raise TypeError(f"expected an integer, got {v!r}")
+    return int(v)
 
 
 def _decode_frame(kind: str, msg: dict[str, Any]) -> np.ndarray:
@@ -134,7 +174,7 @@ def run_replay(
     labels: str | Path | None = None,
     out: str | Path | None = None,
     controller: str | None = "mpc",
-    runtime: str = "torch",
+    runtime: str = "fast",
     camera: Camera | None = None,
     annotate: bool = True,
     progress: bool = True,
@@ -160,6 +200,14 @@ def run_replay(
             "--model oracle: a log has no ground-truth lane masks to feed the oracle; use a CNN "
             "(dsunet, unet or a checkpoint)"
         )
+    out_dir = check_output_path(out, "--out") if out is not None else None
+    for name, v in (("--camera-height-m", camera_height_m), ("--camera-pitch-deg", camera_pitch_deg)):
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
+            raise BadInput(f"{name}: expected a finite number, got {v!r}")
+    if camera_height_m is not None and not 0 < camera_height_m <= 100:
+        raise BadInput(f"--camera-height-m: expected a height above the ground up to 100 m, got {camera_height_m}")
+    if camera_pitch_deg is not None and not -90 < camera_pitch_deg < 90:
+        raise BadInput(f"--camera-pitch-deg: expected a pitch in (-90, 90) deg, got {camera_pitch_deg}")
     mlog = McapLog(log)
     if profile:
         prof = load_profile(profile)
@@ -171,7 +219,6 @@ def run_replay(
     decode = make_decoder(cam_ch)
     aux = SideData(mlog, prof)
     label_frames = tl.load_labels(labels) if labels else None
-    out_dir = Path(out) if out is not None else None
 
     rows: list[dict[str, Any]] = []
     estimates: list[PathEstimate] = []
@@ -183,6 +230,8 @@ def run_replay(
     ctrl, ctrl_note, prev_t = None, None, None
     prev_pose: tuple[float, tuple[float, float, float]] | None = None
     fault: str | None = aux.fault
+    error: BaseException | None = None
+    metrics: dict[str, Any] = {}
     skipped: list[str] = []
     tol_ns = int(prof.gt_tolerance_s * 1e9)
     wall0 = time.perf_counter()
@@ -214,19 +263,8 @@ def run_replay(
                 continue
             t1 = time.perf_counter()
             if perception is None:
-                cam, cam_src = _resolve_camera(camera, prof, mlog, aux, rgb.shape[1], rgb.shape[0])
-                if camera_height_m is not None or camera_pitch_deg is not None:
-                    mt = cam.mount
-                    cam = cam.with_mount(
-                        replace(
-                            mt,
-                            z_m=mt.z_m if camera_height_m is None else float(camera_height_m),
-                            pitch_rad=mt.pitch_rad
-                            if camera_pitch_deg is None
-                            else math.radians(camera_pitch_deg),
-                        )
-                    )
-                    cam_src += " + mount flags"
+                cam, cam_src = _resolve_camera(camera, prof, mlog, aux, rgb.shape[1], rgb.shape[0],
+                                               camera_height_m, camera_pitch_deg)
                 perception = _make_perception(perception_factory, model, cam, runtime, prof)
                 mask_row = _mask_rows(prof, cam.height)
                 if controller and aux.series.get("speed") is not None:
@@ -307,6 +345,11 @@ def run_replay(
     except KeyboardInterrupt:
         fault = "interrupted"
         raise
+    except Exception as e:  # noqa: BLE001 - recorded as the reason the outputs are incomplete, then re-raised
+        error = e
+        kind_of = "" if isinstance(e, BadInput) else "internal error "
+        fault = f"{kind_of}at frame {len(rows) + len(skipped)}: {type(e).__name__}: {one_line(e)}"
+        raise
     else:
         got = len(rows) + len(skipped)
         if fault is None and got < cam_ch.count:
@@ -317,7 +360,8 @@ def run_replay(
     finally:
         bar.close()
         wall = time.perf_counter() - wall0
-        if rows or out_dir is None:
+        crashed = error is not None and not isinstance(error, BadInput)
+        if rows or out_dir is None or crashed:
             label_summary = _apply_labels(label_frames, rows, estimates, cam) if label_frames else None
             metrics = replay_metrics(
                 mlog,
@@ -334,29 +378,44 @@ def run_replay(
                 ctrl_note,
                 controller,
             )
-            if recorder is not None:
-                recorder.close()
             if out_dir is not None:
-                write_csv(out_dir / "frames.csv", rows)
-                write_json(out_dir / "metrics.json", metrics)
+                _write_outputs(out_dir, metrics, rows, recorder)
+            elif recorder is not None:
+                recorder.close()
         elif recorder is not None:
             recorder.abort()
     if fault and fault != "interrupted":
         if not rows:
-            kept = "; no frame was processed before it"
-        elif out_dir is not None:
+            raise BadInput(f"{mlog.path}: {fault}; no frame was processed before it; {mlog.contents()}")
+        if out_dir is not None:
             kept = (
-                f"; the {len(rows)} frames before it were written to {out_dir} (metrics.json complete=false)"
+                f"; the {len(rows)} frames before it were written to {out_dir} (metrics.json complete=false, "
+                f"frames.csv{PARTIAL_SUFFIX})"
             )
         else:
             kept = f"; {len(rows)} frames were processed before it"
-        raise BadInput(f"{mlog.path}: {fault}{kept}; {mlog.contents()}")
+        raise WorkFailed(f"{mlog.path}: {fault}{kept}; {mlog.contents()}")
     if not rows:
         raise BadInput(
             f"{mlog.path}: no decodable frame on {cam_ch.topic} ({'; '.join(skipped[:2]) or 'empty'});"
             f" {mlog.contents()}"
         )
     return metrics
+
+
+def _write_outputs(out_dir: Path, metrics: dict[str, Any], rows: list[dict[str, Any]],
+                   recorder: McapRecorder | None) -> None:
+    """metrics.json, frames.csv and annotated.mcap; when the metrics say ``complete: false`` the data files
+    are named ``*.partial`` and whole-looking ones an earlier run left are removed (and vice versa)."""
+    names = [out_dir / "frames.csv", out_dir / "annotated.mcap"]
+    complete = bool(metrics.get("complete"))
+    final = {p: (p if complete else partial_name(p)) for p in names}
+    if recorder is not None:
+        recorder.path = final[out_dir / "annotated.mcap"]  # close() renames its temporary file to .path
+        recorder.close()
+    write_csv(final[out_dir / "frames.csv"], rows)
+    remove_stale([partial_name(p) if complete else p for p in names])
+    write_json(out_dir / "metrics.json", metrics)
 
 
 def _make_perception(

@@ -30,6 +30,24 @@ def _rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+MAX_SIDE_PX = 16384
+"""Largest camera width or height [px]."""
+
+
+def _intrinsic_matrix(K: Any) -> np.ndarray:
+    """K as a (3, 3) float array with finite, positive focal lengths; ``ValueError`` naming what is wrong."""
+    try:
+        K = np.asarray(K, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("camera K: expected a 3x3 matrix of numbers") from None
+    if K.shape != (3, 3):
+        raise ValueError(f"camera K: expected a 3x3 matrix, got shape {K.shape}")
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"camera K: expected finite entries and positive focal lengths, got fx={K[0, 0]:g} "
+                         f"fy={K[1, 1]:g}")
+    return K
+
+
 # Columns: the OpenCV camera axes (x right, y down, z forward) expressed in the vehicle frame at zero angles.
 _CV_IN_VEHICLE = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
@@ -50,6 +68,12 @@ class CameraMount:
     """Yaw, positive looking left [rad]."""
     roll_rad: float = 0.0
     """Roll about the optical axis direction (vehicle x), positive right side down [rad]."""
+
+    def __post_init__(self) -> None:
+        for name in ("x_m", "y_m", "z_m", "pitch_rad", "yaw_rad", "roll_rad"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"camera mount {name}: expected a finite number, got {v!r}")
 
     def rotation(self) -> np.ndarray:
         """R_vc: maps camera-frame (OpenCV) vectors into the vehicle frame."""
@@ -81,19 +105,38 @@ class Camera:
     cy: float | None = None
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"camera resolution must be positive, got {self.width}x{self.height}")
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 < v <= MAX_SIDE_PX:
+                raise ValueError(f"camera {name}: expected an integer from 1 to {MAX_SIDE_PX} px, got {v!r}")
+        if not (isinstance(self.fov_y_deg, (int, float)) and 0.0 < self.fov_y_deg < 180.0):
+            raise ValueError(f"camera fov_y_deg: expected a number in (0, 180), got {self.fov_y_deg!r}")
         f = 0.5 * self.height / math.tan(math.radians(self.fov_y_deg) / 2)
         for name, value in (("fx", f), ("fy", f), ("cx", (self.width - 1) / 2), ("cy", (self.height - 1) / 2)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float(value))
+        for name in ("fx", "fy", "cx", "cy"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)) or (name[0] == "f" and v <= 0):
+                raise ValueError(f"camera {name}: expected a finite{' positive' if name[0] == 'f' else ''} "
+                                 f"number of pixels, got {v!r}")
+
+    def check_ground_view(self) -> None:
+        """``ValueError`` unless the camera sees the ground: mounted above it (``z_m`` > 0) and pitched so
+        that its bottom image row looks below the horizon (a camera pitched up sees no road)."""
+        if self.mount.z_m <= 0:
+            raise ValueError(f"camera mount z_m: the camera must be above the ground, got {self.mount.z_m!r} m")
+        ground = self.pixel_to_ground(np.array([[self.cx, self.height - 1.0]]))[0]
+        if not np.all(np.isfinite(ground)):
+            raise ValueError(f"camera mount pitch_rad {self.mount.pitch_rad:.4g}: the bottom image row looks "
+                             "at or above the horizon, so no ground is visible")
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_intrinsics(cls, K: np.ndarray, width: int, height: int, mount: CameraMount | None = None,
                         **kw: Any) -> "Camera":
         """A camera with the given 3x3 intrinsic matrix (OpenCV convention)."""
-        K = np.asarray(K, dtype=float)
+        K = _intrinsic_matrix(K)
         fov = math.degrees(2 * math.atan(0.5 * height / K[1, 1]))
         return cls(width=width, height=height, fov_y_deg=fov, mount=mount or CameraMount(), fx=float(K[0, 0]),
                    fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]), **kw)
@@ -116,7 +159,13 @@ class Camera:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Camera":
-        K = np.asarray(d["K"], dtype=float)
+        """Inverse of :meth:`to_dict`; ``KeyError``/``TypeError``/``ValueError`` naming the field when one is
+        missing or of the wrong type or shape."""
+        if not isinstance(d, dict):
+            raise TypeError(f"camera: expected an object, got {type(d).__name__}")
+        K = _intrinsic_matrix(d["K"])
+        if not isinstance(d["mount"], dict):
+            raise TypeError(f"camera mount: expected an object, got {type(d['mount']).__name__}")
         return cls(width=int(d["width"]), height=int(d["height"]), fov_y_deg=float(d["fov_y_deg"]),
                    mount=CameraMount(**d["mount"]), near_m=float(d.get("near_m", 0.1)),
                    far_m=float(d.get("far_m", 250.0)), fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]),

@@ -1,4 +1,5 @@
-"""Bad logs exit 2 with one line naming what the log does contain; frames before a fault are kept."""
+"""Bad logs exit 2 with one line naming what the log does contain; frames before a fault are kept as
+``*.partial`` files beside a metrics.json that says ``complete: false`` (exit 1)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from mcap.writer import Writer
 
 from bulletdrive.cli import main
-from bulletdrive.errors import BadInput
+from bulletdrive.errors import BadInput, WorkFailed
 from bulletdrive.replay import ros2_schemas as rs
 from bulletdrive.replay.record import McapRecorder
 from bulletdrive.replay.replay import run_replay
@@ -138,7 +139,7 @@ def test_log_cut_at_half_keeps_frames_before_the_fault(
     assert 0 < n_readable < 12
 
     o = tmp_path / "o"
-    with pytest.raises(BadInput) as exc:
+    with pytest.raises(WorkFailed) as exc:
         run_replay(cut, out=o, controller=None, progress=False, perception_factory=recording_perception)
     line = str(exc.value)
     assert "\n" not in line and "truncated or corrupt" in line
@@ -147,10 +148,11 @@ def test_log_cut_at_half_keeps_frames_before_the_fault(
     assert len(recording_perception.made[0].seen) == n_readable
     m = json.loads((o / "metrics.json").read_text())
     assert m["complete"] is False and m["frames"] == n_readable and "truncated" in m["error"]
-    assert len((o / "frames.csv").read_text().splitlines()) == n_readable + 1
+    assert len((o / "frames.csv.partial").read_text().splitlines()) == n_readable + 1
+    assert not (o / "frames.csv").exists() and not (o / "annotated.mcap").exists()
     from bulletdrive.replay.reader import McapLog
 
-    assert McapLog(o / "annotated.mcap").topics["/replay/overlay/compressed"].count == n_readable
+    assert McapLog(o / "annotated.mcap.partial").topics["/replay/overlay/compressed"].count == n_readable
 
 
 def test_log_cut_at_half_through_the_cli(tmp_path, capsys, make_road, tiny_checkpoint) -> None:
@@ -167,10 +169,10 @@ def test_log_cut_at_half_through_the_cli(tmp_path, capsys, make_road, tiny_check
         ["replay", str(cut), "--model", str(tiny_checkpoint), "--out", str(o), "--controller", "none"], capsys
     )
     line = _one_line(err)
-    assert code == 2 and line.startswith("bulletdrive replay: error: ") and "truncated or corrupt" in line
+    assert code == 1 and line.startswith("bulletdrive replay: failed: ") and "truncated or corrupt" in line
     m = json.loads((o / "metrics.json").read_text())
     assert m["complete"] is False and 0 < m["frames"] < 12 and f"the {m['frames']} frames before it" in line
-    assert len((o / "frames.csv").read_text().splitlines()) == m["frames"] + 1
+    assert len((o / "frames.csv.partial").read_text().splitlines()) == m["frames"] + 1
 
 
 def test_corrupt_frame_is_skipped_and_counted(tmp_path, make_road, recording_perception) -> None:
@@ -207,7 +209,7 @@ def test_corrupted_bytes_inside_the_log(tmp_path, make_road, recording_perceptio
     out = tmp_path / "o"
     try:
         m = run_replay(bad, out=out, controller=None, progress=False, perception_factory=recording_perception)
-    except BadInput as e:
+    except (BadInput, WorkFailed) as e:
         msg = str(e)
         assert "corrupt" in msg and "log contains" in msg and "\n" not in msg
         if (out / "metrics.json").exists():
