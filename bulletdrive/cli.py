@@ -65,6 +65,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+OUTPUT_FLAGS = ("out", "report", "video", "record")
+"""Argument names that are output paths: every command's are checked before it runs (an output under a file,
+under /proc or /sys, or in an unwritable folder is exit 2 before any work); commands check the kind (file or
+folder) themselves."""
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    from bulletdrive.io import check_output_path
+
+    for name in OUTPUT_FLAGS:
+        value = getattr(args, name, None)
+        if isinstance(value, str) and value:
+            check_output_path(value, "--" + name, folder=None)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command line; returns the exit code (0 done, 1 failed or ended early, 2 bad input, 3 internal
     error with a crash log, 130 interrupted)."""
@@ -76,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        _check_outputs(args)
         return int(args.func(args) or 0)
     except BadInput as e:
         print(f"bulletdrive {args.command}: error: {one_line(e, 2000)}", file=sys.stderr)

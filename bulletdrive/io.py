@@ -153,9 +153,10 @@ def read_json(path: str | Path, where: str | None = None) -> Any:
 _SYSTEM_ROOTS = ("/proc", "/sys")
 
 
-def check_output_path(path: str | Path, flag: str = "--out", folder: bool = True) -> Path:
-    """Refuse an output path that cannot be written, before any work is done: a folder output (``folder``)
-    that is an existing file, a path under a file, under /proc or /sys, or in a folder where no file
+def check_output_path(path: str | Path, flag: str = "--out", folder: bool | None = True) -> Path:
+    """Refuse an output path that cannot be written, before any work is done: a folder output (``folder``
+    True; False: a file output; None: either) that is an existing file (or a file output that is a folder),
+    a path under a file, under /proc or /sys, or in a folder where no file
     can be created (checked by creating and removing a probe file, since permissions alone do not stop
     root). Creates nothing that stays. Returns the path; raises :class:`BadInput` naming ``flag``."""
     p = Path(path)
@@ -163,12 +164,12 @@ def check_output_path(path: str | Path, flag: str = "--out", folder: bool = True
     if any(str(ap) == r or str(ap).startswith(r + "/") for r in _SYSTEM_ROOTS):
         raise BadInput(f"{flag} {p}: is under {ap.parts[0]}{ap.parts[1]}, a system folder; give a folder "
                        f"of your own")
-    if ap.exists():
+    if ap.exists() and folder is not None:
         if folder and not ap.is_dir():
             raise BadInput(f"{flag} {p}: exists and is a file, expected a folder")
         if not folder and ap.is_dir():
             raise BadInput(f"{flag} {p}: is a folder, expected a file name")
-    anc = ap if (folder and ap.is_dir()) else ap.parent
+    anc = ap if (folder is not False and ap.is_dir()) else ap.parent
     while not anc.exists():
         anc = anc.parent
     if not anc.is_dir():

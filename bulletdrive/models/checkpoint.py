@@ -81,16 +81,63 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
         raise BadInput(f"{path}: not a readable safetensors checkpoint ({_one_line(e)})") from None
     if raw is None:
         raise BadInput(f"{path}: safetensors file without bulletdrive metadata (not a bulletdrive checkpoint)")
-    try:
-        meta = json.loads(raw)
-    except json.JSONDecodeError as e:
-        raise BadInput(f"{path}: corrupt checkpoint metadata ({e.msg})") from None
-    if meta.get("format") != FORMAT or "architecture" not in meta:
+    from bulletdrive.io import loads_json
+
+    meta = loads_json(raw, f"{path}: checkpoint metadata")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or "architecture" not in meta:
         raise BadInput(f"{path}: metadata is not a {FORMAT} checkpoint")
-    if int(meta.get("format_version", 0)) > FORMAT_VERSION:
-        raise BadInput(f"{path}: checkpoint format {meta['format_version']} is newer than this bulletdrive "
-                       f"reads ({FORMAT_VERSION})")
+    check_metadata(meta, path)
     return meta
+
+
+MAX_INPUT_SIDE_PX = 2048
+"""Largest network input height or width a checkpoint may declare [px]."""
+
+
+def check_metadata(meta: dict[str, Any], path: str | Path) -> None:
+    """BadInput naming the key unless the metadata fields a checkpoint is loaded by have the right type,
+    shape and range (``format_version``, ``architecture``, ``kwargs``, ``output``, ``transform``,
+    ``logit_offset``)."""
+    import math
+
+    def bad(key: str, what: str) -> BadInput:
+        return BadInput(f"{path}: checkpoint metadata {key}: {what}")
+
+    ver = meta.get("format_version", 0)
+    if isinstance(ver, bool) or not isinstance(ver, int) or ver < 0:
+        raise bad("format_version", f"expected a non-negative integer, got {ver!r:.40}")
+    if ver > FORMAT_VERSION:
+        raise BadInput(f"{path}: checkpoint format {ver} is newer than this bulletdrive reads ({FORMAT_VERSION})")
+    arch = meta["architecture"]
+    if not isinstance(arch, str):
+        raise bad("architecture", f"expected a model name, got {arch!r:.40}")
+    info = model_info(arch)
+    if not isinstance(meta.get("kwargs", {}), dict):
+        raise bad("kwargs", f"expected an object of keyword arguments, got {meta.get('kwargs')!r:.40}")
+    big = [k for k, v in meta.get("kwargs", {}).items() if isinstance(v, (int, float)) and abs(v) > 4096]
+    if big:
+        raise bad("kwargs", f"{big[0]} = {meta['kwargs'][big[0]]!r} is beyond any architecture's range (<= 4096)")
+    out = meta.get("output", info.output)
+    if out not in ("sigmoid", "softmax"):
+        raise bad("output", f"expected 'sigmoid' or 'softmax', got {out!r:.40}")
+    lo = meta.get("logit_offset", 0.0)
+    if isinstance(lo, bool) or not isinstance(lo, (int, float)) or not math.isfinite(lo):
+        raise bad("logit_offset", f"expected a finite number, got {lo!r:.40}")
+    tr = meta.get("transform")
+    if not isinstance(tr, dict):
+        raise bad("transform", f"expected an object (the input transform), got {tr!r:.40}")
+    try:
+        t = InputTransform.from_dict(tr)
+    except (TypeError, ValueError) as e:
+        raise bad("transform", " ".join(str(e).split())) from None
+    except BadInput as e:
+        raise bad("transform", str(e).replace("--input: ", "").replace("input transform: ", "")) from None
+    if max(t.height, t.width) > MAX_INPUT_SIDE_PX:
+        raise bad("transform", f"input {t.height}x{t.width} exceeds {MAX_INPUT_SIDE_PX} px per side")
+    if len(t.mean) != 3 or len(t.std) != 3:
+        raise bad("transform", f"mean and std need 3 values (RGB), got {len(t.mean)} and {len(t.std)}")
+    if not all(math.isfinite(v) for v in (*t.mean, *t.std)) or min(t.std) <= 0:
+        raise bad("transform", f"mean and std must be finite and std positive, got mean {t.mean} std {t.std}")
 
 
 def load_checkpoint(path: str | Path, architecture: str | None = None,
@@ -108,8 +155,14 @@ def load_checkpoint(path: str | Path, architecture: str | None = None,
         state = load_file(str(path), device="cpu")
     except Exception as e:
         raise BadInput(f"{path}: corrupt or truncated checkpoint ({_one_line(e)})") from None
-    model = create_model(arch, **meta.get("kwargs", {}))
+    try:
+        model = create_model(arch, **meta.get("kwargs", {}))
+    except (TypeError, ValueError) as e:
+        raise BadInput(f"{path}: checkpoint metadata kwargs do not fit {arch!r} ({_one_line(e)})") from None
     state = {k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}
+    nonfinite = sorted(k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all()))
+    if nonfinite:
+        raise BadInput(f"{path}: {len(nonfinite)} weight tensors hold NaN or inf, e.g. {nonfinite[0]}")
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))

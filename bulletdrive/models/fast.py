@@ -155,13 +155,39 @@ def _openvino_int8(model: nn.Module, output: str, hw: tuple[int, int], threads: 
     if path is None:
         raise BadInput(f"--runtime openvino-int8: no int8 model made from these weights at {hw[0]}x{hw[1]} in "
                        f"{', '.join(map(str, int8_folders()))}; make one with scripts/quantize_int8.py")
-    return OpenVinoSession(path.read_bytes(), hw, "bf16", threads)
+    try:
+        return OpenVinoSession(path.read_bytes(), hw, "bf16", threads)
+    except BadInput:
+        raise
+    except Exception as e:  # noqa: BLE001 - OpenVINO's errors for a corrupt graph are of its own types
+        raise BadInput(f"--runtime openvino-int8: {path} cannot be compiled (corrupt?): "
+                       f"{type(e).__name__}: {' '.join(str(e).split())[:150]}") from None
+
+
+_WARNED: set[str] = set()
+
+
+def warn_once(message: str) -> None:
+    """Log ``message`` as one warning line, once per process (a refused file is not reported per frame)."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        import logging
+
+        logging.getLogger(__name__).warning(message)
 
 
 def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
           logit_offset: float = 0.0) -> object:
-    backend = RUNTIMES[fast_backend(model, hw, logit_offset)]
-    return backend(model, output, hw, threads, logit_offset=logit_offset)
+    """The fastest available runtime; an int8 file that cannot be compiled is refused with one warning and the
+    next runtime (``openvino-bf16``) is used."""
+    name = fast_backend(model, hw, logit_offset)
+    try:
+        return RUNTIMES[name](model, output, hw, threads, logit_offset=logit_offset)
+    except BadInput as e:
+        if name != "openvino-int8":
+            raise
+        warn_once(f"runtime fast: {' '.join(str(e).split())}; using openvino-bf16 instead")
+        return RUNTIMES["openvino-bf16"](model, output, hw, threads, logit_offset=logit_offset)
 
 
 def fast_backend(model: nn.Module | None = None, hw: tuple[int, int] | None = None,

@@ -96,7 +96,15 @@ def find_int8_model(model: nn.Module, input_hw: tuple[int, int], folders: Sequen
         return None
     digest = weights_sha256(model)
     for f in files:
-        meta = read_int8_meta(f)
+        try:
+            meta = read_int8_meta(f)
+            if not isinstance(meta, dict):
+                raise ValueError("its metadata is not a JSON object")
+        except Exception as e:  # noqa: BLE001 - a corrupt file is refused (one warning), the search goes on
+            from bulletdrive.models.fast import warn_once
+
+            warn_once(f"int8 model {f} refused: unreadable ({type(e).__name__}: {' '.join(str(e).split())[:120]})")
+            continue
         if (meta.get("weights_sha256") == digest and list(meta.get("input_hw", [])) == list(input_hw)
                 and abs(float(meta.get("logit_offset", 0.0)) - float(logit_offset)) < 1e-9):
             return f

@@ -14,7 +14,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -157,6 +157,29 @@ def plot_curve(history: dict, path: Path, title: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+_STATE_KEYS = {"model": str, "weights": dict, "optimizer": dict, "step": int, "epoch": int,
+               "elapsed_s": (int, float), "history": dict, "best": dict, "rng": dict, "torch_rng": torch.Tensor}
+
+
+def _check_resume_state(state: Any, path: Path, arch: str, model: torch.nn.Module) -> None:
+    """BadInput naming the field unless ``state`` is a training state of ``arch`` whose weights fit ``model``
+    (loaded into it)."""
+    if not isinstance(state, dict):
+        raise BadInput(f"{path}: training state is a {type(state).__name__}, expected a dict")
+    for key, tp in _STATE_KEYS.items():
+        if not isinstance(state.get(key), tp) or isinstance(state.get(key), bool):
+            raise BadInput(f"{path}: training state field {key!r} is missing or of the wrong type")
+    if state["model"] != arch:
+        raise BadInput(f"{path}: training state is for model {state['model']!r}, not {arch!r}")
+    try:
+        model.load_state_dict(state["weights"])
+    except (RuntimeError, TypeError, KeyError, AttributeError) as e:
+        raise BadInput(f"{path}: training state weights do not fit {arch!r} "
+                       f"({' '.join(str(e).split())[:150]})") from None
+    if not all(torch.isfinite(t).all() for t in model.state_dict().values() if t.is_floating_point()):
+        raise BadInput(f"{path}: training state weights hold NaN or inf")
+
+
 def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[int], str]],
           val_sources: Sequence[tuple[LaneFrames, Sequence[int], str]], out: str | Path,
           resume: bool = False, init: str | Path | None = None, threads: int | None = None,
@@ -191,10 +214,7 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
         except Exception as e:
             raise BadInput(f"{paths['state']}: corrupt training state ({' '.join(str(e).split())[:150]})") \
                 from None
-        if state.get("model") != cfg.model:
-            raise BadInput(f"{paths['state']}: training state is for model {state.get('model')!r}, "
-                           f"not {cfg.model!r}")
-        model.load_state_dict(state["weights"])
+        _check_resume_state(state, paths["state"], cfg.model, model)
     elif init is not None:
         init_model, _ = load_checkpoint(init, architecture=cfg.model)
         model.load_state_dict(init_model.state_dict())
@@ -217,11 +237,15 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
     history: dict = {"step": [], "loss": [], "lr": [], "val": []}
     best = {"f1": -1.0}
     if state is not None:
-        opt.load_state_dict(state["optimizer"])
-        step, epoch, elapsed = int(state["step"]), int(state["epoch"]), float(state["elapsed_s"])
-        history, best = state["history"], state["best"]
-        rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
+        try:
+            opt.load_state_dict(state["optimizer"])
+            step, epoch, elapsed = int(state["step"]), int(state["epoch"]), float(state["elapsed_s"])
+            history, best = state["history"], state["best"]
+            rng.bit_generator.state = state["rng"]
+            torch.set_rng_state(state["torch_rng"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise BadInput(f"{paths['state']}: training state does not fit this run "
+                           f"({type(e).__name__}: {' '.join(str(e).split())[:150]})") from None
 
     pos_frac = float(train_frames.targets.mean())
     base_meta = {"architecture": cfg.model, "kwargs": dict(cfg.model_kwargs), "transform": transform.to_dict(),

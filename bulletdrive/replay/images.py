@@ -35,6 +35,46 @@ _RAW: dict[str, tuple[int, int, int | None]] = {
 RAW_ENCODINGS = tuple(_RAW)
 COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
 
+MAX_IMAGE_SIDE_PX = 4096
+"""Largest width or height of a camera frame that replay decodes [px]."""
+MAX_IMAGE_PIXELS = 4096 * 3072
+"""Most pixels of a camera frame that replay decodes (12.6 MP; 1280x720 is 0.9 MP) [px]."""
+MAX_ROW_PADDING_BYTES = 4096
+"""Largest row padding (``step`` minus the bytes of one row of pixels) of a raw image [bytes]."""
+
+
+def check_image_size(width: int, height: int, what: str = "image") -> None:
+    """:class:`ImageDecodeError` unless ``width`` x ``height`` is within the documented caps."""
+    if not (0 < width <= MAX_IMAGE_SIDE_PX and 0 < height <= MAX_IMAGE_SIDE_PX) or width * height > MAX_IMAGE_PIXELS:
+        raise ImageDecodeError(
+            f"{what} of {width}x{height} px is outside the limits (sides 1-{MAX_IMAGE_SIDE_PX} px, at most "
+            f"{MAX_IMAGE_PIXELS} px)"
+        )
+
+
+def compressed_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG IHDR or a JPEG start-of-frame header without decoding; None if not found."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] != b"\xff\xd8":
+        return None
+    i, n = 2, len(data)
+    while i + 4 <= n:
+        if data[i] != 0xFF:
+            i += 1
+            continue
+        marker = data[i + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7 or marker == 0xFF:
+            i += 1 if marker == 0xFF else 2
+            continue
+        seg = int.from_bytes(data[i + 2 : i + 4], "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC) and i + 9 <= n:
+            return int.from_bytes(data[i + 7 : i + 9], "big"), int.from_bytes(data[i + 5 : i + 7], "big")
+        if marker == 0xDA or seg < 2:
+            return None
+        i += 2 + seg
+    return None
+
 
 def compressed_kind(fmt: str) -> str | None:
     """``jpeg``/``png`` from a CompressedImage ``format`` (``"jpeg"``, ``"png"``, image_transport's
@@ -53,9 +93,19 @@ def decode_compressed(data: bytes, fmt: str = "") -> np.ndarray:
     """JPEG/PNG bytes -> RGB. ``fmt`` is checked when given (an empty format is sniffed from the bytes)."""
     if fmt and compressed_kind(fmt) is None:
         raise ImageDecodeError(f"unsupported CompressedImage format {fmt!r} (supported: jpeg, png)")
-    arr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if not data:
+        raise ImageDecodeError(f"empty {fmt or 'compressed'} image (0 bytes)")
+    size = compressed_size(data)
+    if size is not None:
+        check_image_size(*size, what=f"{fmt or 'compressed'} image")
+    try:
+        arr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error as e:
+        first = next((ln.strip() for ln in str(e).splitlines() if "error:" in ln), "OpenCV error")
+        raise ImageDecodeError(f"corrupt {fmt or 'compressed'} image ({len(data)} bytes): {first}") from None
     if arr is None:
         raise ImageDecodeError(f"corrupt {fmt or 'compressed'} image ({len(data)} bytes)")
+    check_image_size(arr.shape[1], arr.shape[0], what=f"{fmt or 'compressed'} image")
     if arr.dtype != np.uint8:
         arr = (arr >> 8).astype(np.uint8)
     if arr.ndim == 2:
@@ -72,16 +122,20 @@ def decode_raw(
     if encoding not in _RAW:
         raise ImageDecodeError(f"unsupported raw image encoding {encoding!r} (supported: {', '.join(_RAW)})")
     ch, bpc, conv = _RAW[encoding]
+    check_image_size(width, height, what=f"{encoding} image")
     row = width * ch * bpc
     step = step or row
-    if width <= 0 or height <= 0 or step < row or len(data) < step * (height - 1) + row:
+    if not row <= step <= row + MAX_ROW_PADDING_BYTES:
         raise ImageDecodeError(
-            f"{encoding} image {width}x{height} step {step} needs {step * height} bytes, got {len(data)}"
+            f"{encoding} image {width}x{height}: row step {step} bytes is outside {row}-"
+            f"{row + MAX_ROW_PADDING_BYTES} (one row of pixels plus at most {MAX_ROW_PADDING_BYTES} of padding)"
         )
-    buf = np.frombuffer(data, dtype=np.uint8, count=min(len(data), step * height))
-    if len(buf) < step * height:
-        buf = np.concatenate([buf, np.zeros(step * height - len(buf), np.uint8)])
-    rows = buf.reshape(height, step)[:, :row]
+    if len(data) < step * (height - 1) + row:
+        raise ImageDecodeError(
+            f"{encoding} image {width}x{height} step {step} needs {step * (height - 1) + row} bytes, got {len(data)}"
+        )
+    buf = np.frombuffer(data, dtype=np.uint8)
+    rows = np.lib.stride_tricks.as_strided(buf, shape=(height, row), strides=(step, 1), writeable=False)
     if bpc == 2:
         px = rows.copy().view(">u2" if big_endian else "<u2").reshape(height, width)
         img = (px >> 8).astype(np.uint8)

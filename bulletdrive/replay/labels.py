@@ -15,7 +15,6 @@ fitted centre path projected into the image at the same row.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from bulletdrive.errors import BadInput
+from bulletdrive.errors import BadInput, one_line
+from bulletdrive.io import loads_json
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import PathEstimate
 
@@ -44,34 +44,46 @@ def load_labels(path: str | Path) -> list[LabelFrame]:
     p = Path(path)
     if not p.is_file():
         raise BadInput(f"--labels {p}: no such file")
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadInput(f"--labels {p}: not valid UTF-8 (byte {e.start})") from None
     out: list[LabelFrame] = []
-    for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+    for i, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
+        where = f"--labels {p} line {i}"
+        d = loads_json(line, where)
         try:
-            d = json.loads(line)
-            lanes = [[float(x) for x in lane] for lane in d["lanes"]]
-            h = [int(v) for v in d["h_samples"]]
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-            raise BadInput(
-                f"--labels {p} line {i}: expected a TuSimple object with lanes and h_samples "
-                f"({type(e).__name__}: {e})"
-            ) from None
+            if not isinstance(d, dict):
+                raise TypeError(f"a JSON {type(d).__name__}, not an object")
+            lanes = [[_finite(x, "lanes") for x in lane] for lane in d["lanes"]]
+            h = [_integer(v, "h_samples") for v in d["h_samples"]]
+            lt = _integer(d["log_time_ns"], "log_time_ns") if d.get("log_time_ns") is not None else None
+            fi = _integer(d["frame_index"], "frame_index") if d.get("frame_index") is not None else None
+        except (KeyError, TypeError, ValueError) as e:
+            what = f"missing field {e}" if isinstance(e, KeyError) else one_line(e)
+            raise BadInput(f"{where}: expected a TuSimple object with lanes and h_samples ({what})") from None
         if any(len(lane) != len(h) for lane in lanes):
-            raise BadInput(f"--labels {p} line {i}: every lane needs one x per h_samples row ({len(h)})")
-        lt, fi = d.get("log_time_ns"), d.get("frame_index")
-        out.append(
-            LabelFrame(
-                lanes,
-                h,
-                str(d.get("raw_file", "")),
-                int(lt) if lt is not None else None,
-                int(fi) if fi is not None else None,
-            )
-        )
+            raise BadInput(f"{where}: every lane needs one x per h_samples row ({len(h)})")
+        if lt is not None and not 0 <= lt < 2**63:
+            raise BadInput(f"{where}: log_time_ns {lt} is outside 0 .. 2^63-1")
+        out.append(LabelFrame(lanes, h, str(d.get("raw_file", "")), lt, fi))
     if not out:
         raise BadInput(f"--labels {p}: no label lines")
     return out
+
+
+def _integer(v: Any, name: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TypeError(f"{name}: expected an integer, got {v!r:.40}")
+    return v
+
+
+def _finite(v: Any, name: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise TypeError(f"{name}: expected finite numbers, got {v!r:.40}")
+    return float(v)
 
 
 def match_labels(labels: list[LabelFrame], frame_times_ns: list[int]) -> tuple[dict[int, LabelFrame], str]:

@@ -35,6 +35,8 @@ class Signal:
             if not isinstance(v, dict) or part not in v:
                 raise BadInput(f"{self.topic}: message has no field {self.field!r} (fields: {sorted(msg)})")
             v = v[part]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise BadInput(f"{self.topic}: field {self.field!r} holds a {type(v).__name__}, not a number")
         return self.scale * float(v) + self.bias
 
 

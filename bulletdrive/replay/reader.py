@@ -21,7 +21,7 @@ from mcap.stream_reader import StreamReader
 
 from bulletdrive.errors import BadInput
 from bulletdrive.replay import foxglove
-from bulletdrive.replay.cdr import CdrError, parse_schema
+from bulletdrive.replay.cdr import parse_schema
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -281,9 +281,10 @@ def make_decoder(ch: ChannelInfo) -> Callable[[bytes], dict[str, Any]]:
             return foxglove.protobuf_decoder(ch.schema_name, ch.schema_data)
         if enc == "json":
             return foxglove.decode_json
-    except (CdrError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+    except Exception as e:  # noqa: BLE001 - CdrError, protobuf DecodeError, UnicodeDecodeError, ...
+        msg = " ".join(str(e).split())[:200] or type(e).__name__
         raise BadInput(
-            f"{ch.topic}: cannot read schema {ch.schema_name!r} ({ch.schema_encoding}): {e}"
+            f"{ch.topic}: cannot read schema {ch.schema_name!r} ({ch.schema_encoding}): {msg}"
         ) from None
     raise BadInput(
         f"{ch.topic}: unsupported message encoding {enc!r} with schema encoding "

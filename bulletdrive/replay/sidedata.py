@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from bulletdrive.errors import BadInput
+from bulletdrive.errors import BadInput, one_line
 from bulletdrive.replay.profile import ReplayProfile, Signal
 from bulletdrive.replay.reader import LogFault, McapLog, make_decoder
 from bulletdrive.types import LaneGroundTruth
@@ -19,6 +19,26 @@ GT_SCHEMA = "bulletdrive_msgs/msg/LaneGroundTruth"
 ESTIMATE_SCHEMA = "bulletdrive_msgs/msg/PathEstimate"
 CAMERA_INFO_SCHEMA = "sensor_msgs/msg/CameraInfo"
 ODOMETRY_SCHEMA = "nav_msgs/msg/Odometry"
+
+
+def _num(v: Any) -> float:
+    """A numeric field as float; TypeError for anything else (a string, a record, a bool)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise TypeError(f"expected a number, got {type(v).__name__} {v!r:.40}")
+    return float(v)
+
+
+def _expected(topic: str, aux: "SideData") -> str:
+    if topic == aux.gt_topic:
+        return GT_SCHEMA
+    if topic == aux.odometry_topic:
+        return ODOMETRY_SCHEMA
+    if topic == aux.estimate_topic:
+        return ESTIMATE_SCHEMA
+    if topic == aux.info_topic:
+        return CAMERA_INFO_SCHEMA
+    fields = [f"{k}: {s.field}" for k, s in aux.signals.items() if s.topic == topic]
+    return "the profile's signal (" + ", ".join(fields) + ")" if fields else "its schema"
 
 
 @dataclass
@@ -157,37 +177,14 @@ class SideData:
                     msg = decoders[ch.topic](data)
                 except Exception:  # noqa: BLE001 - a corrupt side message is skipped, frames matter
                     continue
-                if ch.topic == self.info_topic and self.camera_info is None:
-                    self.camera_info = msg
-                if ch.topic == self.gt_topic:
-                    self.gt.append(
-                        (
-                            t_ns,
-                            LaneGroundTruth(
-                                s_m=msg["s_m"],
-                                lane=msg["lane"],
-                                offset_m=msg["offset_m"],
-                                heading_rad=msg["heading_rad"],
-                                curvature_1pm=msg["curvature_1pm"],
-                                lane_width_m=msg["lane_width_m"],
-                            ),
-                        )
-                    )
-                if ch.topic == self.odometry_topic:
-                    pos, q = msg["pose"]["pose"]["position"], msg["pose"]["pose"]["orientation"]
-                    yaw = math.atan2(2 * (q["w"] * q["z"] + q["x"] * q["y"]), 1 - 2 * (q["y"] ** 2 + q["z"] ** 2))
-                    poses.append((t_ns, pos["x"], pos["y"], yaw))
-                if ch.topic == self.estimate_topic:
-                    raw["rec_offset"][0].append(t_ns)
-                    raw["rec_offset"][1].append(msg["offset_m"] if msg["offset_available"] else math.nan)
-                    raw["rec_curvature"][0].append(t_ns)
-                    raw["rec_curvature"][1].append(
-                        msg["curvature_1pm"] if msg["curvature_available"] else math.nan
-                    )
-                for k, s in self.signals.items():
-                    if ch.topic == s.topic:
-                        raw[k][0].append(t_ns)
-                        raw[k][1].append(s.read(msg))
+                try:
+                    self._take(ch.topic, t_ns, msg, raw, poses)
+                except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as e:
+                    what = f"message has no field {e}" if isinstance(e, KeyError) else one_line(e)
+                    raise BadInput(
+                        f"{mlog.path}: topic {ch.topic} ({ch.schema_name or '-'}): {what}; expected the fields "
+                        f"of {_expected(ch.topic, self)}"
+                    ) from None
         except LogFault as e:
             self.fault = str(e)
         for k, (ts, vs) in raw.items():
@@ -201,6 +198,43 @@ class SideData:
             self._pose[:, 2] = np.unwrap(self._pose[:, 2])
         self.gt.sort(key=lambda g: g[0])
         self._gt_t = np.asarray([g[0] for g in self.gt], np.int64)
+
+    def _take(self, topic: str, t_ns: int, msg: dict[str, Any], raw: dict[str, tuple[list[int], list[float]]],
+              poses: list[tuple[int, float, float, float]]) -> None:
+        """File one decoded side message (KeyError/TypeError/ValueError where its fields are not the schema's)."""
+        if not isinstance(msg, dict):
+            raise TypeError(f"decoded message is a {type(msg).__name__}, not a record")
+        if topic == self.info_topic and self.camera_info is None:
+            self.camera_info = msg
+        if topic == self.gt_topic:
+            self.gt.append(
+                (
+                    t_ns,
+                    LaneGroundTruth(
+                        s_m=_num(msg["s_m"]),
+                        lane=int(msg["lane"]),
+                        offset_m=_num(msg["offset_m"]),
+                        heading_rad=_num(msg["heading_rad"]),
+                        curvature_1pm=_num(msg["curvature_1pm"]),
+                        lane_width_m=_num(msg["lane_width_m"]),
+                    ),
+                )
+            )
+        if topic == self.odometry_topic:
+            pos, q = msg["pose"]["pose"]["position"], msg["pose"]["pose"]["orientation"]
+            yaw = math.atan2(2 * (q["w"] * q["z"] + q["x"] * q["y"]), 1 - 2 * (q["y"] ** 2 + q["z"] ** 2))
+            poses.append((t_ns, _num(pos["x"]), _num(pos["y"]), _num(yaw)))
+        if topic == self.estimate_topic:
+            raw["rec_offset"][0].append(t_ns)
+            raw["rec_offset"][1].append(_num(msg["offset_m"]) if msg["offset_available"] else math.nan)
+            raw["rec_curvature"][0].append(t_ns)
+            raw["rec_curvature"][1].append(
+                _num(msg["curvature_1pm"]) if msg["curvature_available"] else math.nan
+            )
+        for k, s in self.signals.items():
+            if topic == s.topic:
+                raw[k][0].append(t_ns)
+                raw[k][1].append(s.read(msg))
 
     def pose(self, t_ns: int) -> tuple[float, float, float] | None:
         """World pose (x [m], y [m], yaw [rad]) of the vehicle at ``t_ns`` from the odometry topic: linear

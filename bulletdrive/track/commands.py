@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from bulletdrive.errors import BadInput
+from bulletdrive.io import check_output_path
 from bulletdrive.io import atomic_write_bytes
 from bulletdrive.track.generator import generate_track
 from bulletdrive.track.geometry import Track
@@ -36,6 +37,7 @@ def run_generate(out: str | Path, preset: str | None = None, seed: int = 0, leng
     """Write ``out/track.json`` (and ``out/meshes/*.obj|mtl|png`` unless ``meshes=False``) for a preset or a
     new spec. Everything is built in a temporary folder first, so bad input or a failure writes nothing."""
     t0 = time.perf_counter()
+    check_output_path(out, "--out", folder=True)
     if preset is not None:
         if length_m is not None or lanes is not None:
             raise BadInput("track generate: --preset takes no --length/--lanes (the preset fixes them)")
@@ -49,8 +51,6 @@ def run_generate(out: str | Path, preset: str | None = None, seed: int = 0, leng
         track = generate_track(spec)
     gen_s = time.perf_counter() - t0
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"{out}: --out must be a folder, not a file")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -116,6 +116,7 @@ def run_show(track: str | Path, out: str | Path, dpi: int = 120) -> Path:
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise BadInput(f"{out}: --out must end in .png")
+    check_output_path(out, "--out", folder=False)
     if not 20 <= dpi <= 600:
         raise BadInput(f"--dpi: expected 20-600, got {dpi}")
     tr = load_track(track)

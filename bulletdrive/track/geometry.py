@@ -12,7 +12,6 @@ line j = 0..n lies at d = j w - n w / 2; lines 0 and n are solid edges, the othe
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import fields
 from pathlib import Path
@@ -22,11 +21,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bulletdrive.errors import BadInput
-from bulletdrive.io import atomic_write_text, dumps_json
+from bulletdrive.io import atomic_write_text, dumps_json, read_json
 from bulletdrive.track.spec import TrackSpec
 
 FORMAT = "bulletdrive.track"
 VERSION = 1
+MAX_PROFILE_KNOTS = 1_000_000
+"""Most curvature knots a track.json profile may hold."""
 GRID_STEP_M = 1.0
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
@@ -318,12 +319,24 @@ class Track:
         s_m, k = get(prof, "s_m", "profile"), get(prof, "kappa_1pm", "profile")
         length = get(data, "length_m", "")
         try:
+            if any(isinstance(v, (bool, str)) for v in (*st, length)):
+                raise TypeError("not a number")
             st = tuple(float(v) for v in st)
             s_arr = np.asarray(s_m, dtype=float)
             k_arr = np.asarray(k, dtype=float)
             length = float(length)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise BadInput(f"{where}: start, profile and length_m must hold numbers") from None
+        for name, v in (("start.x_m", st[0]), ("start.y_m", st[1]), ("start.heading_rad", st[2]),
+                        ("length_m", length)):
+            if not math.isfinite(v) or abs(v) > 1e7:
+                raise BadInput(f"{where}: {name}: expected a finite number of magnitude below 1e7, got {v!r}")
+        if len(s_arr) > MAX_PROFILE_KNOTS:
+            raise BadInput(f"{where}: profile has {len(s_arr)} knots, at most {MAX_PROFILE_KNOTS} are accepted")
+        k_max = float(np.max(np.abs(k_arr))) if k_arr.size and np.all(np.isfinite(k_arr)) else 0.0
+        if k_max > (1.0 + 1e-6) / spec.min_radius_m:
+            raise BadInput(f"{where}: profile.kappa_1pm reaches {k_max:.6g} 1/m, beyond the spec's own "
+                           f"min_radius_m {spec.min_radius_m:g} m (|kappa| <= {1.0 / spec.min_radius_m:.6g})")
         try:
             track = cls(spec, s_arr, k_arr, st)
         except BadInput as e:
@@ -343,13 +356,7 @@ class Track:
         path = Path(path)
         if path.is_dir():
             path = path / "track.json"
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise BadInput(f"{path}: no such file") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise BadInput(f"{path}: not valid JSON ({e})") from None
-        return cls.from_json(data, where=str(path))
+        return cls.from_json(read_json(path), where=str(path))
 
     def __repr__(self) -> str:
         return (f"Track({self.name!r}, length={self.length_m:.1f} m, lanes={self.n_lanes}, "

@@ -14,6 +14,8 @@ from typing import Any
 from bulletdrive.errors import BadInput
 
 MAX_LANES = 5
+MAX_ELEVATION_M = 200.0
+"""Largest peak-to-valley height of the hills [m]."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +102,8 @@ class TrackSpec:
         need(self.gap_m > 0, "gap_m", f"expected a positive length, got {self.gap_m!r}")
         need(0 < self.line_width_m <= 0.25 * self.lane_width_m, "line_width_m",
              f"expected 0 < width <= lane_width/4, got {self.line_width_m!r}")
-        need(self.elevation_m >= 0, "elevation_m", f"expected >= 0, got {self.elevation_m!r}")
+        need(0 <= self.elevation_m <= MAX_ELEVATION_M, "elevation_m",
+             f"expected 0-{MAX_ELEVATION_M:g} m, got {self.elevation_m!r}")
         need(abs(self.banking_rad) <= 0.3, "banking_rad", f"expected |banking| <= 0.3 rad, got {self.banking_rad!r}")
         need(0.2 <= self.curviness <= 0.9, "curviness", f"expected 0.2-0.9, got {self.curviness!r}")
         need(isinstance(self.name, str), "name", f"expected a string, got {self.name!r}")
