@@ -197,6 +197,22 @@ def remove_stale(paths: list[Path]) -> None:
             p.unlink()
 
 
+def write_incomplete(folder: str | Path, error: BaseException | str, stale: list[str],
+                     info: dict[str, Any] | None = None) -> Path:
+    """After a run into ``folder`` failed: write ``metrics.json`` saying ``complete: false`` with the reason
+    (``error``: the exception or a sentence) and what is known (``info``), and remove the files named in
+    ``stale`` that an earlier run left there, so that no file claiming to be whole remains. Returns the
+    metrics path."""
+    from bulletdrive.errors import one_line
+
+    folder = Path(folder)
+    reason = error if isinstance(error, str) else f"{type(error).__name__}: {one_line(error)}"
+    remove_stale([folder / n for n in stale])
+    path = folder / "metrics.json"
+    write_json(path, {**(info or {}), "complete": False, "error": reason})
+    return path
+
+
 def _clean(o: Any) -> Any:
     import math
 

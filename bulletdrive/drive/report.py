@@ -139,6 +139,10 @@ def trajectory_png(steps: dict[str, np.ndarray], track: Any, lane: int, title: s
     return _png(fig)
 
 
+REPORT_FILES = ["frames.csv", "steps.csv", "fig4.png", "trajectory.png", "report.md", "metrics.json"]
+"""Files :func:`write_report` writes into the report folder."""
+
+
 def write_report(result: Any, out: Path, command: str = "") -> None:
     """Write the report folder for a :class:`~bulletdrive.drive.runner.DriveResult`."""
     out.mkdir(parents=True, exist_ok=True)

@@ -355,9 +355,9 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
     writes the Fig. 2 panels as an MP4; ``record`` an MCAP log (bulletdrive.replay.record.McapRecorder)."""
     if report is not None:
-        rp = Path(report)
-        if rp.exists() and not rp.is_dir():
-            raise BadInput(f"--report {rp}: exists and is not a folder")
+        from bulletdrive.io import check_output_path
+
+        check_output_path(report, "--report", folder=True)
     for flag, target in (("--video", video), ("--record", record)):
         if target is not None and Path(target).is_dir():
             raise BadInput(f"{flag} {target}: is a folder, expected a file name")
@@ -371,7 +371,21 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
                        perception_config=perception_config, runtime=runtime)
-    result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    try:
+        result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    except BadInput:
+        raise  # rejected before the drive started: nothing was written
+    except Exception as e:
+        if report is not None:  # honest outputs: the report folder says the drive did not complete
+            from bulletdrive.drive.report import REPORT_FILES
+            from bulletdrive.io import write_incomplete
+
+            write_incomplete(report, e, REPORT_FILES, {"model": str(model), "track": str(track), "seed": int(seed),
+                                                       "controller": str(controller), "completed": False})
+        raise
+    result.metrics["complete"] = bool(result.metrics.get("completed"))
+    if not result.metrics["complete"]:
+        result.metrics.setdefault("error", result.metrics.get("end_reason") or "the drive ended early")
     if video is not None:
         result.metrics["video"] = str(video)
     if record is not None:

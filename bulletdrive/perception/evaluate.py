@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from bulletdrive.errors import BadInput, WorkFailed
-from bulletdrive.io import atomic_write_bytes, atomic_write_text, dumps_json, write_json
+from bulletdrive.errors import BadInput, WorkFailed, one_line
+from bulletdrive.io import (atomic_write_bytes, atomic_write_text, check_output_path, dumps_json, write_incomplete,
+                            write_json)
 from bulletdrive.perception.config import PerceptionConfig, config_to_toml, load_perception_config
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception, make_perception
@@ -268,6 +269,10 @@ class _VideoSink:
             self.tmp.unlink(missing_ok=True)
 
 
+EVAL_FILES = ["frames.csv", "fig4.png", "config.toml", "metrics.json"]
+"""Files :func:`run_eval` writes into ``out``."""
+
+
 def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
@@ -291,6 +296,7 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     perception = make_perception(str(model), camera, cfg, runtime)
     model_name = Path(str(model)).stem if str(model) not in ("dsunet", "unet", "oracle") else str(model)
     out = Path(out) if out else Path("runs") / f"eval-{model_name}-{Path(str(data)).resolve().name}"
+    check_output_path(out, "--out", folder=True)
     panels_dir = Path(panels) if panels else None
     sink = None
     if video:
@@ -314,16 +320,19 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
                                        else panels_dir / f"{i:06d}.png", buf.tobytes())
                 if sink is not None:
                     sink.write(img)
-    except BaseException:
+    except BaseException as e:
         if sink is not None:
             sink.close(keep=False)
+        if isinstance(e, Exception) and not (isinstance(e, BadInput) and not rows):
+            write_incomplete(out, f"at frame {len(rows)}: {type(e).__name__}: {one_line(e)}", EVAL_FILES,
+                             {"model": model_name, "data": str(data), "frames": len(rows)})
         raise
     if sink is not None:
         sink.close(keep=True)
     tracks = sorted({str(r["track"]) for r in rows if r["track"] != ""})
     track = ",".join(Path(t).stem if t.endswith(".json") else t for t in tracks) or Path(str(data)).name
     metrics = summarise(rows, model_name, track)
-    metrics.update({"data": str(data), "runtime": runtime if model != "oracle" else "",
+    metrics.update({"data": str(data), "complete": True, "runtime": runtime if model != "oracle" else "",
                     "frame_camera": frame_camera, "odometry": odometry, "wall_s": time.perf_counter() - t0,
                     "camera": {"width": camera.width, "height": camera.height}})
     out.mkdir(parents=True, exist_ok=True)

@@ -14,8 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from bulletdrive.errors import BadInput
-from bulletdrive.io import check_output_path
-from bulletdrive.io import atomic_write_bytes
+from bulletdrive.io import atomic_write_bytes, check_output_path
 from bulletdrive.track.generator import generate_track
 from bulletdrive.track.geometry import Track
 from bulletdrive.track.presets import list_presets, load_track, preset_path
