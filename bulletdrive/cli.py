@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from bulletdrive import __version__
@@ -76,7 +77,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
 
     for name in OUTPUT_FLAGS:
         value = getattr(args, name, None)
-        if isinstance(value, str) and value:
+        if isinstance(value, (str, os.PathLike)) and str(value):
             check_output_path(value, "--" + name, folder=None)
 
 

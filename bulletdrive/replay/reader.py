@@ -24,6 +24,15 @@ from bulletdrive.replay import foxglove
 from bulletdrive.replay.cdr import parse_schema
 
 MAGIC = b"\x89MCAP0\r\n"
+MAX_LOG_TIME_NS = (2**31 - 1) * 1_000_000_000
+"""Latest log time replay accepts [ns]: the largest ROS 2 header stamp (int32 seconds, year 2038)."""
+
+
+def _check_time(ch: "ChannelInfo", t: int, path: Path) -> int:
+    if not 0 <= t <= MAX_LOG_TIME_NS:
+        raise BadInput(f"{path}: {ch.topic}: log time {t} ns is beyond the largest ROS 2 stamp "
+                       f"({MAX_LOG_TIME_NS} ns, 2^31-1 s)")
+    return t
 
 
 class LogFault(Exception):
@@ -186,6 +195,8 @@ class McapLog:
     def contents(self) -> str:
         """One line naming what the log holds: ``topics: /a [type/enc, N], ...``."""
         if not self.channels:
+            if self.fault:
+                return f"the log holds no readable channel: it is truncated or corrupt before any ({self.fault})"
             return "the log holds no channels"
         return "log contains " + ", ".join(
             c.label for c in sorted(self.channels.values(), key=lambda c: c.topic)
@@ -232,7 +243,7 @@ class McapLog:
         if self._buffer is not None:
             for t, cid, data in self._buffer:
                 if cid in wanted:
-                    yield self.channels[cid], t, data
+                    yield self.channels[cid], _check_time(self.channels[cid], t, self.path), data
             if self.fault:
                 raise LogFault(self.fault)
             return
@@ -243,7 +254,9 @@ class McapLog:
                 names = [self.channels[c].topic for c in wanted]
                 for _, ch, msg in reader.iter_messages(topics=names, log_time_order=True):
                     n += 1
-                    yield self.channels[ch.id], msg.log_time, msg.data
+                    yield self.channels[ch.id], _check_time(self.channels[ch.id], msg.log_time, self.path), msg.data
+        except BadInput:
+            raise
         except Exception as e:  # noqa: BLE001 - any failure inside the data section is a fault of the log
             self.fault = f"log is corrupt after {n} messages of the selected topics ({type(e).__name__}: {e})"
             raise LogFault(self.fault) from None

@@ -166,9 +166,15 @@ class Camera:
         K = _intrinsic_matrix(d["K"])
         if not isinstance(d["mount"], dict):
             raise TypeError(f"camera mount: expected an object, got {type(d['mount']).__name__}")
-        return cls(width=int(d["width"]), height=int(d["height"]), fov_y_deg=float(d["fov_y_deg"]),
-                   mount=CameraMount(**d["mount"]), near_m=float(d.get("near_m", 0.1)),
-                   far_m=float(d.get("far_m", 250.0)), fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]),
+        def num(key: str, default: Any = None, kind: type = float) -> Any:
+            v = d[key] if default is None else d.get(key, default)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and v != int(v)):
+                raise TypeError(f"camera {key}: expected {'an integer' if kind is int else 'a number'}, got {v!r:.40}")
+            return kind(v)
+
+        return cls(width=num("width", kind=int), height=num("height", kind=int), fov_y_deg=num("fov_y_deg"),
+                   mount=CameraMount(**d["mount"]), near_m=num("near_m", 0.1),
+                   far_m=num("far_m", 250.0), fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]),
                    cy=float(K[1, 2]))
 
     # ------------------------------------------------------------------ intrinsics / extrinsics
