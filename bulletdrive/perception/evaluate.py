@@ -290,13 +290,13 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
 
     from bulletdrive.perception.render import render_panels
 
+    model_name = Path(str(model)).stem if str(model) not in ("dsunet", "unet", "oracle") else str(model)
+    out = Path(out) if out else Path("runs") / f"eval-{model_name}-{Path(str(data)).resolve().name}"
+    check_output_path(out, "--out", folder=True)
     cfg = _config(config)
     ds = _open(data)
     camera = _camera(ds)
     perception = make_perception(str(model), camera, cfg, runtime)
-    model_name = Path(str(model)).stem if str(model) not in ("dsunet", "unet", "oracle") else str(model)
-    out = Path(out) if out else Path("runs") / f"eval-{model_name}-{Path(str(data)).resolve().name}"
-    check_output_path(out, "--out", folder=True)
     panels_dir = Path(panels) if panels else None
     sink = None
     if video:
