@@ -6,7 +6,7 @@ files; exit 2: nothing written).
 
     nice -n 10 python scripts/fuzz_bench.py --logs 1000 --others 500 --seed 0 --json runs/fuzz_bench.json
 
-Log mutations (a bulletdrive recording: CameraInfo, 8 JPEG frames, speed/steering, ground truth, odometry;
+Log mutations (a bulletdrive recording: CameraInfo, 4 JPEG frames, speed/steering, ground truth, odometry;
 1.7 KB chunks): random byte flips, truncation, zeroed ranges, duplicated and inserted slices. Other inputs
 (in equal shares): controller presets (TOML, used by ``replay --controller``), perception configs (TOML,
 ``eval --config``), track.json (``track show``) and checkpoints (metadata values replaced or removed, bytes
@@ -138,7 +138,7 @@ def build_inputs(d: Path) -> dict:
     log = d / "recorded.mcap"
     with McapRecorder(log, CAM, chunk_size=1700) as rec:
         rec.write_camera_info(0.0)
-        for i in range(8):
+        for i in range(4):
             t = 0.1 * i
             rec.write_image(t, road(i))
             rec.write_vehicle(t, 15.0, 0.01)
