@@ -7,7 +7,6 @@ import json
 import os
 import re
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -44,28 +43,52 @@ def _fsync_path(path: Path) -> None:
         os.close(fd)
 
 
-@contextlib.contextmanager
-def atomic_output(path: str | Path, suffix: str = ".tmp", mode: int | None = None) -> Iterator[Path]:
-    """Write ``path`` atomically: yields a temporary path in the same folder for the caller (or a library:
-    torch.save, cv2.VideoWriter, a zip writer) to write; on a normal exit the file is fsynced, given normal
-    permissions (0666 less the umask, or ``mode``) and renamed over ``path``, then the folder is fsynced, so a
-    reader never sees a truncated file even after a crash or power loss. On an exception the temporary file
-    is removed and ``path`` is left as it was. ``suffix`` ends the temporary name (``.tmp.mp4`` for writers
-    that pick the format from the extension)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        _fsync_path(tmp)
-        os.chmod(tmp, (0o666 & ~_umask()) if mode is None else mode)  # mkstemp creates 0600
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+class AtomicOutput:
+    """One atomic output file: ``tmp`` is a temporary path in the target's folder for the caller (or a library:
+    torch.save, cv2.VideoWriter, a zip writer) to write; :meth:`commit` fsyncs it, gives it normal permissions
+    (0666 less the umask, or ``mode``), renames it over ``path`` and fsyncs the folder, so a reader never sees
+    a truncated file even after a crash or power loss; :meth:`discard` removes it and leaves ``path`` as it
+    was. As a context manager it yields ``tmp`` and commits on a normal exit, discards on an exception (see
+    :func:`atomic_output`); writers that open in one call and finish in another keep the object."""
+
+    def __init__(self, path: str | Path, suffix: str = ".tmp", mode: int | None = None) -> None:
+        self.path = Path(path)
+        self.mode = mode
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=suffix, dir=self.path.parent)
+        os.close(fd)
+        self.tmp = Path(name)
+
+    def commit(self) -> Path:
+        _fsync_path(self.tmp)
+        os.chmod(self.tmp, (0o666 & ~_umask()) if self.mode is None else self.mode)  # mkstemp creates 0600
+        os.replace(self.tmp, self.path)
+        _fsync_dir(self.path.parent)
+        return self.path
+
+    def discard(self) -> None:
+        self.tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> Path:
+        return self.tmp
+
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
+        if exc_type is None:
+            try:
+                self.commit()
+            except BaseException:
+                self.discard()
+                raise
+        else:
+            self.discard()
+
+
+def atomic_output(path: str | Path, suffix: str = ".tmp", mode: int | None = None) -> AtomicOutput:
+    """``with atomic_output(path) as tmp: write(tmp)``: ``path`` appears whole (fsynced, renamed, folder
+    fsynced) when the block ends normally and is left as it was on an exception. ``suffix`` ends the temporary
+    name (``.tmp.mp4`` for writers that pick the format from the extension). The one way bulletdrive writes a
+    file (:class:`AtomicOutput`)."""
+    return AtomicOutput(path, suffix, mode)
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:

@@ -84,21 +84,16 @@ def _csv(columns: dict[str, np.ndarray]) -> str:
 def _png(fig: Any) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
     return buf.getvalue()
 
 
 def fig4_png(frames: dict[str, np.ndarray], title: str, average: int = 11) -> bytes:
     """The paper's Fig. 4: κ and Δ per frame, ground truth red, estimate blue (dotted: 11-frame average)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # an Agg-rendered figure: no pyplot, no process-wide backend
 
     n = np.arange(len(frames["t"]))
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fig = Figure(figsize=(10, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     for ax, gt_key, est_key, ok_key, label in (
             (axes[0], "gt_curvature", "curvature", "curvature_available", "κ [1/m]"),
             (axes[1], "gt_offset", "offset", "offset_available", "Δ [m]")):
@@ -118,12 +113,10 @@ def fig4_png(frames: dict[str, np.ndarray], title: str, average: int = 11) -> by
 
 def trajectory_png(steps: dict[str, np.ndarray], track: Any, lane: int, title: str) -> bytes:
     """Map of the driven trajectory coloured by the true lateral error to the lane centre."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 8))
+    fig = Figure(figsize=(8, 8))
+    ax = fig.subplots()
     for j in range(track.n_lanes + 1):
         pl = track.line_polyline(j, step_m=2.0)
         ax.plot(pl[:, 0], pl[:, 1], color="0.75", lw=0.5)

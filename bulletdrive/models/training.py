@@ -21,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from bulletdrive.errors import BadInput
-from bulletdrive.io import atomic_write_bytes, write_json
+from bulletdrive.io import atomic_output, atomic_write_bytes, write_json
 from bulletdrive.models.augment import AugmentConfig, augment_batch
 from bulletdrive.models.checkpoint import load_checkpoint, save_checkpoint
 from bulletdrive.models.evaluation import evaluate
@@ -126,12 +126,10 @@ def plot_curve(history: dict, path: Path, title: str) -> None:
     """Training loss per step (raw and smoothed) and validation F1 per evaluation, as a PNG."""
     import io
 
-    import matplotlib
+    from matplotlib.figure import Figure  # an Agg-rendered figure: no pyplot, no process-wide backend
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    fig = Figure(figsize=(7, 4), dpi=100)
+    ax = fig.subplots()
     steps, loss = np.asarray(history["step"]), np.asarray(history["loss"])
     if len(loss):
         ax.plot(steps, loss, color="0.8", lw=0.6, label="loss (step)")
@@ -153,7 +151,6 @@ def plot_curve(history: dict, path: Path, title: str) -> None:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -180,6 +177,24 @@ def _check_resume_state(state: Any, path: Path, arch: str, model: torch.nn.Modul
         raise BadInput(f"{path}: training state weights hold NaN or inf")
 
 
+def _torch_threads_restored(fn):
+    """Run ``fn`` with torch's intra-op threads set from its ``threads`` argument (default: all cores) and put
+    the process's setting back afterwards: a library call leaves no process-wide change behind."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        before = torch.get_num_threads()
+        torch.set_num_threads(kwargs.get("threads") or os.cpu_count() or 1)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            torch.set_num_threads(before)
+
+    return wrapper
+
+
+@_torch_threads_restored
 def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[int], str]],
           val_sources: Sequence[tuple[LaneFrames, Sequence[int], str]], out: str | Path,
           resume: bool = False, init: str | Path | None = None, threads: int | None = None,
@@ -200,7 +215,6 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
     transform = cfg.transform()
     device = resolve_device(cfg.device)
     bf16 = use_bf16(cfg.precision, device)
-    torch.set_num_threads(threads or os.cpu_count() or 1)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
 
@@ -284,9 +298,8 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
         st = {"model": cfg.model, "weights": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
               "epoch": epoch, "elapsed_s": elapsed, "history": history, "best": dict(best),
               "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}
-        tmp = paths["state"].with_name(paths["state"].name + ".tmp")
-        torch.save(st, tmp)
-        os.replace(tmp, paths["state"])
+        with atomic_output(paths["state"]) as tmp:
+            torch.save(st, tmp)
         plot_curve(history, paths["curve"], f"{cfg.model}: {n} frames, batch {cfg.batch}")
 
     def done() -> bool:

@@ -12,9 +12,7 @@ import csv
 import io
 import logging
 import math
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import replace
@@ -24,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from bulletdrive.errors import BadInput, WorkFailed, one_line
-from bulletdrive.io import (atomic_write_bytes, atomic_write_text, check_output_path, dumps_json, write_incomplete,
-                            write_json)
+from bulletdrive.io import (AtomicOutput, atomic_write_bytes, atomic_write_text, check_output_path, dumps_json,
+                            write_incomplete, write_json)
 from bulletdrive.perception.config import PerceptionConfig, config_to_toml, load_perception_config
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception, make_perception
@@ -191,13 +189,11 @@ def moving_average(x: np.ndarray, n: int = 11) -> np.ndarray:
 
 def fig4_png(rows: list[dict[str, Any]], title: str, average: int = 11) -> bytes:
     """The paper's Fig. 4: κ and Δ per frame, ground truth red, estimate blue (dotted), ``average``-frame means."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # an Agg-rendered figure: no pyplot, no process-wide backend
 
     idx = np.array([r["index"] for r in rows])
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fig = Figure(figsize=(10, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     for ax, est_key, gt_key, label in ((axes[0], "curvature_1pm", "gt_curvature_1pm", "κ [1/m]"),
                                        (axes[1], "offset_m", "gt_offset_m", "Δ [m]")):
         gt = moving_average(np.array([_float(r[gt_key]) for r in rows]), average)
@@ -212,7 +208,6 @@ def fig4_png(rows: list[dict[str, Any]], title: str, average: int = 11) -> bytes
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
     return buf.getvalue()
 
 
@@ -243,10 +238,8 @@ class _VideoSink:
         import cv2
 
         self.path = path
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.mp4", dir=path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
+        self._out = AtomicOutput(path, suffix=".tmp.mp4")
+        self.tmp = self._out.tmp
         self.fps = fps
         self.writer: Any = None
         self._cv2 = cv2
@@ -264,9 +257,9 @@ class _VideoSink:
         if self.writer is not None:
             self.writer.release()
         if keep and self.writer is not None:
-            os.replace(self.tmp, self.path)
+            self._out.commit()
         else:
-            self.tmp.unlink(missing_ok=True)
+            self._out.discard()
 
 
 EVAL_FILES = ["frames.csv", "fig4.png", "config.toml", "metrics.json"]

@@ -119,9 +119,7 @@ def run_show(track: str | Path, out: str | Path, dpi: int = 120) -> Path:
     if not 20 <= dpi <= 600:
         raise BadInput(f"--dpi: expected 20-600, got {dpi}")
     tr = load_track(track)
-    import matplotlib
-
-    matplotlib.use("Agg")
+    import matplotlib.colors
     import numpy as np
     from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
