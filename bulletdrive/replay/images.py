@@ -144,7 +144,13 @@ def decode_raw(
     else:
         img = rows.reshape(height, width, ch) if ch > 1 else rows.reshape(height, width)
     img = np.ascontiguousarray(img)
-    return img.copy() if conv is None else cv2.cvtColor(img, conv)
+    if conv is None:
+        return img.copy()
+    try:
+        return cv2.cvtColor(img, conv)
+    except cv2.error as e:
+        first = next((ln.strip() for ln in str(e).splitlines() if "error:" in ln), "OpenCV error")
+        raise ImageDecodeError(f"{encoding} image {width}x{height} cannot be converted to RGB: {first}") from None
 
 
 def encode_rgb(rgb: np.ndarray, fmt: str = "jpeg", quality: int = 95) -> bytes:

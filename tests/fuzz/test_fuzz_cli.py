@@ -214,6 +214,7 @@ CASES: list[Case] = [
     Case("raw-step-2^32", lambda e: e.replay(e.c.log(image=_raw(1, 1, 2**32 - 1, b"\x00" * 12))), "row step"),
     Case("raw-8000x8000", lambda e: e.replay(e.c.log(frames=1, image=_raw(8000, 8000, 0, b"\x00" * 64))), "outside the limits"),
     Case("png-8000x8000", lambda e: e.replay(e.c.log(frames=1, image=_compressed(lambda i: _png_of_size(8000, 8000), "png"))), "outside the limits"),
+    Case("raw-yuv-odd-width", lambda e: e.replay(e.c.log(image=_raw(3, 2, 0, b"\x00" * 12, "yuv422"))), "cannot be converted"),
     Case("jpeg-empty", lambda e: e.replay(e.c.log(image=_compressed(b""))), "empty jpeg"),
     Case("jpeg-65000x65000", lambda e: e.replay(e.c.log(image=_compressed(jpeg_with_size(65000, 65000)))), "outside the limits"),
     Case("jpeg-garbage", lambda e: e.replay(e.c.log(image=_compressed(b"\xff\xd8\xff" + b"\x00" * 40))), "corrupt jpeg"),
