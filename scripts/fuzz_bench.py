@@ -6,7 +6,8 @@ files; exit 2: nothing written).
 
     nice -n 10 python scripts/fuzz_bench.py --logs 1000 --others 500 --seed 0 --json runs/fuzz_bench.json
 
-Log mutations (a bulletdrive recording: CameraInfo, 4 JPEG frames, speed/steering, ground truth, odometry;
+The log cases share one loaded tiny checkpoint (16x32 network input; their subject is the log), the
+checkpoint cases load theirs. Log mutations (a bulletdrive recording: CameraInfo, 4 JPEG frames, speed/steering, ground truth, odometry;
 1.7 KB chunks): random byte flips, truncation, zeroed ranges, duplicated and inserted slices. Other inputs
 (in equal shares): controller presets (TOML, used by ``replay --controller``), perception configs (TOML,
 ``eval --config``), track.json (``track show``) and checkpoints (metadata values replaced or removed, bytes
@@ -146,7 +147,8 @@ def build_inputs(d: Path) -> dict:
                                                       curvature_1pm=0.001, lane_width_m=3.5))
             rec.write_odometry(t, VehicleState(x=1.5 * i, vx=15.0, t=t))
     del CameraMount
-    ckpt = c.checkpoint("tiny.safetensors")
+    ckpt = c.checkpoint("tiny.safetensors", meta={"transform": {"crop_top": 0.4, "crop_bottom": 1.0, "height": 16,
+                                                                "width": 32, "mean": [0.5] * 3, "std": [0.25] * 3}})
     return {
         "log": log.read_bytes(),
         "ckpt": ckpt,
@@ -180,6 +182,28 @@ def check_honest(code: int, out: Path) -> str | None:
         if files:
             return f"exit 2 but wrote {files}"
     return None
+
+
+def reuse_segmenter(path: str) -> None:
+    """Load the tiny checkpoint once for the log cases (their subject is the log, not the checkpoint; the
+    checkpoint cases load theirs every time)."""
+    from bulletdrive.models import segmenter
+
+    real = segmenter.load_segmenter
+    cache: dict = {}
+
+    def load(name_or_path, runtime="torch", threads=None, logit_offset=None):
+        if str(name_or_path) != path:
+            return real(name_or_path, runtime, threads, logit_offset)
+        key = (runtime, threads, logit_offset)
+        if key not in cache:
+            cache[key] = real(name_or_path, runtime, threads, logit_offset)
+        return cache[key]
+
+    import bulletdrive.models
+
+    segmenter.load_segmenter = load
+    bulletdrive.models.load_segmenter = load
 
 
 def run_case(argv: list[str], out: Path, cap_s: float) -> dict:
@@ -230,10 +254,22 @@ def main() -> int:
         d = Path(tmp)
         base = build_inputs(d)
         ckpt = str(base["ckpt"])
+        reuse_segmenter(ckpt)
 
         def replay(log: Path, out: Path, *extra: str) -> list[str]:
             return ["replay", str(log), "--model", ckpt, "--runtime", "torch", "--quiet", "--out", str(out),
                     "--controller", "none", *extra]
+
+        # warm-up, not counted: the first run of each command imports torch, matplotlib, casadi (tens of seconds
+        # on a loaded machine), which is not what the 60 s cap is about
+        warm = d / "warm"
+        warm.mkdir()
+        (warm / "ok.mcap").write_bytes(base["log"])
+        for argv in (replay(warm / "ok.mcap", warm / "o1"),
+                     ["eval", "--model", "oracle", "--data", str(base["data"]), "--quiet", "--out", str(warm / "o2")],
+                     ["track", "show", "track7", "--out", str(warm / "t.png")],
+                     replay(warm / "ok.mcap", warm / "o3")[:-2] + ["--controller", "mpc"]):
+            run_case(argv, warm / "x", 600.0)
 
         cases = [("log", i) for i in range(args.logs)] + [
             (kind, i) for i in range(args.others) for kind in [("preset", "perception", "track", "ckpt")[i % 4]]]
@@ -307,6 +343,9 @@ def main() -> int:
         "median_case_s": round(float(np.median([r["wall_s"] for r in results])), 3),
         "total_s": round(time.perf_counter() - t_all, 1),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "slowest": sorted(({k: r[k] for k in ("kind", "how", "code", "wall_s")} for r in results),
+                          key=lambda r: -r["wall_s"])[:5],
+        "load_average_end": os.getloadavg()[0],
         "failures": bad[:50],
     }
     text = json.dumps(summary, indent=2)
