@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "bulletdrive.perception.commands",
     "bulletdrive.drive.commands",
     "bulletdrive.replay.commands",
+    "bulletdrive.sweep.commands",
     "bulletdrive.bench",
 )
 
@@ -34,6 +35,7 @@ typical session:
   bulletdrive eval --model dsunet --data data/track7
   bulletdrive drive --model dsunet --report runs/drive
   bulletdrive replay log.mcap --out runs/replay
+  bulletdrive sweep sweeps/table3.toml
 """
 
 

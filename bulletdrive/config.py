@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import sys
+import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
@@ -45,6 +46,10 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
 
 def _convert(tp: Any, value: Any, where: str) -> Any:
     origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):  # ``X | None``: TOML has no null, so the value is an X
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return _convert(args[0], value, where)
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         return from_dict(tp, value, where)
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
@@ -68,7 +73,9 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, str):
             raise BadInput(f"{where}: expected a string, got {value!r}")
         return value
-    if origin is tuple and isinstance(value, (list, tuple)):
+    if origin is tuple and not isinstance(value, (list, tuple)):
+        raise BadInput(f"{where}: expected a list, got {value!r}")
+    if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(args[0], v, where) for v in value)
