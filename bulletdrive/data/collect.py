@@ -38,11 +38,14 @@ from bulletdrive.data.units import (
     plan_units,
     run_unit,
     track_digest,
+    unit_files,
     worker_init,
     worker_run,
+    write_unit,
 )
 from bulletdrive.errors import BadInput, WorkFailed
 from bulletdrive.io import atomic_write_text, dumps_json, write_json
+from bulletdrive.concurrency import locked_output
 from bulletdrive.sim.camera import Camera
 from bulletdrive.sim.labels import LANE_ID_LEGEND, default_h_samples
 
@@ -52,6 +55,7 @@ __all__ = [
     "check_disk_space",
     "dataset_meta",
     "estimate_bytes",
+    "make_config",
     "parse_resolution",
     "plan_units",
     "resolve_renderer",
@@ -215,31 +219,94 @@ def run_collect(
     split: str = "train",
     contact_sheet: bool = True,
     randomize: bool = True,
+    backend: str = "local",
+    address: str | None = None,
 ) -> Path:
     """Collect ``frames`` labelled frames from ``tracks`` into ``out`` (resumable; see module docstring).
 
-    Returns the output folder. Raises BadInput for user mistakes before writing anything, KeyboardInterrupt
-    after a clean stop on SIGINT/SIGTERM (rerun the same call to finish)."""
-    from bulletdrive.data.contact import write_contact_sheet
+    ``backend="local"`` runs the units in this process (``workers=1``) or on ``workers`` processes;
+    ``backend="ray"`` runs each unit as a Ray task (on the cluster at ``address``, else a local Ray) that
+    returns the unit's files, which this process writes: the same bytes as a local run.
 
+    Returns the output folder. Raises BadInput for user mistakes before writing anything (another run
+    holding ``out`` included), KeyboardInterrupt after a clean stop on SIGINT/SIGTERM (rerun the same call
+    to finish)."""
     t0 = time.perf_counter()
+    from bulletdrive.cluster import check_backend
+
+    check_backend(backend, address)
+    if int(workers) < 1:
+        raise BadInput(f"--workers: expected a positive number, got {workers}")
+    cfg = make_config(tracks, frames, seed, renderer, resolution, agents, format, image_format,
+                      frames_per_unit, frame_interval_s, split, randomize)
+    track_objs = load_tracks(cfg.tracks)
+    _check_agents_fit(track_objs, cfg.agents)
+    kind = resolve_renderer(renderer)
+    out = Path(out)
+    identity = _identity(cfg, track_objs, kind)
+    with locked_output(out, "collection"):
+        _check_output(out, identity)
+        units = plan_units(cfg)
+        done = {u.index: recs for u in units if (recs := load_manifest(out, u)) is not None}
+        remaining = [u for u in units if u.index not in done]
+        check_disk_space(out, estimate_bytes(cfg) * sum(u.n_frames for u in remaining) // cfg.frames)
+        write_json(out / STATE_DIR / "identity.json", identity)
+        _clean_temp_files(out)
+        n_done = sum(len(r) for r in done.values())
+        where = f"{workers} worker(s)" if backend == "local" else f"Ray ({address or 'local'})"
+        log.info("collect: %d frames in %d units (%d already done), renderer %s, %s",
+                 cfg.frames, len(units), n_done, kind, where)
+        _run_units(cfg, remaining, out, kind, workers, backend, address, progress, n_done, done)
+        records = [r for u in units for r in done[u.index]]
+        _write_dataset(cfg, track_objs, kind, records, out, contact_sheet)
+        elapsed = time.perf_counter() - t0
+        produced = cfg.frames - n_done
+        run_info = {
+            "frames": cfg.frames,
+            "produced": produced,
+            "elapsed_s": elapsed,
+            "workers": workers,
+            "backend": backend,
+            "fps": produced / elapsed if elapsed > 0 else math.nan,
+            "renderer": kind,
+        }
+        write_json(out / STATE_DIR / "last_run.json", run_info)
+    log.info("collect: %d frames in %s (%.1f new frames/s)", cfg.frames, out, run_info["fps"])
+    return out
+
+
+def make_config(
+    tracks: list[str] | tuple[str, ...] | str,
+    frames: int,
+    seed: int = 0,
+    renderer: str = "auto",
+    resolution: tuple[int, int] | str = (640, 480),
+    agents: int = 6,
+    format: str = "native",
+    image_format: str = "png",
+    frames_per_unit: int = 50,
+    frame_interval_s: float = 0.2,
+    split: str = "train",
+    randomize: bool = True,
+) -> CollectConfig:
+    """The :class:`CollectConfig` of :func:`run_collect`'s arguments; BadInput (naming the flag) for a value
+    that cannot make a dataset."""
     if isinstance(tracks, str):
         tracks = [t.strip() for t in tracks.split(",") if t.strip()]
     tracks = tuple(tracks)
     if not tracks:
         raise BadInput("--tracks: expected a comma-separated list of track presets or paths")
-    if int(frames) < 1:
-        raise BadInput(f"--frames: expected a positive number, got {frames}")
-    if int(workers) < 1:
-        raise BadInput(f"--workers: expected a positive number, got {workers}")
-    if int(agents) < 0:
-        raise BadInput(f"--agents: expected 0 or more, got {agents}")
+    for flag, v, lo in (("--frames", frames, 1), ("--frames-per-unit", frames_per_unit, 1), ("--agents", agents, 0)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise BadInput(f"{flag}: expected {'a positive number' if lo else '0 or more'}, got {v}")
+    if not (isinstance(frame_interval_s, (int, float)) and math.isfinite(frame_interval_s) and frame_interval_s > 0):
+        raise BadInput(f"--interval: expected a positive number of seconds, got {frame_interval_s}")
     if format not in FORMATS:
         raise BadInput(f"--format: expected one of {', '.join(FORMATS)}, got {format!r}")
     if image_format not in IMAGE_FORMATS:
         raise BadInput(f"--image-format: expected one of {', '.join(IMAGE_FORMATS)}, got {image_format!r}")
     w, h = parse_resolution(resolution)
-    cfg = CollectConfig(
+    return CollectConfig(
         tracks=tracks,
         frames=int(frames),
         seed=int(seed),
@@ -254,56 +321,32 @@ def run_collect(
         split=split,
         randomization=DomainRandomization(enabled=bool(randomize)),
     )
-    track_objs = load_tracks(tracks)
-    _check_agents_fit(track_objs, cfg.agents)
-    kind = resolve_renderer(renderer)
-    out = Path(out)
-    identity = _identity(cfg, track_objs, kind)
-    _check_output(out, identity)
-    units = plan_units(cfg)
-    done = (
-        {u.index: recs for u in units if (recs := load_manifest(out, u)) is not None} if out.exists() else {}
-    )
-    remaining = [u for u in units if u.index not in done]
-    check_disk_space(out, estimate_bytes(cfg) * sum(u.n_frames for u in remaining) // cfg.frames)
 
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / STATE_DIR / "identity.json", identity)
-    _clean_temp_files(out)
-    n_done = sum(len(r) for r in done.values())
-    log.info(
-        "collect: %d frames in %d units (%d already done), renderer %s, %d worker(s)",
-        cfg.frames,
-        len(units),
-        n_done,
-        kind,
-        workers,
-    )
+
+def _run_units(
+    cfg: CollectConfig,
+    remaining: list[WorkUnit],
+    out: Path,
+    kind: str,
+    workers: int,
+    backend: str,
+    address: str | None,
+    progress: bool,
+    n_done: int,
+    done: dict[int, list[dict[str, Any]]],
+) -> None:
+    """Run the ``remaining`` units (in this process, on a worker pool or on Ray) under a progress bar;
+    their records join ``done``. A stop signal ends the run with KeyboardInterrupt (finished units stay)."""
     from tqdm import tqdm
 
-    bar = tqdm(
-        total=cfg.frames,
-        initial=n_done,
-        unit="frame",
-        desc="collect",
-        disable=not progress,
-        file=sys.stderr,
-        dynamic_ncols=True,
-    )
+    bar = tqdm(total=cfg.frames, initial=n_done, unit="frame", desc="collect", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True)
     try:
         with _StopFlag() as flag:
-            if workers == 1 or len(remaining) <= 1:
-                for u in remaining:
-                    try:
-                        done[u.index] = run_unit(
-                            cfg, u, out, kind, should_stop=lambda: flag.stop, on_frame=lambda: bar.update(1)
-                        )
-                    except Stopped:
-                        break
-                    except (BadInput, WorkFailed, KeyboardInterrupt):
-                        raise
-                    except Exception as e:  # report which unit failed, as the worker pool does
-                        raise WorkFailed(f"unit {u.index} ({u.track}): {type(e).__name__}: {e}") from e
+            if backend == "ray":
+                _run_ray(cfg, remaining, out, kind, address, flag, bar, done)
+            elif workers == 1 or len(remaining) <= 1:
+                _run_serial(cfg, remaining, out, kind, flag, bar, done)
             else:
                 _run_pool(cfg, remaining, out, kind, min(workers, len(remaining)), flag, bar, done)
             if flag.stop:
@@ -317,29 +360,75 @@ def run_collect(
     finally:
         bar.close()
 
-    records = [r for u in units for r in done[u.index]]
+
+def _run_serial(
+    cfg: CollectConfig,
+    remaining: list[WorkUnit],
+    out: Path,
+    kind: str,
+    flag: _StopFlag,
+    bar: Any,
+    done: dict[int, list[dict[str, Any]]],
+) -> None:
+    for u in remaining:
+        try:
+            done[u.index] = run_unit(cfg, u, out, kind, should_stop=lambda: flag.stop, on_frame=lambda: bar.update(1))
+        except Stopped:
+            return
+        except (BadInput, WorkFailed, KeyboardInterrupt):
+            raise
+        except Exception as e:  # report which unit failed, as the worker pool does
+            raise WorkFailed(f"unit {u.index} ({u.track}): {type(e).__name__}: {e}") from e
+
+
+def _run_ray(
+    cfg: CollectConfig,
+    remaining: list[WorkUnit],
+    out: Path,
+    kind: str,
+    address: str | None,
+    flag: _StopFlag,
+    bar: Any,
+    done: dict[int, list[dict[str, Any]]],
+) -> None:
+    """Each unit as a Ray task returning its records and files; this process writes them (the workers need
+    no access to ``out``)."""
+    from bulletdrive.cluster import ray_map
+
+    results = ray_map(unit_files, [(cfg.to_dict(), u, kind) for u in remaining], address=address,
+                      should_stop=lambda: flag.stop)
+    try:
+        for i, (records, files) in results:
+            unit = remaining[i]
+            write_unit(out, unit, records, files)
+            done[unit.index] = records
+            bar.update(unit.n_frames)
+    except (BadInput, WorkFailed, KeyboardInterrupt):
+        raise
+    except Exception as e:  # a task raised (Ray wraps it) or a worker died
+        cause = getattr(e, "cause", None) or e
+        raise WorkFailed(f"a Ray collect task failed: {type(cause).__name__}: {' '.join(str(cause).split())[:300]}") \
+            from e
+    finally:
+        results.close()
+
+
+def _write_dataset(
+    cfg: CollectConfig, track_objs: list[Any], kind: str, records: list[dict[str, Any]], out: Path,
+    contact_sheet: bool,
+) -> None:
+    """The dataset-level files, assembled from the units' records: frames.jsonl, label_data.json (TuSimple),
+    dataset.json and the contact sheet."""
     atomic_write_text(out / FRAMES_JSONL, "".join(dumps_frame(r) + "\n" for r in records))
     if cfg.format == "tusimple":
         from bulletdrive.data.tusimple import label_data_text
 
         atomic_write_text(out / "label_data.json", label_data_text(records))
-    meta = dataset_meta(cfg, track_objs, kind, records)
-    write_json(out / DATASET_JSON, meta)
+    write_json(out / DATASET_JSON, dataset_meta(cfg, track_objs, kind, records))
     if contact_sheet:
+        from bulletdrive.data.contact import write_contact_sheet
+
         write_contact_sheet(out, out / "contact_sheet.png")
-    elapsed = time.perf_counter() - t0
-    produced = cfg.frames - n_done
-    run_info = {
-        "frames": cfg.frames,
-        "produced": produced,
-        "elapsed_s": elapsed,
-        "workers": workers,
-        "fps": produced / elapsed if elapsed > 0 else math.nan,
-        "renderer": kind,
-    }
-    write_json(out / STATE_DIR / "last_run.json", run_info)
-    log.info("collect: %d frames in %s (%.1f new frames/s)", cfg.frames, out, run_info["fps"])
-    return out
 
 
 def _run_pool(

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from bulletdrive.errors import BadInput
 
 
 def register(subparsers: Any) -> None:
@@ -29,6 +28,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--frames", type=int, required=True, help="total number of frames (split over the tracks)")
     p.add_argument("--out", type=Path, required=True, help="output dataset folder")
     p.add_argument("--workers", type=int, default=1, help="worker processes (one PyBullet client each)")
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=["local", "ray"],
+        help="local: this process or --workers processes; ray: one Ray task per work unit (the tasks return "
+        "the files, this process writes them: same bytes as a local run)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: the cluster (HOST:6379, or auto for the one this machine joined); "
+        "default: a new local Ray instance",
+    )
     p.add_argument("--seed", type=int, default=0, help="run seed")
     p.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"], help="rendering back end")
     p.add_argument("--resolution", default="640x480", help="image size WIDTHxHEIGHT")
@@ -56,10 +68,6 @@ def register(subparsers: Any) -> None:
 def handle_collect(args: argparse.Namespace) -> int:
     from bulletdrive.data.collect import STATE_DIR, run_collect
 
-    if args.frames_per_unit < 1:
-        raise BadInput("--frames-per-unit: expected a positive number")
-    if not args.interval > 0:
-        raise BadInput("--interval: expected a positive number of seconds")
     out = run_collect(
         tracks=args.tracks,
         frames=args.frames,
@@ -76,6 +84,8 @@ def handle_collect(args: argparse.Namespace) -> int:
         frame_interval_s=args.interval,
         split=args.split,
         randomize=not args.no_randomize,
+        backend=args.backend,
+        address=args.address,
     )
     info = json.loads((out / STATE_DIR / "last_run.json").read_text())
     summary = {
@@ -85,6 +95,7 @@ def handle_collect(args: argparse.Namespace) -> int:
         "collect_fps": info["fps"],
         "elapsed_s": info["elapsed_s"],
         "workers": info["workers"],
+        "backend": info.get("backend", "local"),
         "renderer": info["renderer"],
     }
     if args.json:

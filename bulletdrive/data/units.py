@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import signal
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ import numpy as np
 
 from bulletdrive.data.dataset import encode_image
 from bulletdrive.data.randomize import DomainRandomization, FrameRandomization
+from bulletdrive.concurrency import die_with_parent
 from bulletdrive.errors import BadInput, WorkFailed
 from bulletdrive.io import atomic_write_bytes, dumps_json, write_json
 from bulletdrive.sim.camera import Camera
@@ -58,6 +60,23 @@ class CollectConfig:
     control_period_s: float = 0.05
     """Period of the host's ground-truth driver (and manoeuvre/steering-pulse updates) [s]."""
     randomization: DomainRandomization = dataclasses.field(default_factory=DomainRandomization)
+
+    def __post_init__(self) -> None:
+        """Refuse values that cannot make a dataset (so a library call fails at once, as the CLI does)."""
+        for name in ("frames", "frames_per_unit", "width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise BadInput(f"{name}: expected a positive integer, got {v!r}")
+        if isinstance(self.agents, bool) or not isinstance(self.agents, int) or self.agents < 0:
+            raise BadInput(f"agents: expected an integer >= 0, got {self.agents!r}")
+        for name in ("frame_interval_s", "control_period_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise BadInput(f"{name}: expected a positive number of seconds, got {v!r}")
+        if not (isinstance(self.warmup_s, (int, float)) and math.isfinite(self.warmup_s) and self.warmup_s >= 0):
+            raise BadInput(f"warmup_s: expected a number of seconds >= 0, got {self.warmup_s!r}")
+        if not self.tracks:
+            raise BadInput("tracks: expected at least one track")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -139,8 +158,47 @@ def run_unit(
     should_stop: Callable[[], bool] = lambda: False,
     on_frame: Callable[[], None] = lambda: None,
 ) -> list[dict[str, Any]]:
-    """Drive, render, label and write the frames of one unit; returns their records (also written to the
-    unit manifest)."""
+    """Drive, render, label and write the frames of one unit into ``out``; returns their records (also
+    written to the unit manifest)."""
+    records = produce_unit(cfg, unit, renderer, lambda rel, data: atomic_write_bytes(out / rel, data),
+                           should_stop, on_frame)
+    write_manifest(out, unit, records)
+    return records
+
+
+def unit_files(cfg_d: dict[str, Any], unit: WorkUnit, renderer: str) -> tuple[list[dict[str, Any]], dict[str, bytes]]:
+    """One unit in memory: its records and its files (path relative to the dataset -> bytes), for a worker
+    without the dataset's disk (the Ray task of ``collect --backend ray``); :func:`write_unit` writes them."""
+    files: dict[str, bytes] = {}
+    records = produce_unit(config_from_dict(cfg_d), unit, renderer, files.__setitem__)
+    return records, files
+
+
+def write_unit(out: Path, unit: WorkUnit, records: list[dict[str, Any]], files: dict[str, bytes]) -> None:
+    """Write what :func:`unit_files` returned: the files atomically, then the unit manifest (last, so a unit
+    with a manifest is complete)."""
+    for rel, data in files.items():
+        path = (out / rel).resolve()
+        if not path.is_relative_to(out.resolve()):
+            raise WorkFailed(f"unit {unit.index}: file name {rel!r} points outside the dataset")
+        atomic_write_bytes(path, data)
+    write_manifest(out, unit, records)
+
+
+def write_manifest(out: Path, unit: WorkUnit, records: list[dict[str, Any]]) -> None:
+    write_json(out / STATE_DIR / "units" / f"{unit.index:05d}.json", records)
+
+
+def produce_unit(
+    cfg: CollectConfig,
+    unit: WorkUnit,
+    renderer: str,
+    emit: Callable[[str, bytes], None],
+    should_stop: Callable[[], bool] = lambda: False,
+    on_frame: Callable[[], None] = lambda: None,
+) -> list[dict[str, Any]]:
+    """Drive, render and label the frames of one unit, handing each file to ``emit(relative path, bytes)``;
+    returns the frame records."""
     from bulletdrive.data.drive_plan import HostManoeuvres
     from bulletdrive.sim.driver import GroundTruthDriver
     from bulletdrive.sim.labels import ground_truth_record, make_labels
@@ -207,9 +265,9 @@ def run_unit(
             fid = unit.first_id + k
             files = _file_names(cfg, unit, fid)
             ext = "." + cfg.image_format
-            atomic_write_bytes(out / files["image"], encode_image(res.rgb, ext))
-            atomic_write_bytes(out / files["mask"], encode_image(labels.mask * np.uint8(255), ".png"))
-            atomic_write_bytes(out / files["lanes"], encode_image(labels.lanes, ".png"))
+            emit(files["image"], encode_image(res.rgb, ext))
+            emit(files["mask"], encode_image(labels.mask * np.uint8(255), ".png"))
+            emit(files["lanes"], encode_image(labels.lanes, ".png"))
             rec = ground_truth_record(labels.gt, host)
             rec.update(
                 {
@@ -232,14 +290,16 @@ def run_unit(
             records.append(json.loads(dumps_json(rec)))
             on_frame()
         renderer_obj.close()
-    write_json(out / STATE_DIR / "units" / f"{unit.index:05d}.json", records)
     return records
 
 
 def worker_init(progress: Any) -> None:
+    """Initialiser of a collect worker process: Ctrl-C is the parent's business, and the worker dies with
+    its parent (:func:`die_with_parent`)."""
     global _WORKER_PROGRESS
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    die_with_parent()
     _WORKER_PROGRESS = progress
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -65,8 +66,11 @@ def _train(args: argparse.Namespace) -> int:
                     max_val_frames=args.val_frames, crop_top=args.crop_top, precision=args.precision,
                     device=args.device, seed=args.seed, half_weights=args.half, threads=args.threads,
                     augment=not args.no_augment, max_frames=args.max_frames,
-                    prior_correction=not args.no_prior_correction, progress=not args.quiet)
+                    prior_correction=not args.no_prior_correction, progress=not args.quiet,
+                    accumulate=args.accumulate, nproc=args.nproc)
     brief = {k: v for k, v in res.items() if k != "history"}
+    if os.environ.get("RANK", "0") != "0":  # one of a torchrun group: rank 0 reports
+        return 0
     if args.json:
         print(dumps_json(brief))
     else:
@@ -150,7 +154,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"),
                    help="autocast precision (auto: bf16 on CUDA and AMX/AVX512-BF16 CPUs)")
     p.add_argument("--device", default="auto", help="auto (CUDA when available), cpu or cuda")
-    p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
+    p.add_argument("--threads", type=int,
+                   help="torch threads per process (default: the cores divided by the processes)")
+    p.add_argument("--nproc", type=int, default=1, metavar="N",
+                   help="train with DistributedDataParallel on N local processes (gloo on CPU, NCCL on GPU); "
+                        "across machines use torchrun --nnodes ... -m bulletdrive train instead; --batch is "
+                        "the batch of one step over all processes")
+    p.add_argument("--accumulate", type=int, default=1, metavar="K",
+                   help="gradient accumulation: each process's share of --batch in K micro-batches")
     p.add_argument("--half", action="store_true", help="store float16 weights")
     p.add_argument("--no-augment", action="store_true", help="no photometric/mirror augmentation")
     p.add_argument("--no-prior-correction", action="store_true",
