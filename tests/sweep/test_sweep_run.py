@@ -122,3 +122,14 @@ def test_shipped_specs_load(repo_root: Path) -> None:
     assert counts["table3"] == 3 + 6 and counts["robustness"] == 40 and counts["smoke"] == 8
     seeds = {r["seed"] for r in load_spec(repo_root / "sweeps" / "robustness.toml").runs()}
     assert seeds == set(range(20))
+
+
+@pytest.mark.slow
+def test_ray_backend_runs_each_run_as_a_task(ray_local, tmp_path: Path) -> None:
+    spec = _spec(tmp_path, GRID.replace('tracks = ["train-1", "train-2"]', 'tracks = ["train-2"]')
+                 .replace('controllers = ["pure_pursuit", "stanley"]', 'controllers = ["stanley"]'))
+    table = run_sweep(spec, out=tmp_path / "out", backend="ray", progress=False)
+    assert table["backend"] == "ray" and table["runs"] == table["ok"] == 2
+    assert {r["run"]["seed"] for r in table["records"]} == {0, 1}
+    assert all(r["metrics"]["completed"] and r["metrics"]["track"] == "train-2" for r in table["records"])
+    assert len(table["cells"]) == 1 and table["cells"][0]["runs"] == 2
