@@ -16,6 +16,7 @@ import json
 import logging
 import math
 import multiprocessing as mp
+import numbers
 import queue
 import shutil
 import signal
@@ -297,9 +298,9 @@ def make_config(
     if not tracks:
         raise BadInput("--tracks: expected a comma-separated list of track presets or paths")
     for flag, v, lo in (("--frames", frames, 1), ("--frames-per-unit", frames_per_unit, 1), ("--agents", agents, 0)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < lo:
             raise BadInput(f"{flag}: expected {'a positive number' if lo else '0 or more'}, got {v}")
-    if not (isinstance(frame_interval_s, (int, float)) and math.isfinite(frame_interval_s) and frame_interval_s > 0):
+    if not (isinstance(frame_interval_s, numbers.Real) and math.isfinite(frame_interval_s) and frame_interval_s > 0):
         raise BadInput(f"--interval: expected a positive number of seconds, got {frame_interval_s}")
     if format not in FORMATS:
         raise BadInput(f"--format: expected one of {', '.join(FORMATS)}, got {format!r}")

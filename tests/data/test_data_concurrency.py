@@ -32,7 +32,7 @@ TINY = ["--tracks", "train-2", "--frames", "2", "--resolution", "64x48", "--agen
                                           ("frame_interval_s", float("nan")), ("agents", -1)])
 def test_config_refuses_values_that_make_no_dataset(field: str, value: object) -> None:
     with pytest.raises(BadInput, match=field):
-        CollectConfig(tracks=("train-1",), frames=10, **{field: value})
+        CollectConfig(**{"tracks": ("train-1",), "frames": 10, field: value})
 
 
 @pytest.mark.timeout(30)
@@ -83,7 +83,8 @@ def test_two_collections_racing_on_one_folder(tmp_path: Path) -> None:
         codes = sorted(rc for rc, _ in res)
         assert codes == [0, 2], res
         winner = [seed for seed, (rc, _) in zip((1, 2), res) if rc == 0][0]
-        loser_err = [err for rc, err in res if rc == 2][0].strip().splitlines()
+        loser_err = [ln for ln in [err for rc, err in res if rc == 2][0].strip().splitlines()
+                     if not ln.startswith("pybullet build time")]  # PyBullet's own banner at import
         assert len(loser_err) == 1 and loser_err[0].startswith("bulletdrive collect: error: --out"), loser_err
         assert ("another collection is writing" in loser_err[0]) or ("holds a different dataset" in loser_err[0])
         # what is there is the winner's dataset, whole: nothing of the loser's seed

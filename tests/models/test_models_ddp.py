@@ -3,7 +3,6 @@ gradients of the same 2 micro-batches; rank 0 writes one checkpoint that loads w
 and resumes; bad process counts are one-line errors."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,7 +72,9 @@ def test_micro_batches_split_each_step_over_the_replicas() -> None:
     one = micro_batches(n, batch, 1, 0, epoch=2, seed=5)
     two = [micro_batches(n, batch, 2, r, epoch=2, seed=5) for r in range(2)]
     assert len(two[0]) == len(two[1]) == 3  # padded: every replica takes as many steps
-    assert sorted(np.concatenate(two[0] + two[1]).tolist())[:n] != []
+    # a step's batch does not depend on the process count: the replicas' micro-batches make the same step
+    for s in range(3):
+        assert sorted(two[0][s].tolist() + two[1][s].tolist()) == sorted(one[s].tolist())
     assert set(np.concatenate(two[0] + two[1]).tolist()) == set(range(n))
     assert set(np.concatenate(one).tolist()) == set(range(n)) and all(len(b) <= batch for b in one)
     assert all(np.all(np.diff(b) > 0) for b in two[0] + two[1])
