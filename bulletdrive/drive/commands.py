@@ -21,8 +21,8 @@ def register(subparsers: Any) -> None:
                               description=DESCRIPTION,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default="dsunet",
-                   help="perception: dsunet, unet (shipped weights), oracle (ground-truth masks) or a "
-                        "checkpoint path (default: dsunet)")
+                   help="perception: dsunet, unet (shipped weights), oracle (ground-truth masks), exact (the "
+                        "exact lane path, no camera) or a checkpoint path (default: dsunet)")
     p.add_argument("--track", default="track7", help="track preset or track.json path (default: track7)")
     p.add_argument("--agents", type=int, default=6, help="number of agent cars (default: 6)")
     g = p.add_mutually_exclusive_group()

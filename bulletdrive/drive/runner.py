@@ -14,6 +14,7 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +24,8 @@ from bulletdrive.control import load_preset, make_controller, make_longitudinal
 from bulletdrive.drive.metrics import DriveLog
 from bulletdrive.errors import BadInput
 from bulletdrive.perception.memory import odometry_between
-from bulletdrive.sim.agents import lane_occupancy, nearest_in_lanes, signed_gap_s
 from bulletdrive.sim.camera import Camera
-from bulletdrive.types import PathEstimate
+from bulletdrive.types import LaneGroundTruth, PathEstimate
 
 log = logging.getLogger(__name__)
 
@@ -92,38 +92,72 @@ class _Odometry:
         return None if last is None else odometry_between(*last, t, st.x, st.y, st.yaw)
 
 
-def _lead_vehicle(world: Any, host: Any, lane: int) -> tuple[float | None, float | None]:
-    """Bumper-to-bumper gap [m] and speed [m/s] of the nearest car ahead that occupies the host's lane (or a
-    lane the host body overlaps) — the host's "radar"."""
-    if len(world.vehicles) < 2:
-        return None, None
-    track = world.track
-    s_all, d_all = world.lane_coordinates()
-    half_w = np.array([0.5 * v.params.width_m for v in world.vehicles])
-    occ = lane_occupancy(d_all, half_w, track, 0.2)
-    i = host.index
-    uses = occ[i].copy()
-    uses[lane] = True
-    mask = occ[:, uses].any(axis=1)
-    mask[i] = False
-    ds = signed_gap_s(s_all, track.length_m, track.closed)[i:i + 1]
-    lead, dist = nearest_in_lanes(ds, mask[None, :], ahead=True)
-    j = int(lead[0])
-    if j < 0:
-        return None, None
-    k = float(track.curvature(float(s_all[i])))
-    gap = float(dist[0]) * (1.0 - k * float(d_all[i])) \
-        - 0.5 * (host.params.length_m + world.vehicles[j].params.length_m)
-    return gap, float(world.speeds()[j])
+@dataclass
+class Frame:
+    """What one camera period sensed: the frame index, the image time [s], the image (None when none was
+    rendered: model "exact" without ``images``), the exact lane state, the estimate, and whether the camera
+    was blanked (dropout injection)."""
+
+    index: int
+    t: float
+    rgb: np.ndarray | None
+    gt: LaneGroundTruth
+    estimate: PathEstimate
+    blank: bool
 
 
-def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), progress: bool = True,
-                   video: str | Path | None = None, record: str | Path | None = None) -> DriveResult:
-    """Run the closed loop and return its metrics and log (no files written except ``video``/``record``)."""
+@dataclass
+class ControlStep:
+    """What the last control tick did (SI units)."""
+
+    t: float
+    """Time of the tick [s]."""
+    steer_cmd: float
+    """Commanded road-wheel angle [rad]."""
+    accel_cmd: float
+    """Commanded acceleration [m/s^2]."""
+    lat_err_m: float
+    """Lateral offset of the CG from the centre of the host's lane (left positive) [m]."""
+    s_m: float
+    """Centerline arc length of the CG [m]."""
+    d_m: float
+    """Lateral offset of the CG from the centerline [m]."""
+    gap_m: float | None
+    """Bumper gap to the car ahead in the host's lane(s) [m]; None: none."""
+
+
+class ExactPerception:
+    """Model ``"exact"``: the exact lane path from the track geometry (``PathEstimate.from_ground_truth``)
+    in place of CNN-PP. It needs no image, so a loop with it renders none unless asked (a reference for
+    controllers and the fast mode of the Gymnasium environment). A blanked camera gives an invalid
+    estimate."""
+
+    needs_image = False
+    last_prob: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Nothing to forget (the :class:`~bulletdrive.perception.Perception` interface)."""
+
+    def estimate(self, gt: LaneGroundTruth, t: float, blank: bool = False) -> PathEstimate:
+        """The exact path seen from the host at time ``t`` [s]."""
+        if blank:
+            return PathEstimate(valid=False, reason="camera blank", t=t)
+        return PathEstimate.from_ground_truth(gt.offset_m, gt.heading_rad, gt.curvature_1pm, gt.lane_width_m,
+                                              t=t)
+
+
+def make_drive_perception(model: str, camera: Camera, setup: DriveSetup) -> Any:
+    """The perception of a closed loop: :class:`ExactPerception` for "exact", else CNN-PP for ``model`` with
+    the setup's perception config and runtime."""
+    if model == "exact":
+        return ExactPerception()
     from bulletdrive.perception import make_perception
-    from bulletdrive.sim.labels import make_labels
-    from bulletdrive.sim.render import Renderer
-    from bulletdrive.sim.world import World, WorldConfig
+
+    return make_perception(model, camera, _perception_config(setup.perception_config), runtime=setup.runtime)
+
+
+def _resolve(setup: DriveSetup) -> tuple[Any, Any, float, int]:
+    """Check ``setup`` and load what it names: (track, controller preset, distance [m], host lane)."""
     from bulletdrive.track import load_track
 
     if setup.camera_hz <= 0 or not math.isfinite(setup.camera_hz):
@@ -138,142 +172,316 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
     distance = setup.distance_m if setup.distance_m is not None else setup.laps * track.length_m
     if not (distance > 0 and math.isfinite(distance)):
         raise BadInput(f"--laps/--distance: expected a positive distance, got {distance}")
-    camera = Camera().scaled(setup.width, setup.height)
-    perception = make_perception(model, camera, _perception_config(setup.perception_config),
-                                 runtime=setup.runtime)
-    oracle = model == "oracle"
     lane = track.n_lanes // 2 if setup.lane is None else int(setup.lane)
     if not 0 <= lane < track.n_lanes:
         raise BadInput(f"lane {lane}: {track.name} has lanes 0..{track.n_lanes - 1}")
+    return track, preset, float(distance), lane
 
-    wcfg = WorldConfig(n_agents=setup.agents, seed=setup.seed, renderer=setup.renderer)
-    wall0 = time.perf_counter()
-    with World(track, wcfg) as world:
-        host = world.spawn_host(setup.start_s_m, lane, speed_mps=setup.start_speed_mps)
+
+class ClosedLoop:
+    """The closed loop of ``drive`` as a steppable object: :meth:`tick` advances one physics step (the
+    world's fixed step, 100 Hz); on the ticks where they are due it first takes a camera frame (render, label,
+    perceive: :meth:`sense`), hands estimates whose latency has passed to the controller, and runs it. Both
+    ``drive`` (:func:`run_drive_loop`) and the Gymnasium environment (:mod:`bulletdrive.env`) loop over it.
+
+    ``perception``: a pipeline to reuse (it is reset; default: one made for ``model``); ``lateral``: False
+    builds no lateral controller, then every :meth:`tick` must be given the steering; ``images``: render the
+    camera image even when the perception needs none (model "exact"); ``video`` / ``record``: the Fig. 2 video
+    and the MCAP log. ``hooks``: objects with any of ``start(loop)`` (before the first tick),
+    ``before_tick(loop)`` (every tick, before sensing: scripted scenarios) and ``image(loop, t, rgb, mask) ->
+    (rgb, mask)`` (every camera frame, after the blank-camera injection: perception fault injection).
+
+    Use as a context manager; :meth:`finish` closes the outputs and returns the :class:`DriveResult`; leaving
+    the context without it (or by an exception) removes the half-written outputs."""
+
+    def __init__(self, model: str = "dsunet", setup: DriveSetup = DriveSetup(), *, perception: Any = None,
+                 lateral: bool = True, images: bool = False, video: str | Path | None = None,
+                 record: str | Path | None = None, hooks: Sequence[Any] = ()) -> None:
+        from bulletdrive.sim.world import World, WorldConfig
+
+        self.model, self.setup, self.hooks = str(model), setup, tuple(hooks)
+        self.track, self.preset, self.distance_m, self.lane = _resolve(setup)
+        self.camera = Camera().scaled(setup.width, setup.height)
+        if perception is None:
+            perception = make_drive_perception(self.model, self.camera, setup)
+        else:
+            perception.reset()
+        self.perception = perception
+        self.oracle = self.model == "oracle"
+        self.needs_rgb = bool(images or video is not None or record is not None
+                              or getattr(perception, "needs_image", True))
+        self._recorder: Any = None
+        self._writer: _VideoWriter | None = None
+        self._open = True
+        self._wall0 = time.perf_counter()
+        self.world = World(self.track, WorldConfig(n_agents=setup.agents, seed=setup.seed,
+                                                   renderer=setup.renderer))
+        try:
+            self._spawn(lateral)
+            self._open_sinks(video, record)
+        except BaseException:
+            self.close()
+            raise
+        self._init_state()
+        for h in self.hooks:
+            if hasattr(h, "start"):
+                h.start(self)
+
+    # ------------------------------------------------------------------ set-up
+    def _spawn(self, lateral: bool) -> None:
+        from bulletdrive.sim.render import Renderer
+
+        setup, world = self.setup, self.world
+        self.host = world.spawn_host(setup.start_s_m, self.lane, speed_mps=setup.start_speed_mps)
         if setup.agents:
             world.spawn_agents(setup.agents, rng=np.random.default_rng([setup.seed, 1]))
-        renderer = Renderer(world, camera, setup.renderer)
-        lat = make_controller(preset, host.params)
-        lon = make_longitudinal(preset, host.params)
+        self.renderer = Renderer(world, self.camera, setup.renderer)
+        self.lat = make_controller(self.preset, self.host.params) if lateral else None
+        self.lon = make_longitudinal(self.preset, self.host.params)
         dt = world.config.dt_s
-        ctrl_every = max(1, int(round(1.0 / (preset.rate_hz * dt))))
-        cam_every = max(1, int(round(1.0 / (setup.camera_hz * dt))))
-        dt_ctrl = ctrl_every * dt
-        lane_c = track.lane_center_d(lane)
-        half_lane = 0.5 * track.lane_width_m
-        half_car = 0.5 * host.params.width_m
-        dlog = DriveLog(lane_width_m=track.lane_width_m, car_half_width_m=half_car)
-        recorder = _open_recorder(record, camera) if record else None
-        writer = _VideoWriter(video, camera) if video else None
-        queue: deque[_Queued] = deque()
-        odo = _Odometry()
-        path: PathEstimate | None = None
-        s_prev = float(world.lane_coordinates()[0][host.index])
-        driven = 0.0
-        still_since: float | None = None
-        end_reason = "distance reached"
-        bar = _progress(distance, progress)
-        frame = 0
-        k = 0
+        self.ctrl_every = max(1, int(round(1.0 / (self.preset.rate_hz * dt))))
+        """Physics ticks per control tick."""
+        self.cam_every = max(1, int(round(1.0 / (setup.camera_hz * dt))))
+        """Physics ticks per camera frame."""
+        self.dt_ctrl = self.ctrl_every * dt
+
+    def _open_sinks(self, video: str | Path | None, record: str | Path | None) -> None:
+        self._recorder = _open_recorder(record, self.camera) if record else None
+        self._writer = _VideoWriter(video, self.camera) if video else None
+
+    def _init_state(self) -> None:
+        track = self.track
+        self.lane_center_d = track.lane_center_d(self.lane)
+        self.dlog = DriveLog(lane_width_m=track.lane_width_m, car_half_width_m=0.5 * self.host.params.width_m)
+        self._queue: deque[_Queued] = deque()
+        self._odo = _Odometry()
+        self.path: PathEstimate | None = None
+        """The estimate the controller uses now (the newest whose latency has passed)."""
+        self._s_prev = float(self.world.lane_coordinates()[0][self.host.index])
+        self.driven_m = 0.0
+        """Distance driven along the centerline [m]."""
+        self._still_since: float | None = None
+        self.end_reason = ""
+        """Why the run ended ("distance reached", "left the road", "stood still"); "" while it runs."""
+        self.k = 0
+        """Physics ticks done."""
+        self.frame = 0
+        """Camera frames taken."""
+        self._sensed_k = -1
+        self.last_frame: Frame | None = None
+        self.last_control: ControlStep | None = None
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def t(self) -> float:
+        """Simulated time now [s]."""
+        return self.world.t
+
+    @property
+    def done(self) -> bool:
+        """The run has ended (distance driven, left the road or stood still)."""
+        return bool(self.end_reason)
+
+    def tick(self, steer: float | None = None, accel: float | None = None) -> bool:
+        """One physics step. On a control tick the controller's steering [rad] / acceleration [m/s^2] are
+        replaced by ``steer`` / ``accel`` when given. Returns False, without stepping, once the run has
+        ended."""
+        if self.done:
+            return False
+        for h in self.hooks:
+            if hasattr(h, "before_tick"):
+                h.before_tick(self)
+        self.sense()
+        t = self.world.t
+        while self._queue and self._queue[0].ready_t <= t + 1e-9:
+            self.path = self._queue.popleft().estimate
+        if self.k % self.ctrl_every == 0:
+            self._control(t, steer, accel)
+            if self.done:
+                return False
+        self.world.step(1)
+        self.k += 1
+        return True
+
+    def sense(self) -> Frame | None:
+        """Take the camera frame of this tick if one is due and not yet taken (idempotent; :meth:`tick` calls
+        it): render, label, inject, perceive, log, queue for the controller, record. Returns the newest
+        frame."""
+        if self.k % self.cam_every or self._sensed_k == self.k:
+            return self.last_frame
+        self._sensed_k = self.k
+        t = self.world.t
+        rgb, gt, mask, render_ms = self._capture()
+        blank = any(a <= t < b for a, b in self.setup.blank_camera)
+        if blank:
+            rgb = np.zeros_like(rgb) if rgb is not None else None
+            mask = np.zeros_like(mask) if mask is not None else None
+        for h in self.hooks:
+            if hasattr(h, "image"):
+                rgb, mask = h.image(self, t, rgb, mask)
+        est = self._perceive(t, rgb, gt, mask, blank)
+        self.dlog.add_frame(t, gt, est, render_ms, blank)
+        self._queue.append(_Queued(t + self.setup.perception_latency_s, est, self.frame))
+        if self._recorder is not None:
+            _record_frame(self._recorder, t, rgb, gt, est, self.frame)
+        if self._writer is not None:
+            self._writer.write(rgb, self.perception.last_prob, est)
+        self.last_frame = Frame(self.frame, t, rgb, gt, est, blank)
+        self.frame += 1
+        return self.last_frame
+
+    def _capture(self) -> tuple[np.ndarray | None, LaneGroundTruth, np.ndarray | None, float]:
+        """(image or None, exact lane state, label mask (oracle) or None, render time [ms])."""
+        from bulletdrive.sim.labels import make_labels
+
+        rgb = seg = None
+        render_ms = math.nan
+        if self.needs_rgb:
+            t_r = time.perf_counter()
+            # Only the oracle's labels need the segmentation buffer.
+            res = self.renderer.render(self.host.pose_matrix(), segmentation=self.oracle)
+            render_ms = 1e3 * (time.perf_counter() - t_r)
+            rgb, seg = res.rgb, res.seg
+        if self.oracle:  # the oracle needs the label mask; the other models only the ground truth
+            labels = make_labels(self.world, self.host, self.camera, seg)
+            return rgb, labels.gt, labels.mask, render_ms
+        return rgb, self.world.ground_truth(self.host), None, render_ms
+
+    def _perceive(self, t: float, rgb: np.ndarray | None, gt: LaneGroundTruth, mask: np.ndarray | None,
+                  blank: bool) -> PathEstimate:
+        odometry = self._odo.update(t, self.host.state)
+        if not getattr(self.perception, "needs_image", True):
+            return self.perception.estimate(gt, t, blank)
+        return self.perception.process(rgb, t=t, gt_mask=mask if self.oracle else None, odometry=odometry)
+
+    def _control(self, t: float, steer: float | None, accel: float | None) -> None:
+        """One control tick: steering and acceleration (the controllers' unless given), command, log, and the
+        end conditions."""
+        st = self.host.state
+        t_c = time.perf_counter()
+        rec: dict[str, Any] | None = None
+        if steer is None:
+            if self.lat is None:
+                raise ValueError("this closed loop has no lateral controller: tick() needs the steering")
+            steer, rec = self.lat.update(st, self.path, self.dt_ctrl)
+        lead = self.world.lead_vehicle(self.host, self.lane)
+        gap, lead_v = (None, None) if lead is None else (lead.gap_m, lead.speed_mps)
+        if accel is None:
+            accel = self.lon.update(st, self.path, gap, lead_v, self.dt_ctrl)
+        if rec is None:
+            rec = {"path_status": self.lon.last_record.get("path_status", "")}
+        steer, accel = float(steer), float(accel)
+        ctrl_ms = 1e3 * (time.perf_counter() - t_c)
+        self.host.command(steer, accel)
+        s_now, d_now = self._advance_distance()
+        lat_err = d_now - self.lane_center_d
+        self.dlog.add_step(t, st, lat_err, s_now, steer, accel, rec, self.lon.last_record, ctrl_ms, gap,
+                           float(self.track.curvature_at(s_now, self.lane_center_d)))
+        if self._recorder is not None:
+            self._recorder.write_odometry(t, st)
+            self._recorder.write_vehicle(t, st.speed, st.steer)
+        self.last_control = ControlStep(t, steer, accel, lat_err, s_now, d_now, gap)
+        self.end_reason = self._end_reason(t, st.vx, d_now)
+
+    def _advance_distance(self) -> tuple[float, float]:
+        """Add the centerline distance since the last control tick to ``driven_m``; returns (s, d) now [m]."""
+        track = self.track
+        s_all, d_all = self.world.lane_coordinates()
+        s_now, d_now = float(s_all[self.host.index]), float(d_all[self.host.index])
+        ds = s_now - self._s_prev
+        if track.closed:
+            ds = (ds + 0.5 * track.length_m) % track.length_m - 0.5 * track.length_m
+        self.driven_m += ds
+        self._s_prev = s_now
+        return s_now, d_now
+
+    def _end_reason(self, t: float, vx: float, d_now: float) -> str:
+        if self.driven_m >= self.distance_m:
+            return "distance reached"
+        if abs(d_now) > self.track.road_half_width_m + 1.0:
+            return "left the road"
+        if vx < 0.1:
+            self._still_since = t if self._still_since is None else self._still_since
+            if t - self._still_since > self.setup.max_standstill_s:
+                return "stood still"
+        else:
+            self._still_since = None
+        return ""
+
+    # ------------------------------------------------------------------ results and life cycle
+    def collisions(self) -> list[tuple[float, int, int]]:
+        """(t [s], id a, id b) of every contact of the host so far."""
+        host_id = self.host.id
+        return [(ct, a, b) for ct, a, b in self.world.contact_events if host_id in (a, b)]
+
+    def finish(self) -> DriveResult:
+        """Close the outputs (video, MCAP) and the world; the metrics (design §14 keys) and the log."""
+        self.renderer.close()
+        wall = time.perf_counter() - self._wall0
+        if self._recorder is not None:
+            self._recorder.close()
+        if self._writer is not None:
+            self._writer.close()
+        self._recorder = self._writer = None
+        collisions = self.collisions()
+        metrics = self._metrics(wall, len(collisions))
+        self.close()
+        return DriveResult(metrics=metrics, log=self.dlog,
+                           extra={"collisions": collisions, "track": self.track, "lane": self.lane})
+
+    def _metrics(self, wall: float, n_collisions: int) -> dict[str, Any]:
+        setup, track, sim_t, driven = self.setup, self.track, self.world.t, self.driven_m
+        lat = self.lat
+        metrics = self.dlog.summary(0.5 * track.lane_width_m)
+        metrics.update(
+            model=self.model, track=track.name, controller=self.preset.type,
+            controller_preset=str(setup.controller), agents=setup.agents, seed=setup.seed,
+            laps=self.distance_m / track.length_m, distance_target_m=self.distance_m, distance_m=driven,
+            completed=bool(driven >= self.distance_m), end_reason=self.end_reason or "stopped before the end",
+            collisions=n_collisions, agent_lane_changes=int(self.world.lane_changes), sim_time_s=sim_t,
+            wall_time_s=wall, realtime_factor=sim_t / wall if wall > 0 else math.nan,
+            camera_hz=setup.camera_hz,
+            control_hz=1.0 / self.dt_ctrl, perception_latency_s=setup.perception_latency_s,
+            renderer=self.renderer.kind,
+            runtime=setup.runtime if self.model not in ("oracle", "exact") else "",
+            mpc_fallbacks=int(getattr(lat, "fallbacks", 0)),
+            path_rejected=int((lat.tracker if lat is not None else self.lon.tracker).rejected))
+        metrics["mean_speed_kph"] = 3.6 * driven / sim_t if sim_t > 0 else 0.0
+        return metrics
+
+    def close(self) -> None:
+        """Release the world and the renderer; outputs that :meth:`finish` did not close are removed
+        (idempotent)."""
+        if not self._open:
+            return
+        self._open = False
+        for sink in (self._recorder, self._writer):
+            if sink is not None:
+                sink.abort()
+        self._recorder = self._writer = None
+        if hasattr(self, "renderer"):
+            self.renderer.close()
+        self.world.close()
+
+    def __enter__(self) -> ClosedLoop:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), progress: bool = True,
+                   video: str | Path | None = None, record: str | Path | None = None) -> DriveResult:
+    """Run the closed loop to its end and return its metrics and log (no files written except ``video`` /
+    ``record``)."""
+    with ClosedLoop(model, setup, video=video, record=record) as loop:
+        bar = _Progress(loop.distance_m, progress)
         try:
-            while True:
-                t = world.t
-                if k % cam_every == 0:
-                    t_r = time.perf_counter()
-                    T = host.pose_matrix()
-                    res = renderer.render(T, segmentation=oracle)  # only the oracle's labels need it
-                    render_ms = 1e3 * (time.perf_counter() - t_r)
-                    rgb = res.rgb
-                    blank = any(a <= t < b for a, b in setup.blank_camera)
-                    if oracle:  # the oracle needs the label mask; CNN models only the ground truth
-                        labels = make_labels(world, host, camera, res.seg)
-                        gt = labels.gt
-                        mask = labels.mask
-                    else:
-                        gt = world.ground_truth(host)
-                        mask = None
-                    if blank:
-                        rgb = np.zeros_like(rgb)
-                        mask = np.zeros_like(mask) if mask is not None else None
-                    est = perception.process(rgb, t=t, gt_mask=mask if oracle else None,
-                                             odometry=odo.update(t, host.state))
-                    dlog.add_frame(t, gt, est, render_ms, blank)
-                    queue.append(_Queued(t + setup.perception_latency_s, est, frame))
-                    if recorder is not None:
-                        _record_frame(recorder, t, rgb, gt, est, frame)
-                    if writer is not None:
-                        writer.write(rgb, perception.last_prob, est)
-                    frame += 1
-                while queue and queue[0].ready_t <= t + 1e-9:
-                    path = queue.popleft().estimate
-                if k % ctrl_every == 0:
-                    st = host.state
-                    t_c = time.perf_counter()
-                    steer, rec = lat.update(st, path, dt_ctrl)
-                    gap, lead_v = _lead_vehicle(world, host, lane)
-                    accel = lon.update(st, path, gap, lead_v, dt_ctrl)
-                    ctrl_ms = 1e3 * (time.perf_counter() - t_c)
-                    host.command(steer, accel)
-                    s_all, d_all = world.lane_coordinates()
-                    s_now, d_now = float(s_all[host.index]), float(d_all[host.index])
-                    ds = s_now - s_prev
-                    if track.closed:
-                        ds = (ds + 0.5 * track.length_m) % track.length_m - 0.5 * track.length_m
-                    driven += ds
-                    s_prev = s_now
-                    bar.update(max(0.0, min(driven, distance) - bar.n))
-                    dlog.add_step(t, st, d_now - lane_c, s_now, steer, accel, rec, lon.last_record, ctrl_ms,
-                                  gap, float(track.curvature_at(s_now, lane_c)))
-                    if recorder is not None:
-                        recorder.write_odometry(t, st)
-                        recorder.write_vehicle(t, st.speed, st.steer)
-                    if driven >= distance:
-                        break
-                    if abs(d_now) > track.road_half_width_m + 1.0:
-                        end_reason = "left the road"
-                        break
-                    if st.vx < 0.1:
-                        still_since = t if still_since is None else still_since
-                        if t - still_since > setup.max_standstill_s:
-                            end_reason = "stood still"
-                            break
-                    else:
-                        still_since = None
-                world.step(1)
-                k += 1
-        except BaseException:
-            if recorder is not None:
-                recorder.abort()
-            if writer is not None:
-                writer.abort()
-            raise
+            while loop.tick():
+                bar.advance(loop.driven_m)
         finally:
             bar.close()
-            renderer.close()
-        wall = time.perf_counter() - wall0
-        if recorder is not None:
-            recorder.close()
-        if writer is not None:
-            writer.close()
-        host_id = host.id
-        collisions = [(ct, a, b) for ct, a, b in world.contact_events if host_id in (a, b)]
-        lane_changes = int(world.lane_changes)
-        sim_t = world.t
-    metrics = dlog.summary(half_lane)
-    metrics.update(
-        model=str(model), track=track.name, controller=preset.type, controller_preset=str(setup.controller),
-        agents=setup.agents, seed=setup.seed, laps=distance / track.length_m, distance_target_m=distance,
-        distance_m=driven, completed=bool(driven >= distance), end_reason=end_reason,
-        collisions=len(collisions), agent_lane_changes=lane_changes, sim_time_s=sim_t, wall_time_s=wall,
-        realtime_factor=sim_t / wall if wall > 0 else math.nan, camera_hz=setup.camera_hz,
-        control_hz=1.0 / dt_ctrl, perception_latency_s=setup.perception_latency_s,
-        renderer=renderer.kind, runtime=setup.runtime if not oracle else "",
-        mpc_fallbacks=int(getattr(lat, "fallbacks", 0)),
-        path_rejected=int(lat.tracker.rejected))
-    metrics["mean_speed_kph"] = 3.6 * driven / sim_t if sim_t > 0 else 0.0
-    return DriveResult(metrics=metrics, log=dlog, extra={"collisions": collisions, "track": track,
-                                                         "lane": lane})
-
+        return loop.finish()
 
 def _perception_config(cfg: Any) -> Any:
     if cfg is None or not isinstance(cfg, (str, Path)):
@@ -283,12 +491,29 @@ def _perception_config(cfg: Any) -> Any:
     return load_perception_config(cfg)
 
 
-def _progress(total: float, enabled: bool) -> Any:
-    from tqdm import tqdm
+class _Progress:
+    """The distance bar, counted in whole metres so that its count never passes its total (tqdm warns
+    "clamping frac to range [0, 1]" when it does)."""
 
-    return tqdm(total=round(total), unit="m", desc="drive", disable=not enabled, dynamic_ncols=True,
-                mininterval=1.0,
-                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} m [{elapsed}<{remaining}]")
+    def __init__(self, total_m: float, enabled: bool, file: Any = None) -> None:
+        from tqdm import tqdm
+
+        self.total_m = total_m
+        self.total = max(1, math.ceil(total_m))
+        self.n = 0
+        self._bar = tqdm(total=self.total, unit="m", desc="drive", disable=not enabled, dynamic_ncols=True,
+                         mininterval=1.0, file=file,
+                         bar_format="{l_bar}{bar}| {n}/{total} m [{elapsed}<{remaining}]")
+
+    def advance(self, driven_m: float) -> None:
+        """Show ``driven_m`` [m] driven (the full bar once the total is reached)."""
+        n = self.total if driven_m >= self.total_m else min(self.total, max(0, int(driven_m)))
+        if n > self.n:
+            self._bar.update(n - self.n)
+            self.n = n
+
+    def close(self) -> None:
+        self._bar.close()
 
 
 def _open_recorder(path: str | Path, camera: Camera) -> Any:

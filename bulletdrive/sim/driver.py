@@ -10,13 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bulletdrive.sim.agents import (
-    SpeedProfile,
-    idm_accel,
-    lane_occupancy,
-    nearest_in_lanes,
-    signed_gap_s,
-)
+from bulletdrive.sim.agents import SpeedProfile, idm_accel, nearest_in_lanes, signed_gap_s
 from bulletdrive.sim.vehicle import VX, VY, YAW, ParamArrays, understeer_gradient, wrap_angle
 from bulletdrive.types import VehicleParams
 
@@ -206,10 +200,8 @@ class GroundTruthDriver:
                 else int(np.argmin([abs(track.lane_center_d(k) - d) for k in range(track.n_lanes)]))
             )
         X = world.state_array()
-        half_w = np.array([0.5 * veh.params.width_m for veh in world.vehicles])
-        occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m)
-        tr = world.traffic
-        occ[tr.vehicle_index, tr.lane] = True  # agents count in the lane they keep or are moving into
+        # Agents count in the lane they keep or are moving into.
+        occ = world.lane_occupancy(cfg.lane_margin_m, claimed=True)
         ds = signed_gap_s(s_all, track.length_m, track.closed)[i : i + 1]
         if self.requested_lane is not None:
             if self.requested_lane == self.lane:
@@ -225,19 +217,10 @@ class GroundTruthDriver:
         steer = self._lateral(X[i], s, d, t)
 
         # Longitudinal: IDM behind the nearest car ahead that occupies a lane the host occupies or targets.
-        uses = occ[i].copy()
-        uses[self.lane] = True
-        mask = occ[:, uses].any(axis=1)
-        mask[i] = False
-        lead, dist = nearest_in_lanes(ds, mask[None, :], ahead=True)
-        j = int(lead[0])
+        lead = world.lead_vehicle(vehicle, self.lane, occupancy=occ)
         v0 = min(self.target_speed_mps, float(self.profile(np.array([s]))[0]))
-        if j >= 0:
-            k = float(track.curvature(s))
-            gap = float(dist[0]) * (1.0 - k * d) - 0.5 * (
-                self.params.length_m + world.vehicles[j].params.length_m
-            )
-            dv = v - float(X[j, VX])
+        if lead is not None:
+            gap, dv = lead.gap_m, v - lead.speed_mps
         else:
             gap, dv = math.inf, 0.0
         self.last_gap_m = gap

@@ -20,7 +20,14 @@ import pybullet as p
 
 from bulletdrive.errors import BadInput
 from bulletdrive.sim import render as _render
-from bulletdrive.sim.agents import AgentConfig, AgentTraffic, TrafficSnapshot
+from bulletdrive.sim.agents import (
+    AgentConfig,
+    AgentTraffic,
+    TrafficSnapshot,
+    lane_occupancy,
+    nearest_in_lanes,
+    signed_gap_s,
+)
 from bulletdrive.sim.camera import vehicle_pose_matrix
 from bulletdrive.sim.cars import CAR_COLORS, HOST_COLOR, CarFactory, Color, body_center_x
 from bulletdrive.sim.scenery import load_scenery
@@ -77,6 +84,18 @@ class WorldConfig:
             raise ValueError(f"dt_s must be > 0, got {self.dt_s}")
         if self.n_agents < 0:
             raise ValueError(f"n_agents must be >= 0, got {self.n_agents}")
+
+
+@dataclass(frozen=True)
+class LeadVehicle:
+    """The car ahead of a vehicle in its lane(s), as :meth:`World.lead_vehicle` finds it."""
+
+    index: int
+    """Vehicle id of the lead car."""
+    gap_m: float
+    """Bumper-to-bumper gap along the lane, measured at the follower's lateral offset [m]."""
+    speed_mps: float
+    """Longitudinal speed of the lead car [m/s]."""
 
 
 class Vehicle:
@@ -356,6 +375,49 @@ class World:
         """Announce that ``vehicle`` (typically the host) is moving into ``lane`` (None: no claim); agents
         then treat it as occupying that lane too (they yield behind it and do not merge next to it)."""
         self._claim[vehicle.index] = -1 if lane is None else int(lane)
+
+    def lane_occupancy(self, margin_m: float, claimed: bool = False) -> np.ndarray:
+        """(N, n_lanes) bool: the lanes each car's body overlaps now, its half width widened by ``margin_m``
+        per side [m]; with ``claimed`` every agent also counts in the lane it keeps or is moving into."""
+        occ = lane_occupancy(self.lane_coordinates()[1], self._half_width, self.track, margin_m)
+        if claimed:
+            tr = self._traffic
+            occ[tr.vehicle_index, tr.lane] = True
+        return occ
+
+    def lead_vehicle(
+        self,
+        vehicle: Vehicle,
+        lane: int | None = None,
+        margin_m: float = 0.2,
+        occupancy: np.ndarray | None = None,
+    ) -> LeadVehicle | None:
+        """The nearest car ahead of ``vehicle`` that occupies a lane ``vehicle`` occupies or ``lane`` (the lane
+        it keeps or moves into): the one "radar" of the host's longitudinal control and of the ground-truth
+        driver. Occupancy is :meth:`lane_occupancy` with ``margin_m`` [m] unless given; the gap is measured
+        along the centerline, scaled to the follower's lateral offset, minus the two half lengths. None: no car
+        ahead."""
+        if len(self.vehicles) < 2:
+            return None
+        track = self.track
+        s_all, d_all = self.lane_coordinates()
+        occ = self.lane_occupancy(margin_m) if occupancy is None else occupancy
+        i = vehicle.index
+        uses = occ[i].copy()
+        if lane is not None:
+            uses[lane] = True
+        mask = occ[:, uses].any(axis=1)
+        mask[i] = False
+        ds = signed_gap_s(s_all, track.length_m, track.closed)[i : i + 1]
+        lead, dist = nearest_in_lanes(ds, mask[None, :], ahead=True)
+        j = int(lead[0])
+        if j < 0:
+            return None
+        k = float(track.curvature(float(s_all[i])))
+        gap = float(dist[0]) * (1.0 - k * float(d_all[i])) - 0.5 * (
+            vehicle.params.length_m + self.vehicles[j].params.length_m
+        )
+        return LeadVehicle(index=j, gap_m=gap, speed_mps=float(self._X[j, VX]))
 
     def lane_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
         """Centerline arc length s [m] and lateral offset d [m] of every car's CG now (index = vehicle id).
