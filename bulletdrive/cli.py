@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "bulletdrive.perception.commands",
     "bulletdrive.drive.commands",
     "bulletdrive.replay.commands",
+    "bulletdrive.cameras.commands",
     "bulletdrive.bench",
 )
 

@@ -49,8 +49,9 @@ class RowGrid:
             v -= step
         self.rows = np.array(rows[::-1], dtype=int) if rows_given is None else np.asarray(rows_given, dtype=int)
         self.width = W
-        Hg = camera.ground_homography()
+        Hg = camera.ground_homography()  # maps to ideal pixels: distorted pixels are undistorted first
         self.H_inv = np.linalg.inv(Hg)
+        self._camera = camera if camera.distorted else None
         ref = self.H_inv @ np.array([camera.cx, H - 1.0, 1.0])
         self._sign = 1.0 if ref[2] >= 0 else -1.0  # homogeneous sign of points in front of the camera
         # Ground spacing between sampled rows at the centre column: the weight of a point (equal weight per
@@ -74,7 +75,10 @@ class RowGrid:
         return prob[self.rows]
 
     def to_ground(self, uv: np.ndarray) -> np.ndarray:
-        """Flat-ground vehicle-frame points (N, 2) of pixels (N, 2) (NaN at or above the horizon)."""
+        """Flat-ground vehicle-frame points (N, 2) of pixels (N, 2) (NaN at or above the horizon); pixels of a
+        distorted camera are undistorted through the camera model first."""
+        if self._camera is not None:
+            uv = self._camera.undistort_pixels(uv)
         h = np.column_stack([uv, np.ones(len(uv))]) @ self.H_inv.T
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = h[:, :2] / h[:, 2:3]

@@ -7,6 +7,9 @@ CPU). ``auto`` tries EGL and falls back to TinyRenderer with a log line when the
 (``BULLETDRIVE_RENDERER=tiny`` makes it pick TinyRenderer directly). EGL is the faster of the two on a real
 track scene here, even on llvmpipe (docs/benchmarks.md). Both render through the same camera matrices and
 agree with ``Camera.project_world`` to well under a pixel (TinyRenderer's half-pixel offset is compensated).
+A camera with lens distortion is rendered as the pinhole image of ``Camera.render_camera()`` (same focal
+lengths, the margin the lens needs) and resampled to the distorted image with ``Camera.remap_maps()`` (built
+once per camera): bilinear for RGB, nearest for the segmentation, so labels stay exact body ids.
 Do not mix renderers inside one dataset: they differ in colour and shading.
 """
 
@@ -228,7 +231,8 @@ class Renderer:
         """Render the view of ``camera`` (default: the renderer's) mounted on a vehicle at ``T_world_vehicle``
         (4x4). Returns RGB and body-id segmentation from the same render; ``segmentation=False`` skips the
         segmentation pass (``seg`` None; EGL 14 % faster at 640x480 here, the same RGB)."""
-        cam = camera or self.camera
+        out_cam = camera or self.camera
+        cam = out_cam.render_camera() if out_cam.distorted else out_cam
         light = lighting or self.lighting
         w, h = cam.width, cam.height
         # TinyRenderer samples pixel corners, not centres: measured +0.5 px in u and -0.5 px in v against the
@@ -254,7 +258,10 @@ class Renderer:
             )
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
         ids = decode_segmentation(np.asarray(seg, dtype=np.int32).reshape(h, w)) if segmentation else None
-        return RenderResult(rgb=np.ascontiguousarray(rgba[:, :, :3]), seg=ids)
+        rgb = np.ascontiguousarray(rgba[:, :, :3])
+        if out_cam.distorted:
+            rgb, ids = distort_render(out_cam, rgb, ids)
+        return RenderResult(rgb=rgb, seg=ids)
 
     def close(self) -> None:
         """Release the client's EGL plugin (a no-op for TinyRenderer)."""
@@ -266,6 +273,19 @@ class Renderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def distort_render(camera: Camera, rgb: np.ndarray, seg: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Resample the pinhole render of ``camera.render_camera()`` (``rgb`` (h, w, 3), ``seg`` (h, w) or None)
+    to the distorted image of ``camera``: bilinear RGB (black outside), nearest body ids (-1 outside)."""
+    import cv2
+
+    mx, my = camera.remap_maps()
+    out = cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    ids = None
+    if seg is not None:
+        ids = cv2.remap(seg, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
+    return out, ids
 
 
 def decode_segmentation(seg: np.ndarray) -> np.ndarray:
