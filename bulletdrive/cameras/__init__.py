@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -231,7 +232,8 @@ def camera_from_mapping(d: dict[str, Any], where: str = ""):
                  "cy": cam.cy, "distortion": list(cam.dist), "near_m": cam.near_m, "far_m": cam.far_m,
                  "mount": {"x_m": m.x_m, "y_m": m.y_m, "z_m": m.z_m, "pitch_deg": math.degrees(m.pitch_rad),
                            "yaw_deg": math.degrees(m.yaw_rad), "roll_deg": math.degrees(m.roll_rad)}}
-        return camera_from_table(table, where)
+        checked = camera_from_table(table, where)  # validates every value
+        return replace(checked, fov_y_deg=cam.fov_y_deg, mount=cam.mount)
     if ("k" in d or "K" in d) and ("d" in d or "D" in d):
         return camera_from_camera_info(d, where=where)
     return camera_from_table(d, where)
