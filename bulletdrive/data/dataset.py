@@ -194,10 +194,15 @@ def open_dataset(path: str | Path, line_thickness_px: int | None = None) -> Lane
 
     if find_label_files(path):
         return TuSimpleDataset(path, line_thickness_px=line_thickness_px)
+    from bulletdrive.data.culane import CULaneDataset, find_list_file
+
+    if path.exists() and find_list_file(path) is not None:
+        return CULaneDataset(path, line_thickness_px=line_thickness_px)
     if not path.exists():
         raise BadInput(f"{path}: no such dataset folder")
     raise BadInput(
-        f"{path}: expected a bulletdrive dataset (dataset.json) or a TuSimple folder (label_data.json)"
+        f"{path}: expected a bulletdrive dataset (dataset.json), a TuSimple folder (label_data.json) or a "
+        f"CULane folder (list.txt + .lines.txt)"
     )
 
 

@@ -71,7 +71,11 @@ def read_label_file(path: Path) -> list[dict[str, Any]]:
 
 def _bottom_x(lane: list[int], h_samples: list[int], height: int) -> float:
     """x where a lane reaches the bottom image row (linear extrapolation of its two lowest points)."""
-    pts = [(x, y) for x, y in zip(lane, h_samples) if x >= 0]
+    return _bottom_x_points([(x, y) for x, y in zip(lane, h_samples) if x >= 0], height)
+
+
+def _bottom_x_points(pts: list[tuple[float, float]], height: int) -> float:
+    pts = sorted(pts, key=lambda p: p[1])
     if not pts:
         return math.nan
     if len(pts) == 1:
@@ -84,8 +88,13 @@ def _bottom_x(lane: list[int], h_samples: list[int], height: int) -> float:
 
 def lane_ids(lanes: list[list[int]], h_samples: list[int], width: int, height: int) -> list[int]:
     """bulletdrive line ids (1 ego-left, 2 ego-right, 3 next left, ...) for TuSimple ``lanes``."""
+    return lane_ids_points([[(x, y) for x, y in zip(lane, h_samples) if x >= 0] for lane in lanes], width, height)
+
+
+def lane_ids_points(lanes: list[list[tuple[float, float]]], width: int, height: int) -> list[int]:
+    """bulletdrive line ids for lanes given as (x, y) pixel point lists (any row order)."""
     centre = (width - 1) / 2
-    xb = [_bottom_x(lane, h_samples, height) for lane in lanes]
+    xb = [_bottom_x_points(list(lane), height) for lane in lanes]
     left = sorted((i for i, x in enumerate(xb) if x < centre), key=lambda i: -xb[i])
     right = sorted((i for i, x in enumerate(xb) if x >= centre), key=lambda i: xb[i])
     ids = [0] * len(lanes)
@@ -155,17 +164,61 @@ class TuSimpleDataset(LaneDataset):
         lanes = self.lanes(i)
         return ((lanes == 1) | (lanes == 2)).astype(np.uint8)
 
+    def image_size(self, i: int) -> tuple[int, int]:
+        """(width, height) [px] of frame ``i``."""
+        h, w = self._shape(i)
+        return w, h
+
+    def lane_points(self, i: int) -> tuple[list[np.ndarray], list[int]]:
+        """The labelled lanes of frame ``i`` as (N, 2) float pixel arrays (x, y; rows top to bottom) and their
+        bulletdrive line ids (1 ego-left, 2 ego-right, ...)."""
+        f = self.frames[i]
+        w, h = self.image_size(i)
+        pts = [np.array([(x, y) for x, y in zip(lane, f["h_samples"]) if x >= 0], float).reshape(-1, 2)
+               for lane in f["lanes"]]
+        return pts, lane_ids(f["lanes"], f["h_samples"], w, h)
+
+    def set_camera(self, camera: Any) -> None:
+        """Give the (unknown) camera of these frames, e.g. a preset: ``ground_truth`` then derives the ego-lane
+        offset Δ [m] from the labelled ego pair on the flat ground (:func:`label_offset_m`)."""
+        self.camera = camera
+        self._label_camera = camera
+
     def ground_truth(self, i: int) -> dict[str, Any]:
         gt = self.frames[i].get("bulletdrive")
         if gt:
             return dict(gt)
+        offset = math.nan
+        cam = getattr(self, "_label_camera", None)
+        if cam is not None:
+            pts, ids = self.lane_points(i)
+            offset = label_offset_m(pts, ids, cam)
         return {
             "id": i,
             "raw_file": self.frames[i]["raw_file"],
-            "offset_m": math.nan,
+            "offset_m": offset,
             "heading_rad": math.nan,
             "curvature_1pm": math.nan,
         }
+
+
+def label_offset_m(points: list[np.ndarray], ids: list[int], camera: Any, reach_m: float = 25.0) -> float:
+    """Ego-lane offset Δ [m] (vehicle left of the lane centre positive, as ``LaneGroundTruth.offset_m``) from
+    labelled lanes: the ego-left (id 1) and ego-right (id 2) points within ``reach_m`` ahead are projected to
+    the flat ground through ``camera`` (undistorting), each line is fitted y = a + b·x and evaluated at the CG
+    (x = 0); Δ = −(y_left + y_right)/2. NaN without both lines (>= 2 near points each)."""
+    ys = []
+    for want in (1, 2):
+        k = [j for j, i in enumerate(ids) if i == want]
+        if not k or len(points[k[0]]) == 0:
+            return math.nan
+        g = camera.pixel_to_ground(points[k[0]])
+        ok = np.isfinite(g).all(axis=1) & (g[:, 0] > 0) & (g[:, 0] <= reach_m + camera.mount.x_m)
+        if ok.sum() < 2:
+            return math.nan
+        b, a = np.polyfit(g[ok, 0], g[ok, 1], 1)
+        ys.append(a)
+    return float(-0.5 * (ys[0] + ys[1]))
 
 
 def _native_meta(root: Path) -> dict[str, Any] | None:

@@ -82,12 +82,19 @@ def _eval_seg(args: argparse.Namespace) -> int:
 
     res = run_eval_seg(model=args.model, data=args.data, out=args.out, runtime=args.runtime,
                        max_frames=args.max_frames, batch=args.batch, progress=not args.quiet,
-                       logit_offset=0.0 if args.raw else None)
+                       logit_offset=0.0 if args.raw else None, camera=args.camera,
+                       contact_sheet=args.contact_sheet)
     rows = {f"{res['architecture']} (ours)": res}
+    if "lanes" in res:
+        rows[f"{res['architecture']} paint width"] = res["lanes"]["paint_width"]
     if res["architecture"] in PAPER_TABLE2_TORCS:
         rows[f"{res['architecture']} (paper)"] = PAPER_TABLE2_TORCS[res["architecture"]]
     text = (f"{res['model']} on {', '.join(res['data'])}: {res['frames']} frames at "
             f"{res['resolution'][0]}x{res['resolution'][1]}, threshold {res['threshold']}\n" + table2(rows))
+    if "lanes" in res:
+        from bulletdrive.models.evaluation import lanes_text
+
+        text += "\n" + lanes_text(res["lanes"])
     if args.json:
         print(dumps_json(res))
         print(text, file=sys.stderr)
@@ -162,7 +169,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("eval-seg", help="pixel accuracy/precision/recall/F1 of a network (paper Table 2)",
                        description="Score a network on dataset folders at camera resolution against the "
-                       "exact labels (threshold 0.5); prints the paper's Table 2 rows, writes metrics.json.")
+                       "exact labels (threshold 0.5); prints the paper's Table 2 rows, writes metrics.json. On "
+                       "TuSimple/CULane folders also the official TuSimple and CULane lane metrics of the ego "
+                       "pair and the pixel metrics at the paint's projected width.")
     p.add_argument("--model", default="dsunet", help="shipped model name (dsunet, unet) or checkpoint path")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR")
     p.add_argument("--out", metavar="DIR", help="folder for metrics.json")
@@ -171,6 +180,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--raw", action="store_true",
                    help="score the raw sigmoid/softmax output (no class-prior logit correction)")
+    p.add_argument("--camera", metavar="PRESET|FILE",
+                   help="camera of real frames: the paint-width labels project 0.15 m through it")
+    p.add_argument("--contact-sheet", metavar="PNG", help="write the predictions over the frames as one PNG")
     p.add_argument("--json", action="store_true", help="print JSON on stdout (table on stderr)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_eval_seg)

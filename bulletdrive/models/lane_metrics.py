@@ -1,0 +1,331 @@
+"""Lane-level metrics on real labelled frames, so the figures compare with published lane detectors:
+
+- the official TuSimple metric (``LaneEval.bench`` of github.com/TuSimple/tusimple-benchmark
+  evaluate/lane.py, re-implemented line by line): per frame accuracy, FP and FN from lane x at the
+  ``h_samples`` rows, 20 px / cos(angle of the labelled lane) point threshold, a lane matched at >= 85 % of
+  its points; means over frames;
+- the CULane metric (the official tool's rule, as in its Python ports): lanes drawn as 30 px wide lines,
+  IoU between every prediction and label, Hungarian matching, a match counts at IoU > 0.5; F1 over frames;
+- the decoding of a probability map into an ego pair of lanes (:func:`ego_pair_from_prob`), and
+- the ego pair rasterised at the paint's projected width (:func:`rasterise_paint`, 0.15 m on the ground
+  through a camera model, at least 2 px) for the pixel metrics.
+
+Everything here scores; nothing is fitted to the labels.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+TUSIMPLE_PIXEL_THRESH = 20.0
+TUSIMPLE_PT_THRESH = 0.85
+CULANE_WIDTH_PX = 30
+CULANE_IOU = 0.5
+PAINT_WIDTH_M = 0.15
+MIN_PAINT_PX = 2.0
+
+
+# ---------------------------------------------------------------------- TuSimple (LaneEval)
+def _tusimple_angle(xs: np.ndarray, ys: np.ndarray) -> float:
+    """LaneEval.get_angle: arctan of the least-squares slope dx/dy over the valid points (0 with < 2)."""
+    ok = xs >= 0
+    xs, ys = xs[ok], ys[ok]
+    if len(xs) > 1:
+        if np.ptp(ys) == 0:
+            return 0.0
+        k = np.polyfit(ys.astype(float), xs.astype(float), 1)[0]  # == sklearn LinearRegression's coef_
+        return float(np.arctan(k))
+    return 0.0
+
+
+def _tusimple_line_accuracy(pred: np.ndarray, gt: np.ndarray, thresh: float) -> float:
+    """LaneEval.line_accuracy: invalid points (< 0) become -100 on both sides (so two missing points agree),
+    then the fraction of rows with |pred - gt| < thresh."""
+    pred = np.where(pred >= 0, pred, -100.0)
+    gt = np.where(gt >= 0, gt, -100.0)
+    return float(np.sum(np.abs(pred - gt) < thresh)) / len(gt)
+
+
+def tusimple_bench(pred: Sequence[Sequence[float]], gt: Sequence[Sequence[float]],
+                   y_samples: Sequence[float]) -> tuple[float, float, float]:
+    """LaneEval.bench for one frame (run time not scored): (accuracy, FP rate, FN rate). ``pred``/``gt``: lanes
+    as x [px] per ``y_samples`` row (negative: no point)."""
+    ys = np.asarray(y_samples, float)
+    if any(len(p) != len(ys) for p in pred):
+        return 0.0, 0.0, 1.0
+    gts = [np.asarray(g, float) for g in gt]
+    preds = [np.asarray(p, float) for p in pred]
+    threshs = [TUSIMPLE_PIXEL_THRESH / math.cos(_tusimple_angle(g, ys)) for g in gts]
+    line_accs = []
+    fn, matched = 0.0, 0.0
+    for g, th in zip(gts, threshs):
+        accs = [_tusimple_line_accuracy(p, g, th) for p in preds]
+        max_acc = max(accs) if accs else 0.0
+        if max_acc < TUSIMPLE_PT_THRESH:
+            fn += 1
+        else:
+            matched += 1
+        line_accs.append(max_acc)
+    fp = len(preds) - matched
+    if len(gts) > 4 and fn > 0:
+        fn -= 1
+    s = sum(line_accs)
+    if len(gts) > 4:
+        s -= min(line_accs)
+    return (s / max(min(4.0, len(gts)), 1.0), fp / len(preds) if len(preds) > 0 else 0.0,
+            fn / max(len(gts), 1.0))
+
+
+# ---------------------------------------------------------------------- CULane
+def _culane_interp(pts: np.ndarray, n: int = 5) -> np.ndarray:
+    """The CULane tools' lane interpolation: a parametric spline through the points (degree min(3, N-1)),
+    ``n`` samples per segment; straight segments where the spline cannot be fitted."""
+    pts = np.asarray(pts, float)
+    if len(pts) < 2:
+        return pts
+    try:
+        from scipy.interpolate import splev, splprep
+
+        k = min(3, len(pts) - 1)
+        tck, u = splprep([pts[:, 0], pts[:, 1]], s=0, t=n, k=k)
+        u = np.linspace(0.0, 1.0, num=(len(u) - 1) * n + 1)
+        return np.array(splev(u, tck)).T
+    except (ValueError, TypeError):  # repeated points etc.
+        return pts
+
+
+def _lane_image(pts: np.ndarray, shape: tuple[int, int], width: int) -> np.ndarray:
+    import cv2
+
+    img = np.zeros(shape, np.uint8)
+    p = np.round(pts).astype(np.int32)
+    for a, b in zip(p[:-1], p[1:]):
+        cv2.line(img, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 1, thickness=width)
+    if len(p) == 1:
+        cv2.circle(img, (int(p[0][0]), int(p[0][1])), width // 2, 1, -1)
+    return img.astype(bool)
+
+
+def culane_frame(pred: Sequence[np.ndarray], gt: Sequence[np.ndarray], shape: tuple[int, int],
+                 width: int = CULANE_WIDTH_PX, iou_threshold: float = CULANE_IOU) -> tuple[int, int, int]:
+    """(TP, FP, FN) of one frame: ``pred``/``gt`` lanes as (N, 2) pixel (x, y) arrays, image ``shape`` (H, W)."""
+    from scipy.optimize import linear_sum_assignment
+
+    pred = [np.asarray(p, float) for p in pred if len(p)]
+    gt = [np.asarray(g, float) for g in gt if len(g)]
+    if not pred or not gt:
+        return 0, len(pred), len(gt)
+    pm = [_lane_image(_culane_interp(p), shape, width) for p in pred]
+    gm = [_lane_image(_culane_interp(g), shape, width) for g in gt]
+    ious = np.zeros((len(pm), len(gm)))
+    for i, a in enumerate(pm):
+        for j, b in enumerate(gm):
+            union = np.count_nonzero(a | b)
+            ious[i, j] = np.count_nonzero(a & b) / union if union else 0.0
+    r, c = linear_sum_assignment(1.0 - ious)
+    tp = int(np.sum(ious[r, c] > iou_threshold))
+    return tp, len(pred) - tp, len(gt) - tp
+
+
+# ---------------------------------------------------------------------- decoding the ego pair
+@dataclass
+class EgoPair:
+    """Two decoded lanes: x [px] per row of ``rows`` (NaN: no point); ``left``/``right``."""
+
+    rows: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+
+    def lanes(self) -> list[np.ndarray]:
+        return [x for x in (self.left, self.right) if np.isfinite(x).any()]
+
+    def at(self, rows: Sequence[int]) -> list[list[float]]:
+        """The lanes as TuSimple x lists at ``rows`` (-2: no point); empty lanes dropped."""
+        idx = {int(r): k for k, r in enumerate(self.rows)}
+        out = []
+        for x in self.lanes():
+            out.append([float(x[idx[int(r)]]) if int(r) in idx and np.isfinite(x[idx[int(r)]]) else -2.0
+                        for r in rows])
+        return out
+
+    def points(self) -> list[np.ndarray]:
+        """The lanes as (N, 2) pixel arrays (x, y)."""
+        return [np.column_stack([x[np.isfinite(x)], self.rows[np.isfinite(x)]]) for x in self.lanes()]
+
+
+def _runs(row: np.ndarray) -> np.ndarray:
+    d = np.diff(np.concatenate([[0], row.astype(np.int8), [0]]))
+    s, e = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]
+    return 0.5 * (s + e - 1)
+
+
+def ego_pair_from_prob(prob: np.ndarray, threshold: float = 0.5, row_step: int = 1, gate_frac: float = 0.03,
+                       min_points: int = 6, max_gap_frac: float = 0.25) -> EgoPair:
+    """Decode the ego-left and ego-right lanes from a probability map (H, W): lane pixels at ``threshold``,
+    runs per row, tracked from the bottom row up (each line starts at the run nearest the image centre on its
+    side, then follows the run nearest its linear prediction within ``gate_frac``·W; at most ``max_gap_frac``·H
+    rows without a run, so dashes are bridged); a quadratic x(y) is then fitted to each line's points and drawn
+    from its topmost point down to the bottom row (as a lane detector outputs a continuous lane)."""
+    H, W = prob.shape
+    lane = prob >= threshold
+    rows = np.arange(H - 1, -1, -row_step)
+    cx = (W - 1) / 2
+    gate = max(4.0, gate_frac * W)
+    tracks: list[list[tuple[float, float]]] = [[], []]
+    gaps = [0, 0]
+    dead = [False, False]
+    for v in rows:
+        xs = _runs(lane[v])
+        if not len(xs):
+            gaps = [g + row_step for g in gaps]
+        taken = set()
+        for side in (0, 1):
+            if dead[side]:
+                continue
+            tr = tracks[side]
+            if not tr:
+                cand = xs[xs < cx] if side == 0 else xs[xs >= cx]
+                if len(cand):
+                    x = cand.max() if side == 0 else cand.min()
+                    tr.append((float(x), float(v)))
+                    gaps[side] = 0
+                continue
+            if len(tr) >= 2:
+                (x1, v1), (x2, v2) = tr[-2], tr[-1]
+                pred = x2 + (x2 - x1) * (v - v2) / (v2 - v1) if v2 != v1 else x2
+            else:
+                pred = tr[-1][0]
+            if len(xs):
+                k = int(np.argmin(np.abs(xs - pred)))
+                if abs(xs[k] - pred) <= gate and k not in taken:
+                    tr.append((float(xs[k]), float(v)))
+                    taken.add(k)
+                    gaps[side] = 0
+                    continue
+            gaps[side] += row_step if len(xs) else 0
+            if gaps[side] > max_gap_frac * H:
+                dead[side] = True
+    out = []
+    all_rows = np.arange(H, dtype=float)
+    for tr in tracks:
+        x = np.full(H, np.nan)
+        if len(tr) >= min_points:
+            p = np.array(tr)
+            deg = 2 if np.ptp(p[:, 1]) > 0.1 * H else 1
+            coef = np.polyfit(p[:, 1], p[:, 0], deg)
+            top = int(p[:, 1].min())
+            xs = np.polyval(coef, all_rows[top:])
+            xs[(xs < 0) | (xs > W - 1)] = np.nan
+            x[top:] = xs
+        out.append(x)
+    left, right = out
+    both = np.isfinite(left) & np.isfinite(right)
+    crossed = both & (left >= right)
+    left[crossed] = np.nan
+    right[crossed] = np.nan
+    return EgoPair(all_rows.astype(int), left, right)
+
+
+# ---------------------------------------------------------------------- paint-width labels
+def rasterise_paint(lanes: Sequence[np.ndarray], shape: tuple[int, int], camera: Any | None = None,
+                    width_m: float = PAINT_WIDTH_M, min_px: float = MIN_PAINT_PX,
+                    lane_width_m: float = 3.7) -> np.ndarray:
+    """0/1 mask (H, W) of ``lanes`` ((N, 2) pixel point arrays) drawn at the paint's projected width: each
+    point goes to the flat ground through ``camera`` (undistorting), ±``width_m``/2 across the line on the
+    ground is projected back, and consecutive points' quads are filled; never thinner than ``min_px``.
+    Without a camera the width at a row is ``width_m / lane_width_m`` of the labelled lanes' separation there
+    (a flat road's lane width in pixels is linear in the row; rows with one lane use that line's fit)."""
+    import cv2
+
+    H, W = shape
+    img = np.zeros((H, W), np.uint8)
+    half_vecs: list[np.ndarray] = []
+    lanes = [np.asarray(p, float).reshape(-1, 2) for p in lanes]
+    if camera is None:
+        fit = _lane_width_fit(lanes)
+    for pts in lanes:
+        if len(pts) < 2:
+            half_vecs.append(np.zeros((len(pts), 2)))
+            continue
+        d = np.gradient(pts, axis=0)
+        n = np.column_stack([-d[:, 1], d[:, 0]])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        if camera is not None:
+            g = camera.pixel_to_ground(pts)
+            dg = np.gradient(g, axis=0)
+            ng = np.column_stack([-dg[:, 1], dg[:, 0]])
+            ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-9)
+            a = np.column_stack([g + 0.5 * width_m * ng, np.zeros(len(g))])
+            b = np.column_stack([g - 0.5 * width_m * ng, np.zeros(len(g))])
+            ua, _ = camera.project_vehicle(a)
+            ub, _ = camera.project_vehicle(b)
+            hv = 0.5 * (ua - ub)
+            # keep the image-space normal direction, the projected length
+            length = np.linalg.norm(hv, axis=1)
+        else:
+            length = 0.5 * width_m / lane_width_m * np.maximum(np.polyval(fit, pts[:, 1]), 0.0) if fit is not None \
+                else np.full(len(pts), np.nan)
+        length = np.where(np.isfinite(length), np.maximum(length, 0.5 * min_px), np.nan)
+        half_vecs.append(n * length[:, None])
+    for pts, hv in zip(lanes, half_vecs):
+        for k in range(len(pts) - 1):
+            if not (np.isfinite(hv[k]).all() and np.isfinite(hv[k + 1]).all()):
+                continue
+            quad = np.array([pts[k] + hv[k], pts[k + 1] + hv[k + 1], pts[k + 1] - hv[k + 1], pts[k] - hv[k]])
+            cv2.fillConvexPoly(img, np.round(quad * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+    return img
+
+
+def _lane_width_fit(lanes: list[np.ndarray]) -> np.ndarray | None:
+    """Linear fit (np.polyval coefficients) of the pixel separation of the first two lanes vs row."""
+    if len(lanes) < 2:
+        return None
+    a, b = lanes[0], lanes[1]
+    rows = np.intersect1d(np.round(a[:, 1]), np.round(b[:, 1]))
+    if len(rows) < 2:
+        return None
+    xa = np.interp(rows, a[:, 1], a[:, 0])
+    xb = np.interp(rows, b[:, 1], b[:, 0])
+    return np.polyfit(rows, np.abs(xb - xa), 1)
+
+
+# ---------------------------------------------------------------------- accumulation
+@dataclass
+class LaneScores:
+    """Running TuSimple (frame means) and CULane (TP/FP/FN) scores of the ego pair."""
+
+    tusimple_frames: int = 0
+    accuracy_sum: float = 0.0
+    fp_sum: float = 0.0
+    fn_sum: float = 0.0
+    culane_tp: int = 0
+    culane_fp: int = 0
+    culane_fn: int = 0
+    per_frame: list[dict[str, Any]] = field(default_factory=list)
+
+    def add_tusimple(self, acc: float, fp: float, fn: float) -> None:
+        self.tusimple_frames += 1
+        self.accuracy_sum += acc
+        self.fp_sum += fp
+        self.fn_sum += fn
+
+    def add_culane(self, tp: int, fp: int, fn: int) -> None:
+        self.culane_tp += tp
+        self.culane_fp += fp
+        self.culane_fn += fn
+
+    def as_dict(self) -> dict[str, Any]:
+        n = self.tusimple_frames
+        tp, fp, fn = self.culane_tp, self.culane_fp, self.culane_fn
+        p = tp / (tp + fp) if tp + fp else math.nan
+        r = tp / (tp + fn) if tp + fn else math.nan
+        return {
+            "tusimple": {"frames": n, "accuracy": self.accuracy_sum / n if n else math.nan,
+                         "fp": self.fp_sum / n if n else math.nan, "fn": self.fn_sum / n if n else math.nan},
+            "culane": {"tp": tp, "fp": fp, "fn": fn, "precision": p, "recall": r,
+                       "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan,
+                       "width_px": CULANE_WIDTH_PX, "iou": CULANE_IOU},
+        }
