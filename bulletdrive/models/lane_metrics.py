@@ -236,7 +236,8 @@ def rasterise_paint(lanes: Sequence[np.ndarray], shape: tuple[int, int], camera:
     """0/1 mask (H, W) of ``lanes`` ((N, 2) pixel point arrays) drawn at the paint's projected width: each
     point goes to the flat ground through ``camera`` (undistorting), ±``width_m``/2 across the line on the
     ground is projected back, and consecutive points' quads are filled; never thinner than ``min_px``.
-    Without a camera the width at a row is ``width_m / lane_width_m`` of the labelled lanes' separation there
+    Without a camera the (horizontal) width at a row is ``width_m / lane_width_m`` of the labelled lanes'
+    separation there
     (a flat road's lane width in pixels is linear in the row; rows with one lane use that line's fit)."""
     import cv2
 
@@ -250,26 +251,24 @@ def rasterise_paint(lanes: Sequence[np.ndarray], shape: tuple[int, int], camera:
         if len(pts) < 2:
             half_vecs.append(np.zeros((len(pts), 2)))
             continue
-        d = np.gradient(pts, axis=0)
-        n = np.column_stack([-d[:, 1], d[:, 0]])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
         if camera is not None:
             g = camera.pixel_to_ground(pts)
             dg = np.gradient(g, axis=0)
             ng = np.column_stack([-dg[:, 1], dg[:, 0]])
             ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-9)
-            a = np.column_stack([g + 0.5 * width_m * ng, np.zeros(len(g))])
-            b = np.column_stack([g - 0.5 * width_m * ng, np.zeros(len(g))])
-            ua, _ = camera.project_vehicle(a)
-            ub, _ = camera.project_vehicle(b)
-            hv = 0.5 * (ua - ub)
-            # keep the image-space normal direction, the projected length
-            length = np.linalg.norm(hv, axis=1)
+            ua, _ = camera.project_vehicle(np.column_stack([g + 0.5 * width_m * ng, np.zeros(len(g))]))
+            ub, _ = camera.project_vehicle(np.column_stack([g - 0.5 * width_m * ng, np.zeros(len(g))]))
+            hv = 0.5 * (ua - ub)  # the projected half-width across the paint
+        elif fit is not None:
+            hv = np.column_stack([0.5 * width_m / lane_width_m * np.maximum(np.polyval(fit, pts[:, 1]), 0.0),
+                                  np.zeros(len(pts))])
         else:
-            length = 0.5 * width_m / lane_width_m * np.maximum(np.polyval(fit, pts[:, 1]), 0.0) if fit is not None \
-                else np.full(len(pts), np.nan)
-        length = np.where(np.isfinite(length), np.maximum(length, 0.5 * min_px), np.nan)
-        half_vecs.append(n * length[:, None])
+            hv = np.full((len(pts), 2), np.nan)
+        length = np.linalg.norm(hv, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            grow = np.where(np.isfinite(length) & (length < 0.5 * min_px), 0.5 * min_px / np.maximum(length, 1e-9), 1.0)
+        hv = np.where((length < 1e-9)[:, None], np.array([0.5 * min_px, 0.0]), hv * grow[:, None])
+        half_vecs.append(hv)
     for pts, hv in zip(lanes, half_vecs):
         for k in range(len(pts) - 1):
             if not (np.isfinite(hv[k]).all() and np.isfinite(hv[k + 1]).all()):
@@ -283,10 +282,13 @@ def _lane_width_fit(lanes: list[np.ndarray]) -> np.ndarray | None:
     """Linear fit (np.polyval coefficients) of the pixel separation of the first two lanes vs row."""
     if len(lanes) < 2:
         return None
-    a, b = lanes[0], lanes[1]
-    rows = np.intersect1d(np.round(a[:, 1]), np.round(b[:, 1]))
-    if len(rows) < 2:
+    a, b = (p[np.argsort(p[:, 1])] for p in lanes[:2])
+    if len(a) < 2 or len(b) < 2:
         return None
+    lo, hi = max(a[0, 1], b[0, 1]), min(a[-1, 1], b[-1, 1])
+    if not hi > lo:
+        return None
+    rows = np.linspace(lo, hi, 20)
     xa = np.interp(rows, a[:, 1], a[:, 0])
     xb = np.interp(rows, b[:, 1], b[:, 0])
     return np.polyfit(rows, np.abs(xb - xa), 1)
