@@ -23,6 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--panels", default=None, help="write the paper's Fig. 2 panels as PNGs into this folder")
     p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (mp4v)")
     p.add_argument("--limit", type=int, default=None, help="only the first N frames")
+    p.add_argument("--camera", default=None, metavar="PRESET|FILE",
+                   help="camera of frames without a camera model (TuSimple/CULane): perception and the labels' "
+                   "ego-lane offset use it, so the offset error is in metres")
     p.add_argument("--nominal-camera", action="store_true",
                    help="use the dataset's nominal camera for every frame instead of each frame's recorded mount")
     p.add_argument("--no-odometry", action="store_true",
@@ -58,7 +61,7 @@ def _eval(args: argparse.Namespace) -> int:
     metrics = run_eval(model=args.model, data=args.data, out=args.out, config=args.config, runtime=args.runtime,
                        panels=args.panels, video=args.video, limit=args.limit, frame_camera=not args.nominal_camera,
                        odometry=not args.no_odometry,
-                       progress=not args.quiet, print_table=True)
+                       progress=not args.quiet, print_table=True, camera=args.camera)
     if args.json:
         print(dumps_json(metrics))
     return 0

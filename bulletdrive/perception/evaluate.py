@@ -62,6 +62,22 @@ def _camera(ds: Any) -> Camera:
     return Camera(width=w, height=h)
 
 
+def _given_camera(ds: Any, spec: str | Path) -> Camera:
+    """The ``--camera`` preset/file for ``ds``'s frames (scaled to their size at the same aspect ratio); a
+    dataset that derives ground truth from labels (TuSimple, CULane) is told about it."""
+    from bulletdrive.cameras import load_camera
+
+    cam = load_camera(spec)
+    h, w = ds.image(0).shape[:2]
+    if (cam.width, cam.height) != (w, h):
+        if abs(cam.width / cam.height - w / h) > 0.01:
+            raise BadInput(f"--camera {spec}: a {cam.width}x{cam.height} camera cannot describe {w}x{h} frames")
+        cam = cam.scaled(w, h)
+    if hasattr(ds, "set_camera"):
+        ds.set_camera(cam)
+    return cam
+
+
 def _float(v: Any) -> float:
     try:
         f = float(v)
@@ -272,8 +288,12 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
              frame_camera: bool = True, odometry: bool = True, progress: bool = True,
-             print_table: bool = True) -> dict[str, Any]:
+             print_table: bool = True, camera: str | Path | None = None) -> dict[str, Any]:
     """Static CNN-PP evaluation of ``model`` (dsunet|unet|oracle|checkpoint) on the dataset ``data``.
+
+    ``camera`` (preset name or camera file) describes frames without a camera model (TuSimple, CULane): the
+    perception uses it, and the labelled ego pair gives the ground-truth offset Δ through it (flat ground),
+    so ``mae_offset_m`` is the ego-lane offset error [m] on real frames.
 
     Writes ``metrics.json``, ``frames.csv``, ``fig4.png`` and ``config.toml`` into ``out`` (default
     ``runs/eval-<model>-<data>``); ``panels`` a folder of Fig. 2 PNGs, ``video`` an MP4 of them. Returns the
@@ -287,7 +307,8 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
 
     cfg = _config(config)
     ds = _open(data)
-    camera = _camera(ds)
+    camera_spec = camera
+    camera = _camera(ds) if camera_spec is None else _given_camera(ds, camera_spec)
     perception = make_perception(str(model), camera, cfg, runtime)
     model_name = Path(str(model)).stem if str(model) not in ("dsunet", "unet", "oracle") else str(model)
     out = Path(out) if out else Path("runs") / f"eval-{model_name}-{Path(str(data)).resolve().name}"
@@ -325,7 +346,8 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     metrics = summarise(rows, model_name, track)
     metrics.update({"data": str(data), "runtime": runtime if model != "oracle" else "",
                     "frame_camera": frame_camera, "odometry": odometry, "wall_s": time.perf_counter() - t0,
-                    "camera": {"width": camera.width, "height": camera.height}})
+                    "camera": {"width": camera.width, "height": camera.height,
+                               "spec": str(camera_spec) if camera_spec is not None else None}})
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "frames.csv", csv_text(rows))
     atomic_write_bytes(out / "fig4.png", fig4_png(rows, f"{model_name}-PP on {track}"))
