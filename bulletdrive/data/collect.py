@@ -215,11 +215,13 @@ def run_collect(
     split: str = "train",
     contact_sheet: bool = True,
     randomize: bool = True,
+    camera: str | Path | None = None,
 ) -> Path:
     """Collect ``frames`` labelled frames from ``tracks`` into ``out`` (resumable; see module docstring).
 
     Returns the output folder. Raises BadInput for user mistakes before writing anything, KeyboardInterrupt
-    after a clean stop on SIGINT/SIGTERM (rerun the same call to finish)."""
+    after a clean stop on SIGINT/SIGTERM (rerun the same call to finish). ``camera``: a camera preset name or
+    camera file (intrinsics, distortion, mount); ``resolution`` None then means the camera's own size."""
     from bulletdrive.data.contact import write_contact_sheet
 
     t0 = time.perf_counter()
@@ -238,8 +240,17 @@ def run_collect(
         raise BadInput(f"--format: expected one of {', '.join(FORMATS)}, got {format!r}")
     if image_format not in IMAGE_FORMATS:
         raise BadInput(f"--image-format: expected one of {', '.join(IMAGE_FORMATS)}, got {image_format!r}")
-    w, h = parse_resolution(resolution)
+    cam_table = None
+    if camera is not None:
+        from bulletdrive.cameras import camera_table, load_camera
+
+        cam = load_camera(camera)
+        cam_table = camera_table(cam)
+        if resolution is None:
+            resolution = (cam.width, cam.height)
+    w, h = parse_resolution(resolution if resolution is not None else (640, 480))
     cfg = CollectConfig(
+        camera=cam_table,
         tracks=tracks,
         frames=int(frames),
         seed=int(seed),
@@ -402,7 +413,7 @@ def dataset_meta(
     cfg: CollectConfig, tracks: list[Any], renderer: str, records: list[dict[str, Any]]
 ) -> dict[str, Any]:
     """The dataset.json object (design §7)."""
-    camera = Camera().scaled(cfg.width, cfg.height)
+    camera = cfg.base_camera()
     splits: dict[str, int] = {}
     for r in records:
         splits[r["split"]] = splits.get(r["split"], 0) + 1

@@ -31,7 +31,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--workers", type=int, default=1, help="worker processes (one PyBullet client each)")
     p.add_argument("--seed", type=int, default=0, help="run seed")
     p.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"], help="rendering back end")
-    p.add_argument("--resolution", default="640x480", help="image size WIDTHxHEIGHT")
+    p.add_argument("--resolution", default=None,
+                   help="image size WIDTHxHEIGHT (default 640x480, or the --camera's own size)")
+    p.add_argument("--camera", default=None, metavar="PRESET|FILE",
+                   help="camera preset (bulletdrive camera list) or camera file: intrinsics, lens distortion, mount")
     p.add_argument("--agents", type=int, default=6, help="agent cars around the host")
     p.add_argument(
         "--format",
@@ -67,7 +70,8 @@ def handle_collect(args: argparse.Namespace) -> int:
         workers=args.workers,
         seed=args.seed,
         renderer=args.renderer,
-        resolution=args.resolution,
+        resolution=args.resolution if args.resolution or args.camera else "640x480",
+        camera=args.camera,
         agents=args.agents,
         format=args.format,
         progress=not args.quiet,

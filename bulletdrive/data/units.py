@@ -58,10 +58,23 @@ class CollectConfig:
     control_period_s: float = 0.05
     """Period of the host's ground-truth driver (and manoeuvre/steering-pulse updates) [s]."""
     randomization: DomainRandomization = dataclasses.field(default_factory=DomainRandomization)
+    camera: dict[str, Any] | None = None
+    """Camera file table (``bulletdrive.cameras.camera_table``) of ``--camera``; None: the default camera."""
+
+    def base_camera(self) -> Camera:
+        """The nominal camera at the collection's resolution (``--camera`` scaled, or the default camera)."""
+        if self.camera is None:
+            return Camera().scaled(self.width, self.height)
+        from bulletdrive.cameras import camera_from_table
+
+        cam = camera_from_table(dict(self.camera), "collect --camera: ")
+        return cam if (cam.width, cam.height) == (self.width, self.height) else cam.scaled(self.width, self.height)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["tracks"] = list(self.tracks)
+        if d["camera"] is None:  # datasets collected with the default camera keep their identity
+            del d["camera"]
         return d
 
 
@@ -153,7 +166,7 @@ def run_unit(
     ss = unit_seed(cfg.seed, unit)
     world_ss, agent_ss, drive_ss, dr_ss = ss.spawn(4)
     rng = np.random.default_rng(drive_ss)
-    nominal = Camera().scaled(cfg.width, cfg.height)
+    nominal = cfg.base_camera()
     h_samples = default_h_samples(nominal)
     dr = cfg.randomization
     unit_dr_ss, frame_dr_ss = dr_ss.spawn(2)
