@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "bulletdrive.drive.commands",
     "bulletdrive.replay.commands",
     "bulletdrive.sweep.commands",
+    "bulletdrive.cameras.commands",
     "bulletdrive.bench",
 )
 

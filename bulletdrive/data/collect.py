@@ -220,14 +220,16 @@ def run_collect(
     split: str = "train",
     contact_sheet: bool = True,
     randomize: bool = True,
+    camera: str | Path | None = None,
     backend: str = "local",
     address: str | None = None,
 ) -> Path:
     """Collect ``frames`` labelled frames from ``tracks`` into ``out`` (resumable; see module docstring).
 
-    ``backend="local"`` runs the units in this process (``workers=1``) or on ``workers`` processes;
-    ``backend="ray"`` runs each unit as a Ray task (on the cluster at ``address``, else a local Ray) that
-    returns the unit's files, which this process writes: the same bytes as a local run.
+    ``camera``: a camera preset name or camera file (intrinsics, distortion, mount); ``resolution`` None then
+    means the camera's own size. ``backend="local"`` runs the units in this process (``workers=1``) or on
+    ``workers`` processes; ``backend="ray"`` runs each unit as a Ray task (on the cluster at ``address``, else
+    a local Ray) that returns the unit's files, which this process writes: the same bytes as a local run.
 
     Returns the output folder. Raises BadInput for user mistakes before writing anything (another run
     holding ``out`` included), KeyboardInterrupt after a clean stop on SIGINT/SIGTERM (rerun the same call
@@ -239,7 +241,7 @@ def run_collect(
     if int(workers) < 1:
         raise BadInput(f"--workers: expected a positive number, got {workers}")
     cfg = make_config(tracks, frames, seed, renderer, resolution, agents, format, image_format,
-                      frames_per_unit, frame_interval_s, split, randomize)
+                      frames_per_unit, frame_interval_s, split, randomize, camera)
     track_objs = load_tracks(cfg.tracks)
     _check_agents_fit(track_objs, cfg.agents)
     kind = resolve_renderer(renderer)
@@ -281,7 +283,7 @@ def make_config(
     frames: int,
     seed: int = 0,
     renderer: str = "auto",
-    resolution: tuple[int, int] | str = (640, 480),
+    resolution: tuple[int, int] | str | None = (640, 480),
     agents: int = 6,
     format: str = "native",
     image_format: str = "png",
@@ -289,6 +291,7 @@ def make_config(
     frame_interval_s: float = 0.2,
     split: str = "train",
     randomize: bool = True,
+    camera: str | Path | None = None,
 ) -> CollectConfig:
     """The :class:`CollectConfig` of :func:`run_collect`'s arguments; BadInput (naming the flag) for a value
     that cannot make a dataset."""
@@ -306,8 +309,17 @@ def make_config(
         raise BadInput(f"--format: expected one of {', '.join(FORMATS)}, got {format!r}")
     if image_format not in IMAGE_FORMATS:
         raise BadInput(f"--image-format: expected one of {', '.join(IMAGE_FORMATS)}, got {image_format!r}")
-    w, h = parse_resolution(resolution)
+    cam_table = None
+    if camera is not None:
+        from bulletdrive.cameras import camera_table, load_camera
+
+        cam = load_camera(camera)
+        cam_table = camera_table(cam)
+        if resolution is None:
+            resolution = (cam.width, cam.height)
+    w, h = parse_resolution(resolution if resolution is not None else (640, 480))
     return CollectConfig(
+        camera=cam_table,
         tracks=tracks,
         frames=int(frames),
         seed=int(seed),
@@ -492,7 +504,7 @@ def dataset_meta(
     cfg: CollectConfig, tracks: list[Any], renderer: str, records: list[dict[str, Any]]
 ) -> dict[str, Any]:
     """The dataset.json object (design §7)."""
-    camera = Camera().scaled(cfg.width, cfg.height)
+    camera = cfg.base_camera()
     splits: dict[str, int] = {}
     for r in records:
         splits[r["split"]] = splits.get(r["split"], 0) + 1

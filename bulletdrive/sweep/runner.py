@@ -70,12 +70,12 @@ def check_runs(spec: SweepSpec) -> None:
         except BadInput as e:
             raise BadInput(f"drive.controllers: {e}") from None
     for m in sorted({r["model"] for r in runs}):
-        if m != "oracle" and not Path(m).is_file():
+        if m not in ("oracle", "exact") and not Path(m).is_file():
             from bulletdrive.models.registry import list_models
 
             if m not in list_models():
-                raise BadInput(f"models: {m!r} is neither oracle, a model ({', '.join(list_models())}) nor "
-                               f"an existing checkpoint file")
+                raise BadInput(f"models: {m!r} is neither oracle, exact, a model ({', '.join(list_models())}) "
+                               f"nor an existing checkpoint file")
     for r in runs:
         if r["kind"] == "eval" and not Path(r["data"]).is_dir():
             raise BadInput(f"eval.data: {r['data']}: no such dataset folder")
