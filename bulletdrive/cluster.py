@@ -10,7 +10,7 @@ import logging
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from bulletdrive.errors import BadInput
+from bulletdrive.errors import BadInput, WorkFailed
 
 log = logging.getLogger(__name__)
 
@@ -37,14 +37,18 @@ def ray_connect(address: str | None) -> Any:
 
     if ray.is_initialized():
         return ray
-    try:
-        if address:
+    if address:
+        try:
             ray.init(address=address, log_to_driver=False)
-        else:
+        except (ConnectionError, ValueError, RuntimeError) as e:
+            raise BadInput(f"--address {address}: cannot connect to a Ray cluster "
+                           f"({' '.join(str(e).split())[:200]})") from None
+    else:
+        try:
             ray.init(include_dashboard=False, log_to_driver=False)
-    except (ConnectionError, ValueError, RuntimeError) as e:
-        raise BadInput(f"--address {address}: cannot connect to a Ray cluster ({' '.join(str(e).split())[:200]})") \
-            from None
+        except Exception as e:  # Ray raises a bare Exception when its processes start too slowly
+            raise WorkFailed(f"could not start a local Ray instance ({' '.join(str(e).split())[:200]}); "
+                             "start one with `ray start --head` and pass --address auto") from None
     log.info("ray: %s CPUs in the cluster", ray.cluster_resources().get("CPU", 0))
     return ray
 

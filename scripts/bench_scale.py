@@ -81,8 +81,15 @@ def main() -> None:
     args = ap.parse_args()
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}})
+    for attempt in range(3):  # the raylet has 30 s to start; a loaded machine may need another try
+        try:
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                     runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}})
+            break
+        except Exception:
+            ray.shutdown()
+            if attempt == 2:
+                raise
     result = {"cpus": os.cpu_count(), "started_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)

@@ -1,6 +1,7 @@
 """DDP training: 2 processes (gloo, 1 thread each) take the same 3 steps as one process accumulating the
-gradients of the same 2 micro-batches; rank 0 writes one checkpoint that loads wherever a checkpoint loads
-and resumes; bad process counts are one-line errors."""
+gradients of the same 2 micro-batches; rank 0 writes one checkpoint that loads wherever a checkpoint loads;
+``--resume`` on 2 processes continues exactly as the single process does; bad process counts are one-line
+errors."""
 from __future__ import annotations
 
 
@@ -59,12 +60,20 @@ def test_ddp_checkpoint_loads_and_resumes(ddp_and_single, tiny_dataset, tmp_path
     prob = seg.predict(np.zeros((96, 128, 3), np.uint8))
     assert prob.shape == (96, 128) and np.isfinite(prob).all()
     assert read_metadata(ckpt)["architecture"] == "dsunet"
-    # a single process continues the distributed run from rank 0's state
-    for f in (root / "two").iterdir():
-        (tmp_path / f.name).write_bytes(f.read_bytes())
-    res = run_train(data=tiny_dataset, out=tmp_path / "m.safetensors", resume=True,
-                    **{**COMMON, "max_steps": 5})
-    assert res["steps"] == 5 and len(res["history"]["loss"]) == 5
+    # --resume: 2 processes continue from rank 0's state exactly as one process continues from its own
+    runs = {}
+    for name, extra in (("one", {"accumulate": 2}), ("two", {"nproc": 2})):
+        (tmp_path / name).mkdir()
+        for f in (root / name).iterdir():
+            (tmp_path / name / f.name).write_bytes(f.read_bytes())
+        runs[name] = run_train(data=tiny_dataset, out=tmp_path / name / "m.safetensors", resume=True,
+                               **{**COMMON, "max_steps": 5}, **extra)
+        assert runs[name]["steps"] == 5 and len(runs[name]["history"]["loss"]) == 5
+    np.testing.assert_allclose(runs["two"]["history"]["loss"], runs["one"]["history"]["loss"], rtol=1e-5)
+    a = load_file(tmp_path / "one" / "m.last.safetensors")
+    b = load_file(tmp_path / "two" / "m.last.safetensors")
+    for n, _ in create_model("dsunet").named_parameters():
+        assert torch.linalg.norm(b[n].double() - a[n].double()) <= 1e-5 * torch.linalg.norm(a[n].double()), n
 
 
 def test_micro_batches_split_each_step_over_the_replicas() -> None:
