@@ -26,6 +26,7 @@ from bulletdrive.perception.memory import odometry_between
 from bulletdrive.sim.agents import lane_occupancy, nearest_in_lanes, signed_gap_s
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import PathEstimate
+from bulletdrive.video import PanelVideo
 
 log = logging.getLogger(__name__)
 
@@ -163,8 +164,8 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         half_lane = 0.5 * track.lane_width_m
         half_car = 0.5 * host.params.width_m
         dlog = DriveLog(lane_width_m=track.lane_width_m, car_half_width_m=half_car)
-        recorder = _open_recorder(record, camera) if record else None
-        writer = _VideoWriter(video, camera) if video else None
+        recorder = _open_recorder(record, camera, track) if record else None
+        writer = PanelVideo(video, camera) if video else None
         queue: deque[_Queued] = deque()
         odo = _Odometry()
         path: PathEstimate | None = None
@@ -291,12 +292,14 @@ def _progress(total: float, enabled: bool) -> Any:
                 bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} m [{elapsed}<{remaining}]")
 
 
-def _open_recorder(path: str | Path, camera: Camera) -> Any:
+def _open_recorder(path: str | Path, camera: Camera, track: Any) -> Any:
     try:
         from bulletdrive.replay.record import McapRecorder
     except ImportError as e:  # the replay subsystem is not part of this build
         raise BadInput(f"--record: MCAP recording is not available ({e})") from None
-    return McapRecorder(path, camera)
+    rec = McapRecorder(path, camera)
+    rec.write_lane_lines(0.0, track)
+    return rec
 
 
 def _record_frame(rec: Any, t: float, rgb: np.ndarray, gt: Any, est: PathEstimate, frame: int) -> None:
@@ -305,42 +308,6 @@ def _record_frame(rec: Any, t: float, rgb: np.ndarray, gt: Any, est: PathEstimat
     rec.write_image(t, rgb)
     rec.write_ground_truth(t, gt)
     rec.write_estimate(t, est)
-
-
-class _VideoWriter:
-    """The paper's Fig. 2 panels per perception frame into an MP4 (written to a temp name, then renamed)."""
-
-    def __init__(self, path: str | Path, camera: Camera, fps: float = 10.0, scale: float = 0.5) -> None:
-        import cv2
-
-        self.path = Path(path)
-        if self.path.suffix.lower() not in (".mp4", ".avi"):
-            raise BadInput(f"--video {self.path}: expected a .mp4 or .avi file name")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.camera = camera
-        self.size = (int(2 * camera.width * scale) // 2 * 2, int(2 * camera.height * scale) // 2 * 2)
-        self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
-        fourcc = cv2.VideoWriter_fourcc(*("mp4v" if self.path.suffix.lower() == ".mp4" else "MJPG"))
-        self._w = cv2.VideoWriter(str(self.tmp), fourcc, fps, self.size)
-        if not self._w.isOpened():
-            raise BadInput(f"--video {self.path}: OpenCV cannot write this file")
-
-    def write(self, rgb: np.ndarray, prob: np.ndarray | None, est: PathEstimate) -> None:
-        import cv2
-
-        from bulletdrive.perception import render_panels
-
-        img = render_panels(rgb, prob, est, self.camera)
-        img = cv2.resize(img, self.size, interpolation=cv2.INTER_AREA)
-        self._w.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-
-    def close(self) -> None:
-        self._w.release()
-        self.tmp.replace(self.path)
-
-    def abort(self) -> None:
-        self._w.release()
-        self.tmp.unlink(missing_ok=True)
 
 
 def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, laps: float = 1.0,

@@ -21,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--runtime", default="torch",
                    help="CNN runtime (torch, torch-fused, torch-bf16, onnxruntime, or an add-on one; see models)")
     p.add_argument("--panels", default=None, help="write the paper's Fig. 2 panels as PNGs into this folder")
-    p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (mp4v)")
+    p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (H.264)")
     p.add_argument("--limit", type=int, default=None, help="only the first N frames")
     p.add_argument("--nominal-camera", action="store_true",
                    help="use the dataset's nominal camera for every frame instead of each frame's recorded mount")

@@ -12,9 +12,7 @@ import csv
 import io
 import logging
 import math
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import replace
@@ -235,39 +233,6 @@ def table3_text(m: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-class _VideoSink:
-    """MP4 (mp4v) writer to a temporary name, renamed on close so no half-written video looks complete."""
-
-    def __init__(self, path: Path, fps: float) -> None:
-        import cv2
-
-        self.path = path
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.mp4", dir=path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
-        self.fps = fps
-        self.writer: Any = None
-        self._cv2 = cv2
-
-    def write(self, rgb: np.ndarray) -> None:
-        cv2 = self._cv2
-        if self.writer is None:
-            h, w = rgb.shape[:2]
-            self.writer = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
-            if not self.writer.isOpened():
-                raise WorkFailed(f"{self.path}: OpenCV cannot write MP4 (mp4v)")
-        self.writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-
-    def close(self, keep: bool = True) -> None:
-        if self.writer is not None:
-            self.writer.release()
-        if keep and self.writer is not None:
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
-
-
 def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
@@ -296,7 +261,9 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     if video:
         dt = np.diff([_float(f.get("t")) for f in ds.frames[:50]])
         dt = dt[np.isfinite(dt) & (dt > 0)]
-        sink = _VideoSink(Path(video), float(np.clip(1.0 / np.median(dt), 1, 60)) if len(dt) else 10.0)
+        from bulletdrive.video import VideoSink
+
+        sink = VideoSink(Path(video), float(np.clip(1.0 / np.median(dt), 1, 60)) if len(dt) else 10.0)
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
@@ -316,10 +283,10 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
                     sink.write(img)
     except BaseException:
         if sink is not None:
-            sink.close(keep=False)
+            sink.abort()
         raise
     if sink is not None:
-        sink.close(keep=True)
+        sink.close()
     tracks = sorted({str(r["track"]) for r in rows if r["track"] != ""})
     track = ",".join(Path(t).stem if t.endswith(".json") else t for t in tracks) or Path(str(data)).name
     metrics = summarise(rows, model_name, track)

@@ -22,7 +22,6 @@ from mcap.stream_reader import StreamReader
 
 from bulletdrive.errors import BadInput
 from bulletdrive.replay import foxglove
-from bulletdrive.replay.cdr import CdrError, parse_schema
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -42,6 +41,8 @@ class ChannelInfo:
     count: int = 0
     start_ns: int | None = None
     end_ns: int | None = None
+    decoder: Callable[[bytes], dict[str, Any]] | None = field(repr=False, default=None)
+    """Set by sources that decode their own payloads (bags, video files); None: by encoding."""
 
     @property
     def label(self) -> str:
@@ -261,12 +262,14 @@ def _norm_ros(name: str) -> str:
 
 
 def image_kind(ch: ChannelInfo) -> str | None:
-    """ "compressed" or "raw" when the channel carries camera images in a supported schema, else None."""
+    """ "compressed", "raw" or "video" when the channel carries camera images in a supported schema, else None."""
     name = _norm_ros(ch.schema_name) if "/" in ch.schema_name else ch.schema_name
     if name in ("sensor_msgs/msg/CompressedImage", foxglove.COMPRESSED_IMAGE):
         return "compressed"
     if name in ("sensor_msgs/msg/Image", foxglove.RAW_IMAGE):
         return "raw"
+    if name in ("foxglove_msgs/msg/CompressedVideo", foxglove.COMPRESSED_VIDEO):
+        return "video"
     return None
 
 
@@ -274,15 +277,16 @@ def make_decoder(ch: ChannelInfo) -> Callable[[bytes], dict[str, Any]]:
     """A payload -> dict decoder for the channel, chosen by its message encoding and schema.
     Raises :class:`BadInput` naming the channel when the encoding is not one bulletdrive reads."""
     enc = ch.message_encoding
+    if ch.decoder is not None:
+        return ch.decoder
     try:
         if enc == "cdr" and ch.schema_encoding == "ros2msg":
-            codec = parse_schema(ch.schema_name, ch.schema_data.decode("utf-8"))
-            return codec.decode
+            return foxglove.ros2_decoder(ch.schema_name, ch.schema_data.decode("utf-8"))
         if enc == "protobuf" and ch.schema_encoding == "protobuf":
             return foxglove.protobuf_decoder(ch.schema_name, ch.schema_data)
         if enc == "json":
             return foxglove.decode_json
-    except (CdrError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+    except Exception as e:  # noqa: BLE001 - whatever the reference decoders raise on a bad schema
         raise BadInput(
             f"{ch.topic}: cannot read schema {ch.schema_name!r} ({ch.schema_encoding}): {e}"
         ) from None

@@ -48,7 +48,9 @@ logger = logging.getLogger(__name__)
 ANNOTATED_TOPICS = Topics(
     image="/replay/overlay/compressed",
     camera_info="/replay/camera_info",
+    annotations="/replay/annotations",
     estimate="/replay/estimate",
+    estimate_lines="/replay/lines",
     ground_truth="/replay/ground_truth",
 )
 
@@ -90,7 +92,17 @@ def _resolve_camera(
     return cam, src
 
 
-def _decode_frame(kind: str, msg: dict[str, Any]) -> np.ndarray:
+def _decode_frame(kind: str, msg: dict[str, Any], video: Any = None) -> np.ndarray:
+    if kind == "video":
+        if str(msg.get("format", "")).lower() not in ("h264", "h265", "hevc", "av1", "vp9"):
+            raise ImageDecodeError(f"unsupported CompressedVideo format {msg.get('format')!r}")
+        try:
+            rgb = video.decode(bytes(msg["data"]))
+        except ValueError as e:
+            raise ImageDecodeError(str(e)) from None
+        if rgb is None:
+            raise ImageDecodeError("no picture yet (the video waits for a keyframe)")
+        return rgb
     if kind == "compressed":
         return decode_compressed(bytes(msg["data"]), str(msg.get("format", "")))
     return decode_raw(
@@ -169,6 +181,11 @@ def run_replay(
     cam_ch = _choose_camera_channel(mlog, camera_topic or prof.camera_topic or None, prof, where)
     kind = image_kind(cam_ch)
     decode = make_decoder(cam_ch)
+    video = None
+    if kind == "video":
+        from bulletdrive.video import H264Decoder
+
+        video = H264Decoder({"h265": "hevc"}.get(_video_format(mlog, cam_ch, decode), "h264"))
     aux = SideData(mlog, prof)
     label_frames = tl.load_labels(labels) if labels else None
     out_dir = Path(out) if out is not None else None
@@ -200,7 +217,7 @@ def run_replay(
                 break
             try:
                 msg = decode(data)
-                rgb = _decode_frame(kind, msg)
+                rgb = _decode_frame(kind, msg, video)
             except ImageDecodeError as e:
                 if str(e).startswith("unsupported"):
                     fault = f"{cam_ch.topic}: {e}"
@@ -245,7 +262,7 @@ def run_replay(
             t_s = t_ns * 1e-9
             if mask_row is not None:
                 rgb[mask_row:] = 0
-            odo = None
+            odo, pose = None, None
             if odometry:
                 pose = aux.pose(t_ns)
                 if pose is not None and prev_pose is not None:
@@ -266,6 +283,8 @@ def run_replay(
                     ctrl, ctrl_note = None, f"controller failed: {type(e).__name__}: {e}"
             prev_t = t_s
             if recorder is not None:
+                if odometry and pose is not None:
+                    recorder.write_tf(t_s, *pose)
                 recorder.write_image(t_s, draw_overlay(rgb, est, cam, gt_rec))
                 recorder.write_estimate(t_s, est)
                 if gt_rec is not None:
@@ -357,6 +376,16 @@ def run_replay(
             f" {mlog.contents()}"
         )
     return metrics
+
+
+def _video_format(mlog: Any, ch: Any, decode: Callable[[bytes], dict[str, Any]]) -> str:
+    """The ``format`` of the first CompressedVideo message of ``ch`` ("h264" when unreadable)."""
+    try:
+        for _, _, data in mlog.messages([ch.topic]):
+            return str(decode(data).get("format", "h264")).lower()
+    except Exception:  # noqa: BLE001 - the frame loop reports a damaged log
+        pass
+    return "h264"
 
 
 def _make_perception(

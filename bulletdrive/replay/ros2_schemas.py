@@ -1,44 +1,78 @@
-"""ros2msg schema texts of the ROS 2 messages bulletdrive writes, in the form MCAP (and Foxglove) expects:
-the message definition followed by every dependency after a ``====`` line and a ``MSG: pkg/Name`` line.
+"""The ROS 2 message types bulletdrive writes: their ros2msg schema texts and CDR encoders, from the reference
+libraries (no hand-written codec).
 
-Standard types (builtin_interfaces, std_msgs, geometry_msgs, sensor_msgs, nav_msgs) follow their ROS 2
-Humble definitions; ``bulletdrive_msgs/msg/LaneGroundTruth`` and ``bulletdrive_msgs/msg/PathEstimate`` are
-bulletdrive's own (documented in docs/formats.md). :func:`codec` returns a cached
-:class:`~bulletdrive.replay.cdr.MessageCodec` per type.
+Standard types (builtin_interfaces, std_msgs, geometry_msgs, sensor_msgs, nav_msgs, tf2_msgs) come from the
+ROS 2 Humble type store of ``rosbags``; ``foxglove_msgs`` (SceneUpdate, ImageAnnotations, CompressedVideo and
+their parts, field for field as published in github.com/foxglove/schemas ``ros_foxglove_msgs/ros2``) and
+bulletdrive's own ``bulletdrive_msgs`` (docs/formats.md) are registered in that store from the message
+definitions below. :func:`schema_text` gives the text MCAP stores (the definition, then every dependency after
+a ``====`` line and ``MSG: pkg/Name``, as ``rosbags`` generates it); :func:`encode` serializes a ``dict`` with
+``mcap_ros2`` (missing fields get zero values); :func:`typestore` serves ROS 1 / ROS 2 bag writing and reading.
 """
 
 from __future__ import annotations
 
 import math
 from functools import cache
+from typing import Any
 
-from bulletdrive.replay.cdr import MessageCodec, parse_schema
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+ODOMETRY = "nav_msgs/msg/Odometry"
+FLOAT64 = "std_msgs/msg/Float64"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+SCENE_UPDATE = "foxglove_msgs/msg/SceneUpdate"
+IMAGE_ANNOTATIONS = "foxglove_msgs/msg/ImageAnnotations"
+COMPRESSED_VIDEO = "foxglove_msgs/msg/CompressedVideo"
+LANE_GROUND_TRUTH = "bulletdrive_msgs/msg/LaneGroundTruth"
+PATH_ESTIMATE = "bulletdrive_msgs/msg/PathEstimate"
 
-_SEP = "=" * 80
+# foxglove_msgs (ros_foxglove_msgs/ros2, comments dropped; constants kept) --------------------------------
+_FOXGLOVE: dict[str, str] = {
+    "Color": "float64 r\nfloat64 g\nfloat64 b\nfloat64 a",
+    "Point2": "float64 x\nfloat64 y",
+    "KeyValuePair": "string key\nstring value",
+    "ArrowPrimitive": "geometry_msgs/Pose pose\nfloat64 shaft_length\nfloat64 shaft_diameter\n"
+    "float64 head_length\nfloat64 head_diameter\nfoxglove_msgs/Color color",
+    "CubePrimitive": "geometry_msgs/Pose pose\ngeometry_msgs/Vector3 size\nfoxglove_msgs/Color color",
+    "SpherePrimitive": "geometry_msgs/Pose pose\ngeometry_msgs/Vector3 size\nfoxglove_msgs/Color color",
+    "CylinderPrimitive": "geometry_msgs/Pose pose\ngeometry_msgs/Vector3 size\nfloat64 bottom_scale\n"
+    "float64 top_scale\nfoxglove_msgs/Color color",
+    "LinePrimitive": "uint8 LINE_STRIP=0\nuint8 LINE_LOOP=1\nuint8 LINE_LIST=2\nuint8 type\n"
+    "geometry_msgs/Pose pose\nfloat64 thickness\nbool scale_invariant\ngeometry_msgs/Point[] points\n"
+    "foxglove_msgs/Color color\nfoxglove_msgs/Color[] colors\nuint32[] indices",
+    "TriangleListPrimitive": "geometry_msgs/Pose pose\ngeometry_msgs/Point[] points\nfoxglove_msgs/Color color\n"
+    "foxglove_msgs/Color[] colors\nuint32[] indices\nfoxglove_msgs/KeyValuePair[] metadata",
+    "TextPrimitive": "geometry_msgs/Pose pose\nbool billboard\nfloat64 font_size\nbool scale_invariant\n"
+    "foxglove_msgs/Color color\nstring text\nfoxglove_msgs/KeyValuePair[] metadata",
+    "ModelPrimitive": "geometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nfoxglove_msgs/Color color\n"
+    "bool use_embedded_materials\nstring url\nstring mime_type\nuint8[] data",
+    "SceneEntity": "builtin_interfaces/Time timestamp\nstring frame_id\nstring id\n"
+    "builtin_interfaces/Duration lifetime\nbool frame_locked\nfoxglove_msgs/KeyValuePair[] metadata\n"
+    "foxglove_msgs/ArrowPrimitive[] arrows\nfoxglove_msgs/CubePrimitive[] cubes\n"
+    "foxglove_msgs/SpherePrimitive[] spheres\nfoxglove_msgs/CylinderPrimitive[] cylinders\n"
+    "foxglove_msgs/LinePrimitive[] lines\nfoxglove_msgs/TriangleListPrimitive[] triangles\n"
+    "foxglove_msgs/TextPrimitive[] texts\nfoxglove_msgs/ModelPrimitive[] models",
+    "SceneEntityDeletion": "builtin_interfaces/Time timestamp\nuint8 MATCHING_ID=0\nuint8 ALL=1\nuint8 type\n"
+    "string id",
+    "SceneUpdate": "foxglove_msgs/SceneEntityDeletion[] deletions\nfoxglove_msgs/SceneEntity[] entities",
+    "CircleAnnotation": "builtin_interfaces/Time timestamp\nfoxglove_msgs/Point2 position\nfloat64 diameter\n"
+    "float64 thickness\nfoxglove_msgs/Color fill_color\nfoxglove_msgs/Color outline_color",
+    "PointsAnnotation": "builtin_interfaces/Time timestamp\nuint8 UNKNOWN=0\nuint8 POINTS=1\nuint8 LINE_LOOP=2\n"
+    "uint8 LINE_STRIP=3\nuint8 LINE_LIST=4\nuint8 type\nfoxglove_msgs/Point2[] points\n"
+    "foxglove_msgs/Color outline_color\nfoxglove_msgs/Color[] outline_colors\nfoxglove_msgs/Color fill_color\n"
+    "float64 thickness",
+    "TextAnnotation": "builtin_interfaces/Time timestamp\nfoxglove_msgs/Point2 position\nstring text\n"
+    "float64 font_size\nfoxglove_msgs/Color text_color\nfoxglove_msgs/Color background_color",
+    "ImageAnnotations": "foxglove_msgs/CircleAnnotation[] circles\nfoxglove_msgs/PointsAnnotation[] points\n"
+    "foxglove_msgs/TextAnnotation[] labels",
+    "CompressedVideo": "builtin_interfaces/Time timestamp\nstring frame_id\nuint8[] data\nstring format",
+}
 
-# Bare definitions (fields only), keyed by ``pkg/Name``.
-_DEFS: dict[str, str] = {
-    "builtin_interfaces/Time": "int32 sec\nuint32 nanosec",
-    "std_msgs/Header": "builtin_interfaces/Time stamp\nstring frame_id",
-    "std_msgs/Float64": "float64 data",
-    "geometry_msgs/Point": "float64 x\nfloat64 y\nfloat64 z",
-    "geometry_msgs/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1",
-    "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z",
-    "geometry_msgs/Pose": "Point position\nQuaternion orientation",
-    "geometry_msgs/PoseWithCovariance": "Pose pose\nfloat64[36] covariance",
-    "geometry_msgs/Twist": "Vector3  linear\nVector3  angular",
-    "geometry_msgs/TwistWithCovariance": "Twist twist\nfloat64[36] covariance",
-    "nav_msgs/Odometry": "std_msgs/Header header\nstring child_frame_id\n"
-    "geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist",
-    "sensor_msgs/CompressedImage": "std_msgs/Header header\nstring format\nuint8[] data",
-    "sensor_msgs/Image": "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n"
-    "uint8 is_bigendian\nuint32 step\nuint8[] data",
-    "sensor_msgs/RegionOfInterest": "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\n"
-    "bool do_rectify",
-    "sensor_msgs/CameraInfo": "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\n"
-    "float64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\n"
-    "uint32 binning_y\nsensor_msgs/RegionOfInterest roi",
-    "bulletdrive_msgs/LaneGroundTruth": (
+# bulletdrive_msgs (docs/formats.md) ------------------------------------------------------------------------
+_BULLETDRIVE: dict[str, str] = {
+    "LaneGroundTruth": (
         "# Exact lane-relative state of the host (bulletdrive design §3 sign conventions)\n"
         "std_msgs/Header header\n"
         "float64 s_m            # arc length along the track centerline [m]\n"
@@ -48,7 +82,7 @@ _DEFS: dict[str, str] = {
         "float64 curvature_1pm  # lane-centre curvature, positive left [1/m]\n"
         "float64 lane_width_m   # ego lane width [m]"
     ),
-    "bulletdrive_msgs/PathEstimate": (
+    "PathEstimate": (
         "# CNN-PP perception output for one camera frame (vehicle frame ISO 8855; NaN = not estimated)\n"
         "std_msgs/Header header\n"
         "bool valid\nstring reason\n"
@@ -66,66 +100,58 @@ _DEFS: dict[str, str] = {
     ),
 }
 
-_DEPS: dict[str, tuple[str, ...]] = {
-    "std_msgs/Header": ("builtin_interfaces/Time",),
-    "geometry_msgs/Pose": ("geometry_msgs/Point", "geometry_msgs/Quaternion"),
-    "geometry_msgs/PoseWithCovariance": ("geometry_msgs/Pose",),
-    "geometry_msgs/Twist": ("geometry_msgs/Vector3",),
-    "geometry_msgs/TwistWithCovariance": ("geometry_msgs/Twist",),
-    "nav_msgs/Odometry": (
-        "std_msgs/Header",
-        "geometry_msgs/PoseWithCovariance",
-        "geometry_msgs/TwistWithCovariance",
-    ),
-    "sensor_msgs/CompressedImage": ("std_msgs/Header",),
-    "sensor_msgs/Image": ("std_msgs/Header",),
-    "sensor_msgs/CameraInfo": ("std_msgs/Header", "sensor_msgs/RegionOfInterest"),
-    "bulletdrive_msgs/LaneGroundTruth": ("std_msgs/Header",),
-    "bulletdrive_msgs/PathEstimate": ("std_msgs/Header",),
-}
 
-COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
-IMAGE = "sensor_msgs/msg/Image"
-CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
-ODOMETRY = "nav_msgs/msg/Odometry"
-FLOAT64 = "std_msgs/msg/Float64"
-LANE_GROUND_TRUTH = "bulletdrive_msgs/msg/LaneGroundTruth"
-PATH_ESTIMATE = "bulletdrive_msgs/msg/PathEstimate"
-
-
-def _short(name: str) -> str:
-    parts = name.split("/")
-    return f"{parts[0]}/{parts[-1]}"
-
-
-def _closure(name: str) -> list[str]:
-    out: list[str] = []
-
-    def visit(n: str) -> None:
-        for d in _DEPS.get(n, ()):
-            if d not in out:
-                out.append(d)
-                visit(d)
-
-    visit(name)
+def extra_definitions() -> dict[str, str]:
+    """The message definitions bulletdrive adds to the ROS 2 Humble store: ``pkg/msg/Name`` -> ros2msg text."""
+    out = {f"foxglove_msgs/msg/{k}": v for k, v in _FOXGLOVE.items()}
+    out.update({f"bulletdrive_msgs/msg/{k}": v for k, v in _BULLETDRIVE.items()})
     return out
 
 
-def schema_text(name: str) -> str:
-    """Full ros2msg text of ``name`` (``pkg/msg/Name``) with its dependencies, as stored in MCAP."""
-    short = _short(name)
-    if short not in _DEFS:
-        raise KeyError(f"no ros2msg definition for {name}")
-    parts = [_DEFS[short]]
-    for dep in _closure(short):
-        parts.append(f"{_SEP}\nMSG: {dep}\n{_DEFS[dep]}")
-    return "\n".join(parts) + "\n"
+@cache
+def typestore() -> Any:
+    """A ``rosbags`` type store: ROS 2 Humble plus :func:`extra_definitions`."""
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    types: dict[str, Any] = {}
+    for name, text in extra_definitions().items():
+        types.update(get_types_from_msg(text, name))
+    ts.register(types)
+    return ts
 
 
 @cache
-def codec(name: str) -> MessageCodec:
-    """CDR codec for one of bulletdrive's known message types."""
-    return parse_schema(name, schema_text(name))
+def schema_text(name: str) -> str:
+    """Full ros2msg text of ``name`` (``pkg/msg/Name``) with its dependencies, as stored in MCAP."""
+    ts = typestore()
+    if name not in ts.types:
+        raise KeyError(f"no ros2msg definition for {name}")
+    return ts.generate_msgdef(name, ros_version=2)[0]
+
+
+@cache
+def _encoder(name: str) -> Any:
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    return serialize_dynamic(name, schema_text(name))[name]
+
+
+def plain(value: Any) -> Any:
+    """``value`` with numpy arrays and scalars turned into lists and Python numbers (what ``mcap_ros2``'s
+    encoder accepts; ``bytes`` stay bytes)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (bytes, bytearray)):
+        return value.tolist()
+    return value
+
+
+def encode(name: str, msg: dict[str, Any]) -> bytes:
+    """CDR (little endian) payload of ``msg`` as message type ``name``, serialized by ``mcap_ros2``."""
+    return bytes(_encoder(name)(plain(msg)))
 
 
 def stamp(t: float) -> dict[str, int]:

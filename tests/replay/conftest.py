@@ -148,6 +148,8 @@ def write_image_log(
 
     from bulletdrive.replay import foxglove as fx
     from bulletdrive.replay import ros2_schemas as rs
+
+    pb_class = None
     from bulletdrive.replay.images import encode_raw, encode_rgb
 
     times_s = times_s or [0.05 * i for i in range(len(frames))]
@@ -161,10 +163,16 @@ def write_image_log(
         else:
             name = fx.COMPRESSED_IMAGE if "compressed" in kind else fx.RAW_IMAGE
             if kind.endswith("protobuf"):
-                sid = w.register_schema(name, "protobuf", fx.protobuf_schema(name))
+                from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+                from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+                from mcap_protobuf.schema import build_file_descriptor_set
+
+                pb_class = CompressedImage if "compressed" in kind else RawImage
+                fds = build_file_descriptor_set(pb_class).SerializeToString()
+                sid = w.register_schema(name, "protobuf", fds)
                 cid = w.register_channel(topic, "protobuf", sid)
             else:
-                sid = w.register_schema(name, "jsonschema", fx.json_schema(name))
+                sid = w.register_schema(name, "jsonschema", _json_schema(name))
                 cid = w.register_channel(topic, "json", sid)
         if extra:
             fid = w.register_channel(
@@ -177,13 +185,13 @@ def write_image_log(
             h, wd = img.shape[:2]
             if kind in ("ros2-jpeg", "ros2-png"):
                 fmt = kind.split("-")[1]
-                data = rs.codec(name).encode(
+                data = rs.encode(name, 
                     {"header": rs.header(t, "cam"), "format": fmt, "data": encode_rgb(img, fmt)}
                 )
             elif kind.startswith("ros2"):
                 enc = kind.split("-")[1]
                 raw, step = encode_raw(img, enc)
-                data = rs.codec(name).encode(
+                data = rs.encode(name, 
                     {
                         "header": rs.header(t, "cam"),
                         "height": h,
@@ -214,7 +222,7 @@ def write_image_log(
                         "step": step,
                         "data": raw,
                     }
-                data = fx.encode_protobuf(name, msg) if kind.endswith("protobuf") else fx.encode_json(msg)
+                data = _encode_protobuf(pb_class, msg) if kind.endswith("protobuf") else _encode_json(msg)
             w.add_message(cid, log_time=ns, data=data, publish_time=ns, sequence=i)
             if extra:
                 w.add_message(
@@ -224,6 +232,37 @@ def write_image_log(
                     publish_time=ns + 1,
                 )
         w.finish()
+
+
+def _encode_protobuf(cls, msg: dict) -> bytes:
+    kw = dict(msg)
+    ts = kw.pop("timestamp")
+    m = cls(**kw)
+    m.timestamp.seconds, m.timestamp.nanos = int(ts["sec"]), int(ts["nsec"])
+    return m.SerializeToString()
+
+
+def _json_schema(name: str) -> bytes:
+    """``jsonschema`` of foxglove.CompressedImage / RawImage as Foxglove publishes it (bytes as base64)."""
+    import json
+
+    time = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+    props = {"timestamp": time, "frame_id": {"type": "string"},
+             "data": {"type": "string", "contentEncoding": "base64"}}
+    if name.endswith("CompressedImage"):
+        props["format"] = {"type": "string"}
+    else:
+        props.update({k: {"type": "integer"} for k in ("width", "height", "step")}, encoding={"type": "string"})
+    return json.dumps({"title": name, "type": "object", "properties": props}).encode()
+
+
+def _encode_json(msg: dict) -> bytes:
+    import base64
+    import json
+
+    out = dict(msg)
+    out["data"] = base64.b64encode(bytes(out["data"])).decode("ascii")
+    return json.dumps(out).encode()
 
 
 class RecordingPerception(FakePerception):

@@ -86,7 +86,7 @@ def _raw_log(path, encoding: str, message_encoding: str = "cdr") -> None:
         w.start(profile="ros2", library="test")
         sid = w.register_schema(rs.IMAGE, "ros2msg", rs.schema_text(rs.IMAGE).encode())
         cid = w.register_channel("/cam/raw", message_encoding, sid)
-        data = rs.codec(rs.IMAGE).encode(
+        data = rs.encode(rs.IMAGE, 
             {
                 "header": rs.header(0.0, "c"),
                 "height": 4,

@@ -79,7 +79,7 @@ def test_unindexed_log_is_read_as_a_stream(tmp_path, make_road, recording_percep
         )
         for i in (2, 0, 1):  # out of order on purpose
             rgb = make_road(cam, 0.0, 0.0, 0.0, seed=i)
-            data = rs.codec(rs.COMPRESSED_IMAGE).encode(
+            data = rs.encode(rs.COMPRESSED_IMAGE, 
                 {"header": rs.header(0.1 * i, "c"), "format": "png", "data": encode_rgb(rgb, "png")}
             )
             w.add_message(cid, log_time=i * 100_000_000, data=data, publish_time=0)

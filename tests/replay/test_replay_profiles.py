@@ -66,11 +66,11 @@ def _custom_log(path, cam: Camera, frames, offsets, with_info: bool) -> None:
         for i, (rgb, o) in enumerate(zip(frames, offsets)):
             ns = i * 100_000_000
             if info is not None and i == 0:
-                w.add_message(info, ns, rs.codec(rs.CAMERA_INFO).encode(camera_info_msg(cam, 0.0, "c")), ns)
+                w.add_message(info, ns, rs.encode(rs.CAMERA_INFO, camera_info_msg(cam, 0.0, "c")), ns)
             w.add_message(
                 img,
                 ns,
-                rs.codec(rs.COMPRESSED_IMAGE).encode(
+                rs.encode(rs.COMPRESSED_IMAGE, 
                     {"header": rs.header(i * 0.1, "c"), "format": "png", "data": encode_rgb(rgb, "png")}
                 ),
                 ns,

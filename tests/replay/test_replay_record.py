@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 
 from bulletdrive.cli import main
 from bulletdrive.replay import ros2_schemas as rs
-from bulletdrive.replay.cdr import parse_schema
+from bulletdrive.replay.foxglove import ros2_decoder
 from bulletdrive.replay.from_dataset import record_dataset
 from bulletdrive.replay.reader import McapLog
 from bulletdrive.replay.record import McapRecorder
@@ -27,6 +27,10 @@ TOPICS = {
     "/vehicle/steering_rad": "std_msgs/msg/Float64",
     "/ground_truth/lane": "bulletdrive_msgs/msg/LaneGroundTruth",
     "/perception/estimate": "bulletdrive_msgs/msg/PathEstimate",
+    "/perception/lines": "foxglove_msgs/msg/SceneUpdate",
+    "/camera/front/annotations": "foxglove_msgs/msg/ImageAnnotations",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
 
 
@@ -38,8 +42,8 @@ def _decode_all(path):
         for schema, ch, msg in reader.iter_messages(log_time_order=True):
             assert schema.encoding == "ros2msg" and ch.message_encoding == "cdr"
             assert schema.name == TOPICS[ch.topic]
-            codec = parse_schema(schema.name, schema.data.decode())  # from the log's own schema text
-            out.setdefault(ch.topic, []).append((msg.log_time, codec.decode(msg.data)))
+            decode = ros2_decoder(schema.name, schema.data.decode())  # from the log's own schema text
+            out.setdefault(ch.topic, []).append((msg.log_time, decode(msg.data)))
     return out
 
 
@@ -69,7 +73,7 @@ def test_recorder_writes_every_topic(tmp_path) -> None:
     assert path.exists() and not list(tmp_path.glob(".*tmp"))
     msgs = _decode_all(path)
     assert set(msgs) == set(TOPICS)
-    assert [len(msgs[t]) for t in TOPICS] == [3, 1, 3, 3, 3, 3, 3]
+    assert [len(msgs[t]) for t in TOPICS] == [3, 1, 3, 3, 3, 3, 3, 3, 3, 3, 1]
     t_ns, img = msgs["/camera/front/image/compressed"][1]
     assert (
         t_ns == 100_000_000

@@ -100,19 +100,22 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
     # the annotated log carries one overlay and one estimate per frame, equal to the CSV
     with open(out / "annotated.mcap", "rb") as f:
         counts: dict[str, int] = {}
-        from bulletdrive.replay.ros2_schemas import codec
+        from mcap_ros2.decoder import DecoderFactory
 
         est_off = []
-        for schema, ch, msg in make_reader(f).iter_messages(log_time_order=True):
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, ch, _, d in reader.iter_decoded_messages(log_time_order=True):
             counts[ch.topic] = counts.get(ch.topic, 0) + 1
             if ch.topic == "/replay/estimate":
-                d = codec(schema.name).decode(msg.data)
-                est_off.append(d["offset_m"])
+                est_off.append(d.offset_m)
     assert counts == {
         "/replay/camera_info": 1,
         "/replay/overlay/compressed": 16,
         "/replay/estimate": 16,
         "/replay/ground_truth": 16,
+        "/replay/annotations": 16,
+        "/replay/lines": 16,
+        "/tf_static": 1,
     }
     np.testing.assert_allclose(
         est_off, [float(r["offset_m"]) if r["offset_m"] else math.nan for r in rows], equal_nan=True
