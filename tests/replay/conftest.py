@@ -228,7 +228,7 @@ def write_image_log(
                 w.add_message(
                     fid,
                     log_time=ns + 1,
-                    data=rs.codec(rs.FLOAT64).encode({"data": float(i)}),
+                    data=rs.encode(rs.FLOAT64, {"data": float(i)}),
                     publish_time=ns + 1,
                 )
         w.finish()

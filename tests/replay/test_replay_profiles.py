@@ -76,9 +76,9 @@ def _custom_log(path, cam: Camera, frames, offsets, with_info: bool) -> None:
                 ns,
             )
             w.add_message(
-                off, ns + 2_000_000, rs.codec(rs.FLOAT64).encode({"data": 100.0 * o}), ns + 2_000_000
+                off, ns + 2_000_000, rs.encode(rs.FLOAT64, {"data": 100.0 * o}), ns + 2_000_000
             )
-            w.add_message(kph, ns + 1_000_000, rs.codec(rs.FLOAT64).encode({"data": 72.0}), ns + 1_000_000)
+            w.add_message(kph, ns + 1_000_000, rs.encode(rs.FLOAT64, {"data": 72.0}), ns + 1_000_000)
         w.finish()
 
 

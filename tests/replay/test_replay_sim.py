@@ -116,6 +116,7 @@ def test_recorded_run_replays_to_live_estimates(tmp_path, make_road, gt_sequence
         "/replay/annotations": 16,
         "/replay/lines": 16,
         "/tf_static": 1,
+        "/tf": 16,
     }
     np.testing.assert_allclose(
         est_off, [float(r["offset_m"]) if r["offset_m"] else math.nan for r in rows], equal_nan=True
