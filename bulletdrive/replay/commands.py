@@ -33,7 +33,11 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("log", nargs="?", help="the MCAP log")
+    p.add_argument(
+        "log",
+        nargs="?",
+        help="the log: MCAP, ROS 1 .bag, ROS 2 bag folder (sqlite3/mcap) or a video file (with --camera)",
+    )
     p.add_argument(
         "--info", action="store_true", help="list topics, schemas, counts and time range, then exit"
     )
@@ -64,7 +68,14 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--camera",
         metavar="FILE",
-        help="camera model JSON (Camera.to_dict form, as in dataset.json) overriding the log's",
+        help="camera model overriding the log's: JSON (Camera.to_dict form, as in dataset.json) or a TOML "
+        "[camera] table (width, height, fx, fy, cx, cy, mount_z_m, pitch_deg, ...; as in a profile)",
+    )
+    p.add_argument(
+        "--speed-mps",
+        type=float,
+        metavar="V",
+        help="video files: constant speed [m/s] standing in for odometry",
     )
     p.add_argument("--camera-height-m", type=float, metavar="M", help="override the camera height [m]")
     p.add_argument(
@@ -100,6 +111,8 @@ def register(subparsers: Any) -> None:
 def _load_camera(path: str):
     from bulletdrive.sim.camera import Camera
 
+    if Path(path).suffix.lower() == ".toml":
+        return _load_camera_toml(path)
     try:
         d = json.loads(Path(path).read_text())
         d = d.get("camera", d)
@@ -110,6 +123,34 @@ def _load_camera(path: str):
         raise BadInput(
             f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({e})"
         ) from None
+
+
+def _load_camera_toml(path: str):
+    """A camera from a TOML ``[camera]`` table in the replay profile's form (intrinsics at width x height,
+    mount height/pitch/...; unset mount values: the bulletdrive default mount)."""
+    from bulletdrive.config import from_dict, load_toml
+    from bulletdrive.replay.profile import ProfileCamera
+    from bulletdrive.sim.camera import CameraMount
+
+    if not Path(path).is_file():
+        raise BadInput(f"--camera {path}: no such file")
+    data = load_toml(path)
+    if not isinstance(data.get("camera"), dict):
+        raise BadInput(f"--camera {path}: expected a [camera] table (width, height, fx, fy, cx, cy, mount)")
+    pc = from_dict(ProfileCamera, data["camera"], where=f"{path} [camera]")
+    if pc.width <= 0 or pc.height <= 0 or pc.fx <= 0:
+        raise BadInput(f"--camera {path}: [camera] needs width, height > 0 and fx > 0")
+    return pc.camera(CameraMount())
+
+
+def _log_path(log: str) -> str:
+    """``log``, or the shipped sample log of that name (``replay/NAME``) when ``log`` does not exist."""
+    from bulletdrive.resources import resource_dir
+
+    if Path(log).exists():
+        return log
+    cand = resource_dir("replay") / Path(log).name
+    return str(cand) if cand.exists() and Path(log).parent.name in ("", "replay") else log
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -125,10 +166,11 @@ def handle(args: argparse.Namespace) -> int:
         return 0
     if not args.log:
         raise BadInput("replay: give a LOG.mcap (or --record-dataset DIR)")
+    args.log = _log_path(args.log)
     if args.info:
-        from bulletdrive.replay.reader import McapLog
+        from bulletdrive.replay.sources import open_log
 
-        info = McapLog(args.log).info()
+        info = open_log(args.log).info()
         print(dumps_json(info) if args.json else format_info(info))
         return 0
     from bulletdrive.replay.replay import run_replay
@@ -149,6 +191,7 @@ def handle(args: argparse.Namespace) -> int:
         camera_height_m=args.camera_height_m,
         camera_pitch_deg=args.camera_pitch_deg,
         odometry=not args.no_odometry,
+        speed_mps=args.speed_mps,
     )
     if args.json:
         print(dumps_json(metrics))

@@ -41,6 +41,7 @@ from bulletdrive.replay.reader import (
 )
 from bulletdrive.replay.record import McapRecorder, Topics
 from bulletdrive.replay.sidedata import SideData
+from bulletdrive.replay.sources import open_log
 from bulletdrive.sim.camera import Camera, CameraMount
 from bulletdrive.types import PathEstimate, VehicleParams, VehicleState
 
@@ -155,8 +156,9 @@ def run_replay(
     camera_height_m: float | None = None,
     camera_pitch_deg: float | None = None,
     odometry: bool = True,
+    speed_mps: float | None = None,
 ) -> dict[str, Any]:
-    """Replay ``log`` through the perception of ``model``; returns the metrics dict (design §14 keys).
+    """Replay ``log`` (MCAP, ROS 1 .bag, ROS 2 bag folder or video file, :func:`open_log`) through the perception of ``model``; returns the metrics dict (design §14 keys).
 
     With ``odometry`` (default) and a nav_msgs/Odometry topic in the log, the vehicle's motion between frames
     (from the logged poses, as :func:`~bulletdrive.perception.memory.odometry_between` makes it in a live
@@ -166,13 +168,14 @@ def run_replay(
     pipelines). ``out``: folder for metrics.json, frames.csv and annotated.mcap (None: nothing written).
     ``controller``: a preset for ``make_controller`` compared with the logged steering (None: off).
     ``camera_height_m`` / ``camera_pitch_deg`` override the mount of whatever camera model was resolved.
+    ``speed_mps`` (video files): a constant speed [m/s] standing in for odometry.
     """
     if perception_factory is None and str(model) == "oracle":
         raise BadInput(
             "--model oracle: a log has no ground-truth lane masks to feed the oracle; use a CNN "
             "(dsunet, unet or a checkpoint)"
         )
-    mlog = McapLog(log)
+    mlog = open_log(log, speed_mps=speed_mps)
     if profile:
         prof = load_profile(profile)
     else:

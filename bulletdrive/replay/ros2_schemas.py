@@ -109,14 +109,17 @@ def extra_definitions() -> dict[str, str]:
 
 
 @cache
-def typestore() -> Any:
-    """A ``rosbags`` type store: ROS 2 Humble plus :func:`extra_definitions`."""
+def typestore(ros1: bool = False) -> Any:
+    """A ``rosbags`` type store: ROS 2 Humble (``ros1``: ROS 1 Noetic, whose Header has ``seq``, for the
+    message definitions of ROS 1 bags) plus :func:`extra_definitions`."""
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
-    ts = get_typestore(Stores.ROS2_HUMBLE)
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     types: dict[str, Any] = {}
     for name, text in extra_definitions().items():
         types.update(get_types_from_msg(text, name))
+    if ros1:  # ROS 2 types Noetic lacks (tf2_msgs/msg/TFMessage, ...), on Noetic's Header
+        types.update({k: v for k, v in typestore().fielddefs.items() if k not in ts.fielddefs})
     ts.register(types)
     return ts
 
