@@ -173,4 +173,62 @@ def write_report(result: Any, out: Path, command: str = "") -> None:
     lines += ["Files: `metrics.json` (design §14 keys), `frames.csv` (per camera frame), `steps.csv` "
               "(per control step).", ""]
     atomic_write_text(out / "report.md", "\n".join(lines))
+    write_html_report(out, f"Drive report: {title}", command, metric_rows(m),
+                      [("Fig. 4: curvature κ and lateral offset Δ per frame", "fig4.png"),
+                       ("Trajectory coloured by the true lateral error", "trajectory.png")],
+                      m.get("video"), f"End: {m.get('end_reason', '')}.")
     write_json(out / "metrics.json", m)
+
+
+def html_page(title: str, command: str, rows: list[tuple[str, str]], figures: list[tuple[str, str]],
+              video: str | None = None, notes: str = "") -> str:
+    """One self-contained HTML page (inline CSS, no script, no network): the command, the metrics table,
+    the figures and the video, all by relative links so the folder opens from disk in any browser."""
+    from html import escape
+
+    parts = [
+        "<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
+        f"<title>{escape(title)}</title>",
+        "<style>body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:1200px;padding:0 1em}"
+        "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
+        "td:last-child{text-align:right;font-variant-numeric:tabular-nums}"
+        "img,video{max-width:100%;border:1px solid #ddd}pre{background:#f4f4f4;padding:.5em;overflow-x:auto}"
+        ".cols{display:flex;gap:1.5em;flex-wrap:wrap;align-items:flex-start}.cols>div{flex:1 1 480px}</style>",
+        "</head>", "<body>", f"<h1>{escape(title)}</h1>",
+    ]
+    if command:
+        parts += ["<h2>Command</h2>", f"<pre>{escape(command)}</pre>"]
+    parts += ['<div class="cols">', "<div>", "<h2>Metrics</h2>", "<table>",
+              "<tr><th>metric</th><th>value</th></tr>"]
+    parts += [f"<tr><td>{escape(a)}</td><td>{escape(b)}</td></tr>" for a, b in rows]
+    parts += ["</table>"]
+    if notes:
+        parts += [f"<p>{escape(notes)}</p>"]
+    parts += ["</div>"]
+    if video:
+        parts += ["<div>", "<h2>Video</h2>",
+                  f'<video controls muted preload="metadata" src="{escape(video)}"></video>',
+                  f'<p><a href="{escape(video)}">{escape(video)}</a></p>', "</div>"]
+    parts += ["</div>"]
+    for caption, src in figures:
+        parts += [f"<h2>{escape(caption)}</h2>", f'<img src="{escape(src)}" alt="{escape(caption)}">']
+    parts += ["</body>", "</html>", ""]
+    return "\n".join(parts)
+
+
+def relative_link(target: str | Path, folder: Path) -> str:
+    """``target`` as a URL path relative to ``folder`` (what a page in ``folder`` links to)."""
+    import os
+    from urllib.parse import quote
+
+    rel = os.path.relpath(Path(target).resolve(), Path(folder).resolve())
+    return quote(Path(rel).as_posix())
+
+
+def write_html_report(out: Path, title: str, command: str, rows: list[tuple[str, str]],
+                      figures: list[tuple[str, str]], video: str | Path | None = None, notes: str = "") -> Path:
+    """Write ``report.html`` into ``out`` (figures: (caption, file name in ``out``) of files that exist)."""
+    figs = [(c, f) for c, f in figures if (out / f).is_file()]
+    link = relative_link(video, out) if video is not None and Path(video).is_file() else None
+    atomic_write_text(out / "report.html", html_page(title, command, rows, figs, link, notes))
+    return out / "report.html"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
 from bulletdrive.io import dumps_json
@@ -58,7 +59,8 @@ def _eval(args: argparse.Namespace) -> int:
     metrics = run_eval(model=args.model, data=args.data, out=args.out, config=args.config, runtime=args.runtime,
                        panels=args.panels, video=args.video, limit=args.limit, frame_camera=not args.nominal_camera,
                        odometry=not args.no_odometry,
-                       progress=not args.quiet, print_table=True)
+                       progress=not args.quiet, print_table=True,
+                       command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     if args.json:
         print(dumps_json(metrics))
     return 0

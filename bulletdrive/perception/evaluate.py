@@ -237,7 +237,7 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
              frame_camera: bool = True, odometry: bool = True, progress: bool = True,
-             print_table: bool = True) -> dict[str, Any]:
+             print_table: bool = True, command: str = "") -> dict[str, Any]:
     """Static CNN-PP evaluation of ``model`` (dsunet|unet|oracle|checkpoint) on the dataset ``data``.
 
     Writes ``metrics.json``, ``frames.csv``, ``fig4.png`` and ``config.toml`` into ``out`` (default
@@ -297,6 +297,10 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     atomic_write_text(out / "frames.csv", csv_text(rows))
     atomic_write_bytes(out / "fig4.png", fig4_png(rows, f"{model_name}-PP on {track}"))
     atomic_write_text(out / "config.toml", config_to_toml(cfg, "perception config used by this eval"))
+    from bulletdrive.drive.report import metric_rows, write_html_report
+
+    write_html_report(out, f"Eval report: {model_name}-PP on {track}", command, metric_rows(metrics),
+                      [("Fig. 4: curvature κ and lateral offset Δ per frame", "fig4.png")], video)
     write_json(out / "metrics.json", metrics)
     if print_table:
         print(table3_text(metrics), file=sys.stderr)

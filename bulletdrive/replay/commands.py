@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -192,6 +193,7 @@ def handle(args: argparse.Namespace) -> int:
         camera_pitch_deg=args.camera_pitch_deg,
         odometry=not args.no_odometry,
         speed_mps=args.speed_mps,
+        command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
     )
     if args.json:
         print(dumps_json(metrics))
@@ -289,6 +291,17 @@ def format_metrics(m: dict[str, Any]) -> str:
         f"write {f(m['write_ms_median'], '.2f')} ms (median); overhead "
         f"{f(m['overhead_pct_of_cnn'], '.1f')} % of CNN time"
     )
+    lf = m.get("label_free")
+    if lf:
+        lines.append(
+            f"label-free: ego lane {f(lf['ego_lane_pct'], '.1f')} % of frames (both lines seen "
+            f"{f(lf['two_lines_pct'], '.1f')} %), lane width {f(lf['lane_width_m_median'], '.2f')} m median, IQR "
+            f"{f(lf['lane_width_m_iqr'], '.3f')} m, {f(lf['lane_width_within_pct'], '.1f')} % within "
+            f"±{lf['lane_width_band_m']} m; Δ jitter {f(lf['offset_jitter_m_median'], '.3f')} m median, "
+            f"{f(lf['offset_jitter_m_p95'], '.3f')} m p95; line fit residual L/R "
+            f"{f(lf['line_residual_left_m_median'], '.3f')}/{f(lf['line_residual_right_m_median'], '.3f')} m; "
+            f"|Δ RoI − Δ fit| {f(lf['offset_roi_fit_diff_m_median'], '.3f')} m median"
+        )
     if m["frames_skipped"]:
         lines.append(f"skipped {m['frames_skipped']} frames: {'; '.join(m['skipped'][:3])}")
     return "\n".join(lines)

@@ -48,7 +48,81 @@ CSV_COLUMNS = (
     "pp_ms",
     "perception_ms",
     "write_ms",
+    "lines_observed",
+    "fit_residual_left_m",
+    "fit_residual_right_m",
 )
+WIDTH_BAND_M = 0.3
+"""Half-width of the band around the median lane width that ``lane_width_within_pct`` counts [m]."""
+
+
+def line_residuals(est: Any) -> tuple[float, float]:
+    """RMS lateral distance [m] of the left / right ego line's top-down points to the parallel fit
+    (y = a x² + b x + c_left / c_right); NaN for a side without points or without a fit."""
+    a, b, cl, cr = (float(v) for v in est.coeffs)
+    out = []
+    for pts, c in ((est.points_left, cl), (est.points_right, cr)):
+        p = np.asarray(pts, float).reshape(-1, 2)
+        if not len(p) or not all(math.isfinite(v) for v in (a, b, c)):
+            out.append(math.nan)
+            continue
+        r = p[:, 1] - (a * p[:, 0] ** 2 + b * p[:, 0] + c)
+        out.append(float(np.sqrt(np.mean(r**2))))
+    return out[0], out[1]
+
+
+def _q(v: np.ndarray, q: float) -> float | None:
+    return float(np.quantile(v, q)) if len(v) else None
+
+
+def label_free_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Figures that say whether a replay can be trusted without ground truth (design: label-free quality):
+
+    - ``ego_lane_pct``: frames with a valid estimate [%]; ``two_lines_pct``: frames where both ego lines were
+      seen in the image (not one placed at the remembered lane width) [%];
+    - ``lane_width_m_median`` / ``_iqr`` / ``_std``, and ``lane_width_within_pct``: frames whose estimated lane
+      width lies within ±``WIDTH_BAND_M`` of the median [%] (a real lane keeps its width; a wandering width
+      means wrong lines or a wrong camera height/pitch);
+    - ``offset_jitter_m_median`` / ``_p95``: |Δ_k − Δ_(k−1)| between consecutive frames with Δ [m], and the
+      same for κ (``curvature_jitter_1pm_*``): a vehicle cannot jump sideways between frames;
+    - left/right line agreement: ``line_residual_left_m_median`` / ``_right_``: RMS distance of each line's
+      points to the shared parallel fit [m], and ``offset_roi_fit_diff_m_median``: |Δ_RoI − Δ_fit| [m],
+      two independent Δ estimates from the same lines.
+    """
+    valid = [bool(r["valid"]) for r in rows]
+    width = np.asarray([r["lane_width_m"] for r in rows if r["valid"] and math.isfinite(r["lane_width_m"])],
+                       float)
+    off = np.asarray([r["offset_m"] if r["offset_available"] else math.nan for r in rows], float)
+    kap = np.asarray([r["curvature_1pm"] if r["curvature_available"] else math.nan for r in rows], float)
+    d_off, d_kap = np.abs(np.diff(off)), np.abs(np.diff(kap))
+    d_off, d_kap = d_off[np.isfinite(d_off)], d_kap[np.isfinite(d_kap)]
+    med_w = float(np.median(width)) if len(width) else None
+
+    def finite(key: str) -> np.ndarray:
+        v = np.asarray([float(r.get(key, math.nan)) for r in rows], float)
+        return v[np.isfinite(v)]
+
+    roi_fit = np.abs(np.asarray([r["offset_roi_m"] - r["offset_fit_m"] for r in rows], float))
+    roi_fit = roi_fit[np.isfinite(roi_fit)]
+    return {
+        "frames": len(rows),
+        "ego_lane_pct": _pct(valid),
+        "two_lines_pct": _pct([int(r.get("lines_observed", 0)) >= 2 for r in rows]),
+        "lane_width_m_median": med_w,
+        "lane_width_m_iqr": (_q(width, 0.75) - _q(width, 0.25)) if len(width) else None,
+        "lane_width_m_std": float(np.std(width)) if len(width) else None,
+        "lane_width_band_m": WIDTH_BAND_M,
+        "lane_width_within_pct": 100.0 * float(np.mean(np.abs(width - med_w) <= WIDTH_BAND_M))
+        if len(width)
+        else None,
+        "offset_jitter_m_median": _q(d_off, 0.5),
+        "offset_jitter_m_p95": _q(d_off, 0.95),
+        "curvature_jitter_1pm_median": _q(d_kap, 0.5),
+        "curvature_jitter_1pm_p95": _q(d_kap, 0.95),
+        "line_residual_left_m_median": _q(finite("fit_residual_left_m"), 0.5),
+        "line_residual_right_m_median": _q(finite("fit_residual_right_m"), 0.5),
+        "offset_roi_fit_diff_m_median": _q(roi_fit, 0.5),
+    }
 
 
 def _mae(a: list[float], b: list[float]) -> float | None:
@@ -151,6 +225,7 @@ def replay_metrics(
         "write_ms_median": _median(col("write_ms")),
         "overhead_pct_of_cnn": 100.0 * overhead / cnn_total if cnn_total > 0 else None,
     }
+    m["label_free"] = label_free_figures(rows)
     if label_summary is not None:
         m.update(label_summary)
     return m
@@ -194,3 +269,57 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             }
         )
     atomic_write_text(path, buf.getvalue())
+
+
+LABEL_FREE_ROWS = [
+    ("ego_lane_pct", "ego lane found [%]", "{:.1f}", 1.0),
+    ("two_lines_pct", "both ego lines seen [%]", "{:.1f}", 1.0),
+    ("lane_width_m_median", "lane width median [m]", "{:.2f}", 1.0),
+    ("lane_width_m_iqr", "lane width IQR [cm]", "{:.1f}", 100.0),
+    ("lane_width_within_pct", "lane width within ±0.3 m of median [%]", "{:.1f}", 1.0),
+    ("offset_jitter_m_median", "Δ jitter frame to frame, median [cm]", "{:.2f}", 100.0),
+    ("offset_jitter_m_p95", "Δ jitter frame to frame, p95 [cm]", "{:.2f}", 100.0),
+    ("line_residual_left_m_median", "left line fit residual [cm]", "{:.2f}", 100.0),
+    ("line_residual_right_m_median", "right line fit residual [cm]", "{:.2f}", 100.0),
+    ("offset_roi_fit_diff_m_median", "|Δ RoI − Δ fit| median [cm]", "{:.2f}", 100.0),
+]
+
+
+def report_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
+    """(label, value) rows of a replay's report: the design §14 table, then the label-free figures."""
+    from bulletdrive.drive.report import metric_rows
+
+    rows = [("log", str(m["log"])), ("frames", str(m["frames"])), ("camera", str(m["camera_source"]))]
+    rows += metric_rows(m)
+    lf = m.get("label_free") or {}
+    for key, label, fmt, scale in LABEL_FREE_ROWS:
+        v = lf.get(key)
+        rows.append((label, "n/a" if v is None or not math.isfinite(v) else fmt.format(v * scale)))
+    return rows
+
+
+def write_report(out: Path, m: dict[str, Any], rows: list[dict[str, Any]], command: str = "",
+                 video: Path | None = None) -> None:
+    """``fig4.png`` (κ and Δ per frame; red ground truth where the log has it), ``report.md`` and
+    ``report.html`` (metrics, label-free figures, Fig. 4, the overlay video) into ``out``."""
+    from bulletdrive.drive.report import relative_link, write_html_report
+    from bulletdrive.io import atomic_write_bytes
+    from bulletdrive.perception.evaluate import fig4_png
+
+    title = f"Replay report: {Path(str(m['log'])).name} ({m['model']})"
+    if rows:
+        atomic_write_bytes(out / "fig4.png", fig4_png(rows, f"{m['model']}-PP replay of {Path(str(m['log'])).name}"))
+    table = report_rows(m)
+    has_video = video is not None and Path(video).is_file()
+    md = [f"# {title}", ""]
+    if command:
+        md += ["Command:", "", f"    {command}", ""]
+    md += ["| metric | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in table] + [""]
+    if rows:
+        md += ["## Fig. 4: curvature κ and lateral offset Δ per frame", "", "![Fig. 4](fig4.png)", ""]
+    if has_video:
+        md += ["## Overlay video", "", f"[{relative_link(video, out)}]({relative_link(video, out)})", ""]
+    atomic_write_text(out / "report.md", "\n".join(md))
+    write_html_report(out, title, command, table, [("Fig. 4: curvature κ and lateral offset Δ per frame",
+                                                    "fig4.png")], video if has_video else None,
+                      m.get("ground_truth_note") or "")

@@ -127,8 +127,9 @@ def camera_transforms(camera: Camera, topics: Topics, t: float = 0.0) -> list[di
     ]
 
 
-def camera_info_msg(camera: Camera, t: float, frame_id: str) -> dict[str, Any]:
-    """sensor_msgs/CameraInfo of the pinhole ``camera`` (no distortion; P = [K | 0])."""
+def camera_info_msg(camera: Camera, t: float, frame_id: str, distortion: Any = None) -> dict[str, Any]:
+    """sensor_msgs/CameraInfo of the pinhole ``camera`` (P = [K | 0]); ``distortion``: plumb_bob
+    k1 k2 p1 p2 k3 of a real lens (default zeros)."""
     K = camera.K
     P = np.zeros((3, 4))
     P[:, :3] = K
@@ -137,7 +138,7 @@ def camera_info_msg(camera: Camera, t: float, frame_id: str) -> dict[str, Any]:
         "height": camera.height,
         "width": camera.width,
         "distortion_model": "plumb_bob",
-        "d": [0.0] * 5,
+        "d": [0.0] * 5 if distortion is None else [float(v) for v in distortion],
         "k": [float(v) for v in K.ravel()],
         "r": [float(v) for v in np.eye(3).ravel()],
         "p": [float(v) for v in P.ravel()],
@@ -358,12 +359,12 @@ class McapRecorder:
         self.image_bytes += len(data)
         return data
 
-    def write_camera_info(self, t: float) -> None:
+    def write_camera_info(self, t: float, distortion: Any = None) -> None:
         self.write(
             self.topics.camera_info,
             rs.CAMERA_INFO,
             t,
-            camera_info_msg(self.camera, t, self.topics.optical_frame),
+            camera_info_msg(self.camera, t, self.topics.optical_frame, distortion),
         )
 
     def write_tf(self, t: float, x: float, y: float, yaw: float, z: float = 0.0) -> None:

@@ -29,7 +29,7 @@ from bulletdrive.io import write_json
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.replay import labels as tl
 from bulletdrive.replay.images import ImageDecodeError, decode_compressed, decode_raw
-from bulletdrive.replay.metrics import replay_metrics, write_csv
+from bulletdrive.replay.metrics import line_residuals, replay_metrics, write_csv, write_report
 from bulletdrive.replay.overlay import draw_overlay
 from bulletdrive.replay.profile import ReplayProfile, load_profile, match_profile
 from bulletdrive.replay.reader import (
@@ -157,6 +157,7 @@ def run_replay(
     camera_pitch_deg: float | None = None,
     odometry: bool = True,
     speed_mps: float | None = None,
+    command: str = "",
 ) -> dict[str, Any]:
     """Replay ``log`` (MCAP, ROS 1 .bag, ROS 2 bag folder or video file, :func:`open_log`) through the perception of ``model``; returns the metrics dict (design §14 keys).
 
@@ -168,7 +169,9 @@ def run_replay(
     pipelines). ``out``: folder for metrics.json, frames.csv and annotated.mcap (None: nothing written).
     ``controller``: a preset for ``make_controller`` compared with the logged steering (None: off).
     ``camera_height_m`` / ``camera_pitch_deg`` override the mount of whatever camera model was resolved.
-    ``speed_mps`` (video files): a constant speed [m/s] standing in for odometry.
+    ``speed_mps`` (video files): a constant speed [m/s] standing in for odometry. With ``out`` and
+    ``annotate`` the overlay frames also go to ``overlay.mp4`` (H.264); ``report.md`` / ``report.html``
+    (metrics, label-free figures, Fig. 4, the video; ``command`` shown) and ``fig4.png`` are written.
     """
     if perception_factory is None and str(model) == "oracle":
         raise BadInput(
@@ -200,6 +203,7 @@ def run_replay(
     cam: Camera | None = None
     cam_src = ""
     recorder: McapRecorder | None = None
+    overlay_video: Any = None
     ctrl, ctrl_note, prev_t = None, None, None
     prev_pose: tuple[float, tuple[float, float, float]] | None = None
     fault: str | None = aux.fault
@@ -256,6 +260,7 @@ def run_replay(
                         out_dir / "annotated.mcap", cam, topics=ANNOTATED_TOPICS, jpeg_quality=85
                     )
                     recorder.write_camera_info(t_ns * 1e-9)
+                    overlay_video = _overlay_sink(out_dir, cam_ch)
             elif (rgb.shape[1], rgb.shape[0]) != (cam.width, cam.height):
                 skipped.append(
                     f"frame {len(rows) + len(skipped)}: size {rgb.shape[1]}x{rgb.shape[0]} differs "
@@ -288,7 +293,10 @@ def run_replay(
             if recorder is not None:
                 if odometry and pose is not None:
                     recorder.write_tf(t_s, *pose)
-                recorder.write_image(t_s, draw_overlay(rgb, est, cam, gt_rec))
+                overlay = draw_overlay(rgb, est, cam, gt_rec)
+                recorder.write_image(t_s, overlay)
+                if overlay_video is not None:
+                    overlay_video.write(overlay)
                 recorder.write_estimate(t_s, est)
                 if gt_rec is not None:
                     recorder.write_ground_truth(t_s, gt_rec)
@@ -321,6 +329,8 @@ def run_replay(
                     "pp_ms": float(tm.get("pp", math.nan)),
                     "perception_ms": 1e3 * (t2 - t1),
                     "write_ms": 1e3 * (t3 - t2),
+                    "lines_observed": int(getattr(est, "lines_observed", 0)),
+                    **dict(zip(("fit_residual_left_m", "fit_residual_right_m"), line_residuals(est))),
                 }
             )
             if label_frames:  # kept only for the label comparison (estimates carry point arrays)
@@ -358,11 +368,17 @@ def run_replay(
             )
             if recorder is not None:
                 recorder.close()
+            if overlay_video is not None:
+                overlay_video.close()
             if out_dir is not None:
                 write_csv(out_dir / "frames.csv", rows)
+                write_report(out_dir, metrics, rows, command, overlay_video.path if overlay_video else None)
                 write_json(out_dir / "metrics.json", metrics)
-        elif recorder is not None:
-            recorder.abort()
+        else:
+            if recorder is not None:
+                recorder.abort()
+            if overlay_video is not None:
+                overlay_video.abort()
     if fault and fault != "interrupted":
         if not rows:
             kept = "; no frame was processed before it"
@@ -379,6 +395,16 @@ def run_replay(
             f" {mlog.contents()}"
         )
     return metrics
+
+
+def _overlay_sink(out_dir: Path, ch: Any) -> Any:
+    """H.264 writer of the overlay frames at the camera topic's mean frame rate (10 Hz if unknown)."""
+    from bulletdrive.video import VideoSink
+
+    fps = 10.0
+    if ch.count > 1 and ch.start_ns is not None and ch.end_ns is not None and ch.end_ns > ch.start_ns:
+        fps = min(120.0, max(1.0, (ch.count - 1) / ((ch.end_ns - ch.start_ns) * 1e-9)))
+    return VideoSink(out_dir / "overlay.mp4", fps=fps, flag="replay overlay")
 
 
 def _video_format(mlog: Any, ch: Any, decode: Callable[[bytes], dict[str, Any]]) -> str:

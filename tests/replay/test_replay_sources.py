@@ -65,6 +65,9 @@ def run(tmp_path_factory):
         f"pitch_deg = {math.degrees(cam.mount.pitch_rad)}\n")
     ref_m, ref = _replay(d / "run_jpeg.mcap", d / "out_mcap")
     assert np.isfinite(ref).sum() >= N - 2 and ref_m["complete"]  # the pipeline really measured something
+    lf = ref_m["label_free"]  # a clean 3.6 m lane: the label-free figures say the replay is trustworthy
+    assert lf["ego_lane_pct"] >= 90 and lf["lane_width_m_median"] == pytest.approx(3.6, abs=0.15)
+    assert lf["lane_width_within_pct"] == 100.0 and lf["offset_jitter_m_p95"] < 0.1
     return d, cam, ref, sizes
 
 
