@@ -1,6 +1,6 @@
 """The sample logs shipped in replay/ (see replay/SAMPLES.md): the comma2k19 ROS 2 MCAP (copied), and the
 first SECONDS of the Udacity P4 video as an MCAP with H.264 CompressedVideo frames, the calibrated
-CameraInfo (K and the lens distortion), /tf_static and the camera model (replay/udacity_p4_camera.toml).
+CameraInfo (K and the lens distortion), /tf_static and the camera model (replay/cameras/udacity_p4.toml).
 
     python scripts/make_sample_logs.py ../shared/data/real replay
 """
@@ -23,7 +23,7 @@ def main(real: str, out: str) -> None:
 
     real_dir, out_dir = Path(real), Path(out)
     shutil.copyfile(real_dir / "mcap" / "comma2k19_rav4_seg40_ros2.mcap", out_dir / "comma2k19_rav4_seg40.mcap")
-    cam_file = out_dir / "udacity_p4_camera.toml"
+    cam_file = out_dir / "cameras" / "udacity_p4.toml"
     cam = _load_camera_toml(str(cam_file))
     dist = [float(v) for v in re.search(r"k3 = ([-\d., ]+)", cam_file.read_text()).group(1).split(",")]
     video = real_dir / "udacity_p4" / "seg0_0-8s_hortovanyi.mp4"

@@ -2,7 +2,7 @@
 images (OpenCV calibrateCamera, 9x6 inner corners), pitch from the vanishing point of the straight lane
 lines in test_images/straight_lines1.jpg, height from the US lane width (3.7 m) in the same image.
 
-    python scripts/udacity_camera.py ../shared/data/real/udacity_p4 replay/udacity_p4_camera.toml
+    python scripts/udacity_camera.py ../shared/data/real/udacity_p4 replay/cameras/udacity_p4.toml
 
 The lens distortion (k1 about -0.24) is printed but not applied: bulletdrive's camera model is a pinhole
 until the camera-file work with Brown-Conrady distortion lands; the lane region near the image centre is
