@@ -49,9 +49,9 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--image-format",
-        choices=("jpeg", "png"),
+        choices=("jpeg", "png", "h264"),
         default="jpeg",
-        help="image compression for --record-dataset (default jpeg)",
+        help="image compression for --record-dataset (default jpeg; h264: foxglove_msgs/CompressedVideo)",
     )
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
     p.add_argument(
