@@ -81,6 +81,11 @@ def test_eval_oracle_writes_everything(dataset: Path, tmp_path: Path) -> None:
     cap = cv2.VideoCapture(str(tmp_path / "v.mp4"))
     assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == N
     assert not list(tmp_path.glob(".v.*"))  # the temporary video name is gone
+    from bulletdrive.video import probe
+
+    assert (probe(tmp_path / "v.mp4")["codec"], probe(tmp_path / "v.mp4")["pix_fmt"]) == ("h264", "yuv420p")
+    html = (out / "report.html").read_text()  # one page: metrics, Fig. 4, the video by relative link
+    assert 'src="fig4.png"' in html and 'src="../v.mp4"' in html and "dMAE Δ [cm]" in html
 
 
 def test_eval_cli_json_and_bad_input(dataset: Path, tmp_path: Path, capsys) -> None:
