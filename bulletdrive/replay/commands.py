@@ -20,6 +20,9 @@ examples:
   bulletdrive replay ../shared/data/real/mcap/comma2k19_rav4_seg40_ros2.mcap --out runs/replay-comma
   bulletdrive replay run.mcap --model dsunet --labels label_data.json --out runs/replay --json
   bulletdrive replay --record-dataset data/track7 --out runs/track7.mcap
+  bulletdrive replay replay/udacity_p4_seg0_3s.mcap --out runs/udacity      # a shipped sample log
+  bulletdrive replay dashcam.mp4 --camera udacity --speed-mps 25            # a plain video + camera
+  bulletdrive replay run.bag                                                # ROS 1 bag / ROS 2 bag folder
 """
 
 
@@ -69,8 +72,8 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--camera",
         metavar="FILE",
-        help="camera model overriding the log's: JSON (Camera.to_dict form, as in dataset.json) or a TOML "
-        "[camera] table (width, height, fx, fy, cx, cy, mount_z_m, pitch_deg, ...; as in a profile)",
+        help="camera overriding the log's: a preset (e.g. udacity) or a camera file (TOML/JSON/YAML, "
+        "docs/formats.md 'Camera files'; dataset.json's camera JSON too), distortion included",
     )
     p.add_argument(
         "--speed-mps",
@@ -109,39 +112,12 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=handle)
 
 
-def _load_camera(path: str):
-    from bulletdrive.sim.camera import Camera
+def _load_camera(spec: str):
+    """``--camera PRESET|FILE``: a camera preset or file (bulletdrive.cameras: TOML/JSON camera file, the
+    ``Camera.to_dict`` JSON of dataset.json, an OpenCV or ROS calibration), distortion included."""
+    from bulletdrive.cameras import load_camera
 
-    if Path(path).suffix.lower() == ".toml":
-        return _load_camera_toml(path)
-    try:
-        d = json.loads(Path(path).read_text())
-        d = d.get("camera", d)
-        return Camera.from_dict(d)
-    except FileNotFoundError:
-        raise BadInput(f"--camera {path}: no such file") from None
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
-        raise BadInput(
-            f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({e})"
-        ) from None
-
-
-def _load_camera_toml(path: str):
-    """A camera from a TOML ``[camera]`` table in the replay profile's form (intrinsics at width x height,
-    mount height/pitch/...; unset mount values: the bulletdrive default mount)."""
-    from bulletdrive.config import from_dict, load_toml
-    from bulletdrive.replay.profile import ProfileCamera
-    from bulletdrive.sim.camera import CameraMount
-
-    if not Path(path).is_file():
-        raise BadInput(f"--camera {path}: no such file")
-    data = load_toml(path)
-    if not isinstance(data.get("camera"), dict):
-        raise BadInput(f"--camera {path}: expected a [camera] table (width, height, fx, fy, cx, cy, mount)")
-    pc = from_dict(ProfileCamera, data["camera"], where=f"{path} [camera]")
-    if pc.width <= 0 or pc.height <= 0 or pc.fx <= 0:
-        raise BadInput(f"--camera {path}: [camera] needs width, height > 0 and fx > 0")
-    return pc.camera(CameraMount())
+    return load_camera(spec, where="--camera")
 
 
 def _log_path(log: str) -> str:

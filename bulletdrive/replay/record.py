@@ -128,17 +128,21 @@ def camera_transforms(camera: Camera, topics: Topics, t: float = 0.0) -> list[di
 
 
 def camera_info_msg(camera: Camera, t: float, frame_id: str, distortion: Any = None) -> dict[str, Any]:
-    """sensor_msgs/CameraInfo of the pinhole ``camera`` (P = [K | 0]); ``distortion``: plumb_bob
-    k1 k2 p1 p2 k3 of a real lens (default zeros)."""
+    """sensor_msgs/CameraInfo of ``camera`` (P = [K | 0]); ``distortion``: OpenCV-order coefficients
+    (default: the camera model's own, zeros for a pinhole), plumb_bob (5) or rational_polynomial (8)."""
     K = camera.K
     P = np.zeros((3, 4))
     P[:, :3] = K
+    if distortion is None:
+        distortion = tuple(getattr(camera, "dist", ()) or ())
+    d = [float(v) for v in distortion]
+    d = d + [0.0] * (5 - len(d)) if len(d) < 5 else d
     return {
         "header": rs.header(t, frame_id),
         "height": camera.height,
         "width": camera.width,
-        "distortion_model": "plumb_bob",
-        "d": [0.0] * 5 if distortion is None else [float(v) for v in distortion],
+        "distortion_model": "rational_polynomial" if len(d) == 8 else "plumb_bob",
+        "d": d,
         "k": [float(v) for v in K.ravel()],
         "r": [float(v) for v in np.eye(3).ravel()],
         "p": [float(v) for v in P.ravel()],

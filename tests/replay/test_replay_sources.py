@@ -59,10 +59,9 @@ def run(tmp_path_factory):
     with VideoSink(d / "run.mp4", fps=10) as sink:
         for rgb in frames:
             sink.write(rgb)
-    (d / "camera.toml").write_text(
-        f"[camera]\nwidth = {cam.width}\nheight = {cam.height}\nfx = {cam.fx}\nfy = {cam.fy}\n"
-        f"cx = {cam.cx}\ncy = {cam.cy}\nmount_z_m = {cam.mount.z_m}\n"
-        f"pitch_deg = {math.degrees(cam.mount.pitch_rad)}\n")
+    from bulletdrive.cameras import write_camera_file
+
+    write_camera_file(d / "camera.toml", cam, name="sources-test")
     ref_m, ref = _replay(d / "run_jpeg.mcap", d / "out_mcap")
     assert np.isfinite(ref).sum() >= N - 2 and ref_m["complete"]  # the pipeline really measured something
     lf = ref_m["label_free"]  # a clean 3.6 m lane: the label-free figures say the replay is trustworthy
@@ -104,7 +103,7 @@ def test_plain_mp4_with_camera_file_replays_within_1cm(run, capsys) -> None:
 def _cli_camera(path):
     from bulletdrive.replay.commands import _load_camera
 
-    return _load_camera(str(path))
+    return _load_camera(str(path))  # what --camera FILE gives
 
 
 def test_camera_toml_is_the_camera(run) -> None:
