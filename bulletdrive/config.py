@@ -9,6 +9,7 @@ import dataclasses
 import enum
 import math
 import sys
+import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
@@ -68,6 +69,10 @@ def check_ranges(obj: Any, ranges: dict[str, tuple[float, float]], where: str = 
 
 def _convert(tp: Any, value: Any, where: str) -> Any:
     origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):  # ``X | None``: TOML has no null, so the value is an X
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return _convert(args[0], value, where)
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         return from_dict(tp, value, where)
     if isinstance(tp, type) and issubclass(tp, enum.Enum):

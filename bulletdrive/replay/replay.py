@@ -29,7 +29,7 @@ from bulletdrive.io import PARTIAL_SUFFIX, check_output_path, partial_name, remo
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.replay import labels as tl
 from bulletdrive.replay.images import ImageDecodeError, decode_compressed, decode_raw
-from bulletdrive.replay.metrics import replay_metrics, write_csv
+from bulletdrive.replay.metrics import line_residuals, replay_metrics, write_csv, write_report
 from bulletdrive.replay.overlay import draw_overlay
 from bulletdrive.replay.profile import ReplayProfile, load_profile, match_profile
 from bulletdrive.replay.reader import (
@@ -41,6 +41,7 @@ from bulletdrive.replay.reader import (
 )
 from bulletdrive.replay.record import McapRecorder, Topics
 from bulletdrive.replay.sidedata import SideData
+from bulletdrive.replay.sources import open_log
 from bulletdrive.sim.camera import Camera, CameraMount
 from bulletdrive.types import PathEstimate, VehicleParams, VehicleState
 
@@ -48,7 +49,9 @@ logger = logging.getLogger(__name__)
 ANNOTATED_TOPICS = Topics(
     image="/replay/overlay/compressed",
     camera_info="/replay/camera_info",
+    annotations="/replay/annotations",
     estimate="/replay/estimate",
+    estimate_lines="/replay/lines",
     ground_truth="/replay/ground_truth",
 )
 
@@ -130,7 +133,17 @@ def _int(v: Any) -> int:
     return int(v)
 
 
-def _decode_frame(kind: str, msg: dict[str, Any]) -> np.ndarray:
+def _decode_frame(kind: str, msg: dict[str, Any], video: Any = None) -> np.ndarray:
+    if kind == "video":
+        if str(msg.get("format", "")).lower() not in ("h264", "h265", "hevc", "av1", "vp9"):
+            raise ImageDecodeError(f"unsupported CompressedVideo format {msg.get('format')!r}")
+        try:
+            rgb = video.decode(bytes(msg["data"]))
+        except ValueError as e:
+            raise ImageDecodeError(str(e)) from None
+        if rgb is None:
+            raise ImageDecodeError("no picture yet (the video waits for a keyframe)")
+        return rgb
     if kind == "compressed":
         return decode_compressed(bytes(msg["data"]), str(msg.get("format", "")))
     return decode_raw(
@@ -183,8 +196,10 @@ def run_replay(
     camera_height_m: float | None = None,
     camera_pitch_deg: float | None = None,
     odometry: bool = True,
+    speed_mps: float | None = None,
+    command: str = "",
 ) -> dict[str, Any]:
-    """Replay ``log`` through the perception of ``model``; returns the metrics dict (design §14 keys).
+    """Replay ``log`` (MCAP, ROS 1 .bag, ROS 2 bag folder or video file, :func:`open_log`) through the perception of ``model``; returns the metrics dict (design §14 keys).
 
     With ``odometry`` (default) and a nav_msgs/Odometry topic in the log, the vehicle's motion between frames
     (from the logged poses, as :func:`~bulletdrive.perception.memory.odometry_between` makes it in a live
@@ -194,6 +209,9 @@ def run_replay(
     pipelines). ``out``: folder for metrics.json, frames.csv and annotated.mcap (None: nothing written).
     ``controller``: a preset for ``make_controller`` compared with the logged steering (None: off).
     ``camera_height_m`` / ``camera_pitch_deg`` override the mount of whatever camera model was resolved.
+    ``speed_mps`` (video files): a constant speed [m/s] standing in for odometry. With ``out`` and
+    ``annotate`` the overlay frames also go to ``overlay.mp4`` (H.264); ``report.md`` / ``report.html``
+    (metrics, label-free figures, Fig. 4, the video; ``command`` shown) and ``fig4.png`` are written.
     """
     if perception_factory is None and str(model) == "oracle":
         raise BadInput(
@@ -208,7 +226,7 @@ def run_replay(
         raise BadInput(f"--camera-height-m: expected a height above the ground up to 100 m, got {camera_height_m}")
     if camera_pitch_deg is not None and not -90 < camera_pitch_deg < 90:
         raise BadInput(f"--camera-pitch-deg: expected a pitch in (-90, 90) deg, got {camera_pitch_deg}")
-    mlog = McapLog(log)
+    mlog = open_log(log, speed_mps=speed_mps)
     if profile:
         prof = load_profile(profile)
     else:
@@ -217,6 +235,11 @@ def run_replay(
     cam_ch = _choose_camera_channel(mlog, camera_topic or prof.camera_topic or None, prof, where)
     kind = image_kind(cam_ch)
     decode = make_decoder(cam_ch)
+    video = None
+    if kind == "video":
+        from bulletdrive.video import H264Decoder
+
+        video = H264Decoder({"h265": "hevc"}.get(_video_format(mlog, cam_ch, decode), "h264"))
     aux = SideData(mlog, prof)
     label_frames = tl.load_labels(labels) if labels else None
 
@@ -227,6 +250,7 @@ def run_replay(
     cam: Camera | None = None
     cam_src = ""
     recorder: McapRecorder | None = None
+    overlay_video: Any = None
     ctrl, ctrl_note, prev_t = None, None, None
     prev_pose: tuple[float, tuple[float, float, float]] | None = None
     fault: str | None = aux.fault
@@ -249,7 +273,7 @@ def run_replay(
                 break
             try:
                 msg = decode(data)
-                rgb = _decode_frame(kind, msg)
+                rgb = _decode_frame(kind, msg, video)
             except ImageDecodeError as e:
                 if str(e).startswith("unsupported"):
                     fault = f"{cam_ch.topic}: {e}"
@@ -274,6 +298,7 @@ def run_replay(
                         out_dir / "annotated.mcap", cam, topics=ANNOTATED_TOPICS, jpeg_quality=85
                     )
                     recorder.write_camera_info(t_ns * 1e-9)
+                    overlay_video = _overlay_sink(out_dir, cam_ch)
             elif (rgb.shape[1], rgb.shape[0]) != (cam.width, cam.height):
                 skipped.append(
                     f"frame {len(rows) + len(skipped)}: size {rgb.shape[1]}x{rgb.shape[0]} differs "
@@ -283,7 +308,7 @@ def run_replay(
             t_s = t_ns * 1e-9
             if mask_row is not None:
                 rgb[mask_row:] = 0
-            odo = None
+            odo, pose = None, None
             if odometry:
                 pose = aux.pose(t_ns)
                 if pose is not None and prev_pose is not None:
@@ -304,7 +329,12 @@ def run_replay(
                     ctrl, ctrl_note = None, f"controller failed: {type(e).__name__}: {e}"
             prev_t = t_s
             if recorder is not None:
-                recorder.write_image(t_s, draw_overlay(rgb, est, cam, gt_rec))
+                if odometry and pose is not None:
+                    recorder.write_tf(t_s, *pose)
+                overlay = draw_overlay(rgb, est, cam, gt_rec)
+                recorder.write_image(t_s, overlay)
+                if overlay_video is not None:
+                    overlay_video.write(overlay)
                 recorder.write_estimate(t_s, est)
                 if gt_rec is not None:
                     recorder.write_ground_truth(t_s, gt_rec)
@@ -337,6 +367,8 @@ def run_replay(
                     "pp_ms": float(tm.get("pp", math.nan)),
                     "perception_ms": 1e3 * (t2 - t1),
                     "write_ms": 1e3 * (t3 - t2),
+                    "lines_observed": int(getattr(est, "lines_observed", 0)),
+                    **dict(zip(("fit_residual_left_m", "fit_residual_right_m"), line_residuals(est))),
                 }
             )
             if label_frames:  # kept only for the label comparison (estimates carry point arrays)
@@ -379,11 +411,17 @@ def run_replay(
                 controller,
             )
             if out_dir is not None:
-                _write_outputs(out_dir, metrics, rows, recorder)
-            elif recorder is not None:
-                recorder.close()
-        elif recorder is not None:
-            recorder.abort()
+                _write_outputs(out_dir, metrics, rows, recorder, overlay_video, command)
+            else:
+                if recorder is not None:
+                    recorder.close()
+                if overlay_video is not None:
+                    overlay_video.abort() if overlay_video.frames == 0 else overlay_video.close()
+        else:
+            if recorder is not None:
+                recorder.abort()
+            if overlay_video is not None:
+                overlay_video.abort()
     if fault and fault != "interrupted":
         if not rows:
             raise BadInput(f"{mlog.path}: {fault}; no frame was processed before it; {mlog.contents()}")
@@ -404,18 +442,53 @@ def run_replay(
 
 
 def _write_outputs(out_dir: Path, metrics: dict[str, Any], rows: list[dict[str, Any]],
-                   recorder: McapRecorder | None) -> None:
-    """metrics.json, frames.csv and annotated.mcap; when the metrics say ``complete: false`` the data files
-    are named ``*.partial`` and whole-looking ones an earlier run left are removed (and vice versa)."""
-    names = [out_dir / "frames.csv", out_dir / "annotated.mcap"]
+                   recorder: McapRecorder | None, overlay_video: Any, command: str) -> None:
+    """frames.csv, annotated.mcap, overlay.mp4, the report (fig4.png, report.md, report.html) and, last,
+    metrics.json. When the metrics say ``complete: false`` the data files are named ``*.partial``, no report is
+    written, and whole-looking files an earlier run left are removed (and vice versa)."""
+    names = [out_dir / "frames.csv", out_dir / "annotated.mcap", out_dir / "overlay.mp4"]
     complete = bool(metrics.get("complete"))
-    final = {p: (p if complete else partial_name(p)) for p in names}
+    final = {p.name: (p if complete else partial_name(p)) for p in names}
     if recorder is not None:
-        recorder.path = final[out_dir / "annotated.mcap"]  # close() renames its temporary file to .path
+        recorder.path = final["annotated.mcap"]  # close() renames its temporary file to .path
         recorder.close()
-    write_csv(final[out_dir / "frames.csv"], rows)
+    video_path = None
+    if overlay_video is not None:
+        if overlay_video.frames == 0:
+            overlay_video.abort()
+        else:
+            video_path = overlay_video.close(final["overlay.mp4"])
+    write_csv(final["frames.csv"], rows)
     remove_stale([partial_name(p) if complete else p for p in names])
+    if complete:
+        write_report(out_dir, metrics, rows, command, video_path)
+    else:
+        remove_stale([out_dir / n for n in REPORT_FILES])
     write_json(out_dir / "metrics.json", metrics)
+
+
+REPORT_FILES = ("fig4.png", "report.md", "report.html")
+"""The report files of a complete replay (not written for an incomplete one)."""
+
+
+def _overlay_sink(out_dir: Path, ch: Any) -> Any:
+    """H.264 writer of the overlay frames at the camera topic's mean frame rate (10 Hz if unknown)."""
+    from bulletdrive.video import VideoSink
+
+    fps = 10.0
+    if ch.count > 1 and ch.start_ns is not None and ch.end_ns is not None and ch.end_ns > ch.start_ns:
+        fps = min(120.0, max(1.0, (ch.count - 1) / ((ch.end_ns - ch.start_ns) * 1e-9)))
+    return VideoSink(out_dir / "overlay.mp4", fps=fps, flag="replay overlay")
+
+
+def _video_format(mlog: Any, ch: Any, decode: Callable[[bytes], dict[str, Any]]) -> str:
+    """The ``format`` of the first CompressedVideo message of ``ch`` ("h264" when unreadable)."""
+    try:
+        for _, _, data in mlog.messages([ch.topic]):
+            return str(decode(data).get("format", "h264")).lower()
+    except Exception:  # noqa: BLE001 - the frame loop reports a damaged log
+        pass
+    return "h264"
 
 
 def _make_perception(
