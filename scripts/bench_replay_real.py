@@ -31,7 +31,6 @@ def write_log(path: Path, frames: int) -> tuple[int, int]:
     if not jpgs:
         raise SystemExit(f"no TuSimple clip frames under {CLIP}")
     h, w = cv2.imread(str(jpgs[0])).shape[:2]
-    codec = rs.codec(rs.COMPRESSED_IMAGE)
     with open(path, "wb") as f:
         wr = Writer(f)
         wr.start(profile="ros2", library="bench_replay_real")
@@ -41,7 +40,7 @@ def write_log(path: Path, frames: int) -> tuple[int, int]:
             t = 1_000_000_000 + i * 50_000_000
             msg = {"header": rs.header(t * 1e-9, "camera"), "format": "jpeg",
                    "data": jpgs[i % len(jpgs)].read_bytes()}
-            wr.add_message(cid, log_time=t, publish_time=t, data=codec.encode(msg))
+            wr.add_message(cid, log_time=t, publish_time=t, data=rs.encode(rs.COMPRESSED_IMAGE, msg))
         wr.finish()
     return w, h
 

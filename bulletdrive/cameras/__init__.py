@@ -244,6 +244,8 @@ def read_camera_file(path: str | Path):
     camera, OpenCV calibration or CameraInfo) or ``.yaml``/``.yml`` (ROS camera_calibration / OpenCV)."""
     p = Path(path)
     where = f"{p}: "
+    if p.is_dir():
+        raise BadInput(f"{p}: is a folder, expected a camera file")
     if not p.is_file():
         raise BadInput(f"{p}: no such camera file")
     suffix = p.suffix.lower()
@@ -252,10 +254,9 @@ def read_camera_file(path: str | Path):
 
         data = load_toml(p)
     elif suffix == ".json":
-        try:
-            data = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise BadInput(f"{p}: not valid JSON ({e})") from None
+        from bulletdrive.io import read_json
+
+        data = read_json(p)  # depth-capped, NaN literals refused, one-line errors
     elif suffix in (".yaml", ".yml"):
         data = _read_yaml(p)
     else:
@@ -266,7 +267,10 @@ def read_camera_file(path: str | Path):
 def _read_yaml(p: Path) -> dict[str, Any]:
     import yaml
 
-    text = p.read_text()
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadInput(f"{p}: not valid UTF-8 (byte {e.start})") from None
     if text.startswith("%YAML"):  # OpenCV FileStorage header (%YAML:1.0) and !!opencv-matrix tags
         text = "\n".join(line for line in text.splitlines() if not line.startswith("%YAML"))
         text = text.replace("!!opencv-matrix", "")
@@ -274,6 +278,8 @@ def _read_yaml(p: Path) -> dict[str, Any]:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
         raise BadInput(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    except RecursionError:
+        raise BadInput(f"{p}: not valid YAML (nested too deeply)") from None
     if not isinstance(data, dict):
         raise BadInput(f"{p}: expected a YAML mapping with camera_matrix")
     return data

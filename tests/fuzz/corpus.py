@@ -17,8 +17,15 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from bulletdrive.replay import ros2_schemas as rs
-from bulletdrive.replay.cdr import parse_schema
 from bulletdrive.sim.camera import Camera
+
+
+def _encoder(schema: str, text: str):
+    """CDR encoder for ros2msg ``text`` of ``schema`` (``mcap_ros2``, as the recorder uses)."""
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    enc = serialize_dynamic(schema, text)[schema]
+    return lambda msg: bytes(enc(rs.plain(msg)))
 
 CAM = Camera(width=96, height=72)
 """The camera of the corpus logs (small: the cases are about input handling, not perception)."""
@@ -77,11 +84,11 @@ class _Log:
                 self.schemas[key] = self.w.register_schema(schema, encoding, raw)
             self.channels[topic] = self.w.register_channel(topic, message_encoding, self.schemas[key])
             if encoding == "ros2msg":
-                self.codecs[topic] = parse_schema(schema, text or rs.schema_text(schema))
+                self.codecs[topic] = _encoder(schema, text or rs.schema_text(schema))
         return self.channels[topic]
 
     def message(self, topic: str, t_ns: int, msg: dict[str, Any] | None = None, payload: bytes | None = None) -> None:
-        data = payload if payload is not None else self.codecs[topic].encode(msg)
+        data = payload if payload is not None else self.codecs[topic](msg)
         self.w.add_message(self.channels[topic], log_time=t_ns, publish_time=min(t_ns, 2**64 - 1), data=data)
 
     def close(self) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tracemalloc
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,12 +50,19 @@ class Case:
     expect: int = 2
 
 
+def _renamed(schema: str, field: str, new: str) -> str:
+    """The ros2msg text of ``schema`` with its first field ``field`` renamed ``new``."""
+    text, n = re.subn(rf"^(\w+ ){field}\b", rf"\g<1>{new}", rs.schema_text(schema), count=1, flags=re.M)
+    assert n == 1, (schema, field)
+    return text
+
+
 def _gt_renamed() -> str:
-    return rs.schema_text(rs.LANE_GROUND_TRUTH).replace("float64 offset_m ", "float64 offset ")
+    return _renamed(rs.LANE_GROUND_TRUTH, "offset_m", "offset")
 
 
 def _est_renamed() -> str:
-    return rs.schema_text(rs.PATH_ESTIMATE).replace("float64 curvature_1pm\n", "float64 kappa\n")
+    return _renamed(rs.PATH_ESTIMATE, "curvature_1pm", "kappa")
 
 
 def _gt_msg(**kw):
@@ -195,6 +203,11 @@ CASES: list[Case] = [
     Case("camera-file-deep", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.json", deep_json()))), "nested 10000"),
     Case("camera-file-folder", lambda e: e.replay(e.log, "--camera", str(e.c.folder("cams"))), "is a folder"),
     Case("camera-file-binary", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.json", b"\xff\xfe\x00garbage"))), "UTF-8"),
+    Case("camera-toml-fx-0", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.toml", "width = 96\nheight = 72\nfx = 0.0\nfy = 80.0\ncx = 47.5\ncy = 35.5\n"))), "--camera"),
+    Case("camera-toml-nan", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.toml", "width = 96\nheight = 72\nfx = nan\nfy = 80.0\ncx = 47.5\ncy = 35.5\n"))), "--camera"),
+    Case("camera-yaml-deep", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.yaml", "a: " + "[" * 10000 + "]" * 10000 + "\n"))), "--camera"),
+    Case("camera-yaml-garbage", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.yaml", "camera_matrix: [1, 2\n  - :"))), "YAML"),
+    Case("camera-preset-unknown", lambda e: e.replay(e.log, "--camera", "no-such-camera"), "no such camera preset"),
     Case("profile-fx-0", lambda e: e.replay(e.log, "--profile", e.profile("[camera]\nwidth = 96\nheight = 72\nfx = 0.0\ncx = 47.5\ncy = 35.5\n")), "focal"),
     Case("profile-height-0", lambda e: e.replay(e.log, "--profile", e.profile("[camera]\nwidth = 96\nheight = 0\nfx = 80.0\ncx = 47.5\ncy = 35.5\n")), "height"),
     Case("profile-nan-fx", lambda e: e.replay(e.log, "--profile", e.profile("[camera]\nwidth = 96\nheight = 72\nfx = nan\n")), "finite"),
