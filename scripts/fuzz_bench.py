@@ -238,6 +238,34 @@ def run_case(argv: list[str], out: Path, cap_s: float) -> dict:
     return res
 
 
+def summarise(results: list[dict], args: argparse.Namespace, t_all: float) -> dict:
+    """The figures of the cases run so far (written every 50 cases, so a run cut short still reports)."""
+    bad = [r for r in results if r.get("traceback") or r.get("hang") or r.get("uncaught") or r.get("dishonest")
+           or r["code"] == 3]
+    summary = {
+        "cases": len(results),
+        "log_mutations": args.logs,
+        "other_mutations": args.others,
+        "seed": args.seed,
+        "exit_codes": {str(k): sum(1 for r in results if r["code"] == k) for k in sorted({r["code"] for r in results})},
+        "by_kind": {k: {str(c): sum(1 for r in results if r["kind"] == k and r["code"] == c)
+                        for c in sorted({r["code"] for r in results if r["kind"] == k})}
+                    for k in ("log", "preset", "perception", "track", "ckpt")},
+        "tracebacks": sum(1 for r in results if r.get("traceback") or r.get("uncaught") or r["code"] == 3),
+        "hangs": sum(1 for r in results if r.get("hang")),
+        "dishonest_outputs": sum(1 for r in results if r.get("dishonest")),
+        "max_case_s": round(max(r["wall_s"] for r in results), 2),
+        "median_case_s": round(float(np.median([r["wall_s"] for r in results])), 3),
+        "total_s": round(time.perf_counter() - t_all, 1),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "slowest": sorted(({k: r[k] for k in ("kind", "how", "code", "wall_s")} for r in results),
+                          key=lambda r: -r["wall_s"])[:5],
+        "load_average_end": os.getloadavg()[0],
+        "failures": bad[:50],
+    }
+    return summary
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=1000, help="mutations of the recorded log")
@@ -271,8 +299,12 @@ def main() -> int:
                      replay(warm / "ok.mcap", warm / "o3")[:-2] + ["--controller", "mpc"]):
             run_case(argv, warm / "x", 600.0)
 
-        cases = [("log", i) for i in range(args.logs)] + [
-            (kind, i) for i in range(args.others) for kind in [("preset", "perception", "track", "ckpt")[i % 4]]]
+        logs = [("log", i) for i in range(args.logs)]
+        others = [(("preset", "perception", "track", "ckpt")[i % 4], i) for i in range(args.others)]
+        # interleaved (2 log cases per other case at the default sizes), so a run cut short covers every kind
+        order = sorted([((k + 0.5) / len(logs), c) for k, c in enumerate(logs)] +
+                       [((k + 0.5) / len(others), c) for k, c in enumerate(others)], key=lambda t: t[0])
+        cases = [c for _, c in order]
         for n, (kind, i) in enumerate(cases):
             case_dir = d / f"c{n}"
             case_dir.mkdir()
@@ -322,32 +354,15 @@ def main() -> int:
             results.append(r)
             if n % 50 == 0:
                 print(f"{n}/{len(cases)} cases, {time.perf_counter() - t_all:.0f} s", file=sys.stderr, flush=True)
+                if args.json:
+                    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+                    Path(args.json).write_text(json.dumps({**summarise(results, args, t_all), "partial": True},
+                                                          indent=2) + "\n")
             import shutil
 
             shutil.rmtree(case_dir, ignore_errors=True)
-    bad = [r for r in results if r.get("traceback") or r.get("hang") or r.get("uncaught") or r.get("dishonest")
-           or r["code"] == 3]
-    summary = {
-        "cases": len(results),
-        "log_mutations": args.logs,
-        "other_mutations": args.others,
-        "seed": args.seed,
-        "exit_codes": {str(k): sum(1 for r in results if r["code"] == k) for k in sorted({r["code"] for r in results})},
-        "by_kind": {k: {str(c): sum(1 for r in results if r["kind"] == k and r["code"] == c)
-                        for c in sorted({r["code"] for r in results if r["kind"] == k})}
-                    for k in ("log", "preset", "perception", "track", "ckpt")},
-        "tracebacks": sum(1 for r in results if r.get("traceback") or r.get("uncaught") or r["code"] == 3),
-        "hangs": sum(1 for r in results if r.get("hang")),
-        "dishonest_outputs": sum(1 for r in results if r.get("dishonest")),
-        "max_case_s": round(max(r["wall_s"] for r in results), 2),
-        "median_case_s": round(float(np.median([r["wall_s"] for r in results])), 3),
-        "total_s": round(time.perf_counter() - t_all, 1),
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-        "slowest": sorted(({k: r[k] for k in ("kind", "how", "code", "wall_s")} for r in results),
-                          key=lambda r: -r["wall_s"])[:5],
-        "load_average_end": os.getloadavg()[0],
-        "failures": bad[:50],
-    }
+    summary = summarise(results, args, t_all)
+    bad = summary["failures"]
     text = json.dumps(summary, indent=2)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
