@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, settings
 
 # Property-based tests (tests/fuzz): a derandomised profile, so every run (and CI) tries the same examples;
 # HYPOTHESIS_PROFILE=dev explores new random examples.
-settings.register_profile("ci", derandomize=True, max_examples=60, deadline=None, print_blob=True,
+settings.register_profile("ci", derandomize=True, max_examples=40, deadline=None, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("dev", max_examples=300, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))

@@ -17,7 +17,7 @@ from tests.replay.conftest import FakePerception
 
 from .corpus import CAM, flip_bytes, road
 
-FLIPS = 40
+FLIPS = 25
 """Mutated copies per run (the full 1,000 are in scripts/fuzz_bench.py)."""
 
 

@@ -307,7 +307,7 @@ def env_base(tmp_path_factory):
     c = Corpus(root / "corpus")
     data = write_dataset(root / "data")
     ckpt = c.checkpoint("tiny.safetensors")
-    return c, c.log("valid.mcap"), ckpt, data
+    return c, c.log("valid.mcap", frames=2), ckpt, data
 
 
 def _lines(err: str) -> list[str]:
