@@ -232,6 +232,12 @@ CASES: list[Case] = [
     Case("jpeg-65000x65000", lambda e: e.replay(e.c.log(image=_compressed(jpeg_with_size(65000, 65000)))), "outside the limits"),
     Case("jpeg-garbage", lambda e: e.replay(e.c.log(image=_compressed(b"\xff\xd8\xff" + b"\x00" * 40))), "corrupt jpeg"),
     Case("truncated-single-chunk", _truncated_single_chunk, "truncated"),
+    # --- other log sources (ROS bags, rosbag2 folders, videos): unreadable ones are one line
+    Case("bag-random-bytes", lambda e: e.replay(e.c.text("run.bag", bytes(range(256)) * 4)), "run.bag"),
+    Case("db3-random-bytes", lambda e: e.replay(e.c.text("run.db3", bytes(range(256)) * 4)), "run.db3"),
+    Case("rosbag2-empty-folder", lambda e: e.replay(e.c.folder("bag2")), "bag2"),
+    Case("video-random-bytes", lambda e: e.replay(e.c.text("drive.mp4", bytes(range(256)) * 16)), "drive.mp4"),
+    Case("video-empty", lambda e: e.replay(e.c.text("drive.mp4", b"")), "drive.mp4"),
     # --- --labels
     Case("labels-time-not-int", lambda e: e.replay(e.log, "--labels", str(e.c.text("l.json", '{"lanes": [], "h_samples": [], "log_time_ns": "soon"}\n'))), "log_time_ns"),
     Case("labels-time-float", lambda e: e.replay(e.log, "--labels", str(e.c.text("l.json", '{"lanes": [], "h_samples": [], "log_time_ns": 1.5}\n'))), "log_time_ns"),
@@ -279,6 +285,12 @@ CASES: list[Case] = [
     Case("perception-nan", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "alpha = nan\n"))), "alpha"),
     Case("perception-deep-toml", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "x = " + "[" * 10000 + "]" * 10000 + "\n"))), "TOML"),
     Case("perception-folder", lambda e: _eval(e, "--config", str(e.c.folder("p.toml"))), "folder"),
+    # --- sweep specs
+    Case("sweep-not-toml", lambda e: ["sweep", str(e.c.text("s.toml", "[[[\n")), "--out", str(e.out), "--quiet"], "TOML"),
+    Case("sweep-deep", lambda e: ["sweep", str(e.c.text("s.toml", "x = " + "[" * 10000 + "]" * 10000 + "\n")), "--out", str(e.out), "--quiet"], "TOML"),
+    Case("sweep-binary", lambda e: ["sweep", str(e.c.text("s.toml", b"\xff\xfe = 1\n")), "--out", str(e.out), "--quiet"], "UTF-8"),
+    Case("sweep-folder", lambda e: ["sweep", str(e.c.folder("s.toml")), "--out", str(e.out), "--quiet"], "folder"),
+    Case("sweep-unknown-key", lambda e: ["sweep", str(e.c.text("s.toml", "bogus_key = 1\n")), "--out", str(e.out), "--quiet"], "bogus_key"),
     # --- train --resume with a training state of the wrong shape
     Case("resume-state-list", lambda e: _state(e, "list"), "training state"),
     Case("resume-state-weights", lambda e: _state(e, "weights"), "do not fit"),
