@@ -3,3 +3,7 @@
 from __future__ import annotations
 
 __version__ = "0.1.0"
+
+from bulletdrive.env import install as _install_gymnasium_env
+
+_install_gymnasium_env()  # registers bulletdrive/LaneKeeping-v0 now or when Gymnasium is imported (light)

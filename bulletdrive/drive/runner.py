@@ -395,6 +395,15 @@ class ClosedLoop:
         self._s_prev = s_now
         return s_now, d_now
 
+    def distance_now_m(self) -> float:
+        """Distance driven along the centerline up to now [m] (``driven_m`` counts to the last control
+        tick; the run ends at the first control tick where it reaches ``distance_m``)."""
+        track = self.track
+        ds = float(self.world.lane_coordinates()[0][self.host.index]) - self._s_prev
+        if track.closed:
+            ds = (ds + 0.5 * track.length_m) % track.length_m - 0.5 * track.length_m
+        return self.driven_m + ds
+
     def _end_reason(self, t: float, vx: float, d_now: float) -> str:
         if self.driven_m >= self.distance_m:
             return "distance reached"
