@@ -29,7 +29,7 @@ def register_envs() -> None:
 
 class _RegisterWhenImported(importlib.abc.MetaPathFinder):
     """Finds nothing itself: when ``gymnasium`` is first imported it wraps that module's loader so that
-    :func:`register_envs` runs right after Gymnasium has loaded, then removes itself from ``sys.meta_path``."""
+    :func:`register_envs` runs right after Gymnasium has loaded, and leaves ``sys.meta_path``."""
 
     def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> Any:
         if fullname != "gymnasium":

@@ -89,7 +89,8 @@ class LaneKeepingConfig:
         _check_types(self)
         for name, choices in (("observation", OBSERVATIONS), ("action", ACTIONS), ("renderer", RENDERERS)):
             if getattr(self, name) not in choices:
-                raise EnvConfigError(name, f"expected one of {', '.join(choices)}, got {getattr(self, name)!r}")
+                got = getattr(self, name)
+                raise EnvConfigError(name, f"expected one of {', '.join(choices)}, got {got!r}")
         for name in ("perception", "runtime", "track", "controller"):
             if not getattr(self, name):
                 raise EnvConfigError(name, "expected a non-empty string")
@@ -121,7 +122,7 @@ def _check_types(cfg: LaneKeepingConfig) -> None:
         else:  # blank_camera
             ok = _is_intervals(value)
         if not ok:
-            what = "a list of [t0, t1] pairs with t0 <= t1" if base.startswith("tuple") else f"a finite {base}"
+            what = "[t0, t1] pairs with t0 <= t1" if base.startswith("tuple") else f"a finite {base}"
             raise EnvConfigError(f.name, f"expected {what}, got {value!r}")
 
 
@@ -129,8 +130,11 @@ def _is_intervals(value: Any) -> bool:
     if not isinstance(value, (tuple, list)):
         return False
     for iv in value:
-        if not (isinstance(iv, (tuple, list)) and len(iv) == 2
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in iv) and iv[0] <= iv[1]):
+        if not (isinstance(iv, (tuple, list)) and len(iv) == 2):
+            return False
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in iv):
+            return False
+        if iv[0] > iv[1]:
             return False
     return True
 
@@ -155,7 +159,8 @@ def _check_ranges(cfg: LaneKeepingConfig) -> None:
         dt = WorldConfig().dt_s
         ticks = round(cfg.step_s / dt)
         if ticks < 1 or abs(ticks * dt - cfg.step_s) > 1e-9:
-            raise EnvConfigError("step_s", f"expected a whole number of {dt:g} s physics steps, got {cfg.step_s!r}")
+            raise EnvConfigError("step_s", f"expected a whole number of {dt:g} s physics steps, "
+                                           f"got {cfg.step_s!r}")
     object.__setattr__(cfg, "blank_camera", tuple((float(a), float(b)) for a, b in cfg.blank_camera))
 
 

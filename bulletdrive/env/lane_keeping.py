@@ -5,11 +5,11 @@ One step applies the agent's steering (and, in the "steer_accel" action mode, ac
 step implementation of ``drive``, with the agent in place of the lateral controller (and of the longitudinal
 one when it commands the acceleration). Keys, units and the reward are listed in docs/formats.md.
 
-Reward per step: ``1 - (e / e_max)^2 - steer_rate_weight (Δδ / (δ̇_max Δt))^2 - jerk_weight (Δa / (2 m/s^3
-Δt))^2`` with e the lateral offset of the CG from the centre of the host's lane at the end of the step,
-e_max = lane width / 2 - car width / 2 (the body touches a line), Δδ and Δa the change of the steering and
-acceleration commands over the step of length Δt, δ̇_max the actuator's rate limit; ``-departure_penalty`` on
-a step that ends in a lane departure or a collision."""
+Reward per step: ``1 - (e / e_max)^2 - steer_rate_weight (Δδ / (δ̇_max Δt))^2
+- jerk_weight (Δa / (2 m/s^3 Δt))^2`` with e the lateral offset of the CG from the centre of the host's lane
+at the end of the step, e_max = lane width / 2 - car width / 2 (the body touches a line), Δδ and Δa the
+change of the steering and acceleration commands over the step of length Δt, δ̇_max the actuator's rate
+limit; ``-departure_penalty`` on a step that ends in a lane departure or a collision."""
 from __future__ import annotations
 
 import math
@@ -44,8 +44,8 @@ class LaneKeepingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, config: LaneKeepingConfig | dict[str, Any] | None = None, render_mode: str | None = None,
-                 **fields: Any) -> None:
+    def __init__(self, config: LaneKeepingConfig | dict[str, Any] | None = None,
+                 render_mode: str | None = None, **fields: Any) -> None:
         cfg = from_mapping(config)
         self.config = cfg.replace(**fields) if fields else cfg
         if render_mode not in (None, "rgb_array"):
@@ -71,10 +71,11 @@ class LaneKeepingEnv(gym.Env):
         cfg, smax = self.config, self.params.steer_max_rad
         vehicle = _box([-10.0, -20.0, -5.0, -smax], [80.0, 20.0, 5.0, smax])
         if cfg.observation == "exact":
-            return spaces.Dict({"lane": _box([-20.0, -math.pi, -1.0], [20.0, math.pi, 1.0]), "vehicle": vehicle})
+            lane = _box([-20.0, -math.pi, -1.0], [20.0, math.pi, 1.0])
+            return spaces.Dict({"lane": lane, "vehicle": vehicle})
         if cfg.observation == "estimate":
-            return spaces.Dict({"estimate": _box([0, 0, -20.0, -math.pi, 0, -1.0], [1, 1, 20.0, math.pi, 1, 1.0]),
-                                "vehicle": vehicle})
+            est = _box([0, 0, -20.0, -math.pi, 0, -1.0], [1, 1, 20.0, math.pi, 1, 1.0])
+            return spaces.Dict({"estimate": est, "vehicle": vehicle})
         image = spaces.Box(0, 255, (cfg.height, cfg.width, 3), dtype=np.uint8)
         return spaces.Dict({"image": image, "vehicle": vehicle})
 
@@ -139,15 +140,16 @@ class LaneKeepingEnv(gym.Env):
         cfg = self.config
         key = (cfg.perception, cfg.runtime, cfg.perception_config, cfg.width, cfg.height)
         if key != self._perception_key:
-            self._perception = make_drive_perception(cfg.perception, Camera().scaled(cfg.width, cfg.height), setup)
+            camera = Camera().scaled(cfg.width, cfg.height)
+            self._perception = make_drive_perception(cfg.perception, camera, setup)
             self._perception_key = key
         return self._perception
 
     # ------------------------------------------------------------------ the Gymnasium API
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Start an episode. ``seed`` seeds the world exactly as ``drive --seed`` does (the same seed, the same
-        agents and trajectory); without it the seed is drawn from the environment's generator."""
+        """Start an episode. ``seed`` seeds the world exactly as ``drive --seed`` does (the same seed, the
+        same agents and trajectory); without it the seed is drawn from the environment's generator."""
         from bulletdrive.drive.runner import ClosedLoop
 
         super().reset(seed=seed)
@@ -159,7 +161,9 @@ class LaneKeepingEnv(gym.Env):
         self._loop = ClosedLoop(cfg.perception, setup, perception=self._perception_for(setup), lateral=False,
                                 images=cfg.observation == "camera")
         loop = self._loop
-        self._ticks = max(1, round(self._step_s(cfg) / loop.world.config.dt_s))
+        dt = loop.world.config.dt_s
+        self._ticks = loop.cam_every if cfg.step_s is None else max(1, round(cfg.step_s / dt))
+        self.metadata = {**self.metadata, "render_fps": 1.0 / (self._ticks * dt)}
         self._steps = 0
         self._prev_cmd: tuple[float, float] | None = None
         self._contacts = 0
@@ -241,7 +245,8 @@ class LaneKeepingEnv(gym.Env):
         dt = self._ticks * loop.world.config.dt_s
         steer_rate = (cmd[0] - prev[0]) / (p.steer_rate_max_radps * dt)
         jerk = (cmd[1] - prev[1]) / (JERK_REF_MPS3 * dt)
-        return float(1.0 - (e / e_max) ** 2 - cfg.steer_rate_weight * steer_rate**2 - cfg.jerk_weight * jerk**2)
+        comfort = cfg.steer_rate_weight * steer_rate**2 + cfg.jerk_weight * jerk**2
+        return float(1.0 - (e / e_max) ** 2 - comfort)
 
     def _update_lane_state(self) -> None:
         """The exact lane state now: (offset of the CG from the centre of the host's lane [m], heading error

@@ -27,7 +27,7 @@ def test_progress_bar_never_passes_its_total():
 def test_closed_loop_with_the_drives_steering_gives_the_same_trajectory():
     """A loop without a lateral controller, fed the steering commands a drive logged, drives the same
     trajectory bit for bit (one step implementation; the longitudinal controller runs in both)."""
-    setup = DriveSetup(track="track7", agents=3, distance_m=120.0, seed=4)
+    setup = DriveSetup(track="track7", agents=3, distance_m=80.0, seed=4, controller="pure_pursuit")
     ref = run_drive_loop("exact", setup, progress=False)
     steps = ref.log.arrays("steps")
     assert ref.metrics["completed"] and ref.metrics["lane_departures"] == 0

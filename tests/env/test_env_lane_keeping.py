@@ -59,7 +59,7 @@ def test_spaces_are_the_documented_ones():
     assert exact.unwrapped.metadata["render_fps"] == pytest.approx(10.0)
 
 
-@pytest.mark.parametrize("mode", ["camera", "exact"])
+@pytest.mark.parametrize("mode", ["camera", "estimate", "exact"])
 def test_same_seed_gives_byte_identical_observations(mode):
     env = gym.make(ENV_ID, **SMALL, **MODES[mode])
     runs = []
@@ -164,4 +164,23 @@ def test_env_steps_and_drive_give_the_same_trajectory(model):
     for col, key in enumerate(("x", "y", "yaw", "speed")):
         np.testing.assert_array_equal(got[:, col], ref[key][1:].astype(float), err_msg=key)
     np.testing.assert_array_equal(got[:, 4], ref["accel"][:-1].astype(float))
+    env.close()
+
+
+@pytest.mark.slow
+def test_estimate_mode_with_dsunet_follows_the_exact_offset():
+    """The CNN-PP estimate (shipped DSUNet, default renderer) as the observation: valid from the first steps
+    and, once the line fit has settled, within centimetres of the exact lateral offset on the straight start
+    of track7."""
+    env = gym.make(ENV_ID, observation="estimate", perception="dsunet", width=320, height=240, agents=0,
+                   distance_m=100.0)
+    obs, _ = env.reset(seed=0)
+    errors = []
+    for _ in range(12):
+        obs, _, terminated, truncated, info = env.step(np.zeros(1, np.float32))
+        assert not (terminated or truncated)
+        valid, offset_ok, offset = obs["estimate"][:3]
+        if valid and offset_ok:
+            errors.append(abs(float(offset) - info["lateral_error_m"]))
+    assert len(errors) >= 8 and float(np.median(errors)) < 0.05 and max(errors) < 0.25, errors
     env.close()
