@@ -488,6 +488,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         try:
             while loop.tick():
                 bar.advance(loop.driven_m)
+            bar.advance(loop.driven_m)  # the last control tick ended the run
         finally:
             bar.close()
         return loop.finish()
