@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from bulletdrive.errors import BadInput
+from bulletdrive.io import AtomicOutput
 
 CODEC = "h264"
 PIX_FMT = "yuv420p"
@@ -53,8 +54,8 @@ class VideoSink:
             raise BadInput(f"{flag} {self.path}: expected a .mp4 file name (H.264 video)")
         if not (fps > 0 and math.isfinite(fps)):
             raise BadInput(f"{flag}: frame rate must be positive, got {fps}")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
+        self._out = AtomicOutput(self.path, suffix=f".tmp{self.path.suffix}")  # fsync + rename on close
+        self.tmp = self._out.tmp
         self.fps, self.crf = fps, crf
         self.size = even_size(*size) if size else None
         self.frames = 0
@@ -86,16 +87,19 @@ class VideoSink:
             self._container.mux(packet)
         self.frames += 1
 
-    def close(self) -> Path:
-        """Flush the encoder, finish the MP4 and rename it to its final name; returns the path."""
+    def close(self, path: str | Path | None = None) -> Path:
+        """Flush the encoder, finish the MP4 and rename it to its final name (``path`` when given, e.g. a
+        ``*.partial`` name for an incomplete run); returns the path."""
+        if path is not None:
+            self.path = self._out.path = Path(path)
         if self._container is None:
+            self._out.discard()
             raise BadInput(f"{self.path}: no frame was written, so there is no video")
         for packet in self._stream.encode(None):
             self._container.mux(packet)
         self._container.close()
         self._container = None
-        self.tmp.replace(self.path)
-        return self.path
+        return self._out.commit()
 
     def abort(self) -> None:
         """Drop the video: nothing is left at ``path``."""
@@ -105,7 +109,7 @@ class VideoSink:
             except Exception:  # noqa: BLE001 - a broken half-written file is deleted anyway
                 pass
             self._container = None
-        self.tmp.unlink(missing_ok=True)
+        self._out.discard()
 
     def __enter__(self) -> VideoSink:
         return self

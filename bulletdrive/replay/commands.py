@@ -59,9 +59,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
     p.add_argument(
         "--runtime",
-        choices=("torch", "torch-fused", "torch-bf16", "onnxruntime"),
-        default="torch",
-        help="CNN runtime",
+        default="fast",
+        help="CNN runtime: fast (default: the fastest installed, as for drive), torch, torch-fused, torch-bf16, "
+        "onnxruntime, openvino, openvino-bf16, openvino-int8, onnxruntime-nospin",
     )
     p.add_argument("--camera-topic", metavar="T", help="camera topic (default: found by schema)")
     p.add_argument(
