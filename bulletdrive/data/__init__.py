@@ -1,17 +1,22 @@
 """Datasets: on-disk format, writer/reader, TuSimple import/export and collection workers.
 
 ``open_dataset(dir)`` opens a bulletdrive dataset or a TuSimple folder; ``run_collect(...)`` writes one
-(``bulletdrive collect``). Formats: docs/formats.md."""
+(``bulletdrive collect``). Formats: docs/formats.md. Public API imported lazily on first use (no cv2 on
+``import bulletdrive.data``)."""
 
 from __future__ import annotations
 
-from bulletdrive.data.dataset import LaneDataset, NativeDataset, TorchLaneDataset, open_dataset
+import importlib
+from typing import Any
 
-__all__ = ["LaneDataset", "NativeDataset", "TorchLaneDataset", "open_dataset", "run_collect"]
+_API = {
+    "LaneDataset": "dataset", "NativeDataset": "dataset", "TorchLaneDataset": "dataset", "open_dataset": "dataset",
+    "run_collect": "collect",
+}
+__all__ = sorted(_API)
 
 
-def run_collect(*args, **kwargs):  # noqa: ANN002, ANN003 - thin lazy alias, see collect.run_collect
-    """Alias of :func:`bulletdrive.data.collect.run_collect` (imported lazily: it pulls in the simulator)."""
-    from bulletdrive.data.collect import run_collect as _run
-
-    return _run(*args, **kwargs)
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        return getattr(importlib.import_module(f"bulletdrive.data.{_API[name]}"), name)
+    raise AttributeError(f"module 'bulletdrive.data' has no attribute {name!r}")

@@ -1,30 +1,23 @@
 """CNN-PP perception (design §9): lane probability -> lateral offset (RoI centroids), path prediction (DBSCAN,
-inverse perspective mapping, parallel quadratics by RLS, curvature, Kalman) -> :class:`PathEstimate`."""
+inverse perspective mapping, parallel quadratics by RLS, curvature, Kalman) -> :class:`PathEstimate`.
+
+Public API (imported lazily on first use, so ``import bulletdrive.perception`` loads no scipy/sklearn)."""
 from __future__ import annotations
 
-from bulletdrive.perception.config import PerceptionConfig, load_perception_config
-from bulletdrive.perception.pipeline import OracleSegmenter, Perception, Segmenter, make_perception
-from bulletdrive.types import PathEstimate
+import importlib
+from typing import Any
 
-__all__ = [
-    "OracleSegmenter",
-    "PathEstimate",
-    "Perception",
-    "PerceptionConfig",
-    "Segmenter",
-    "load_perception_config",
-    "make_perception",
-    "render_panels",
-    "run_calibrate",
-    "run_eval",
-]
+_API = {
+    "OracleSegmenter": "bulletdrive.perception.pipeline", "Perception": "bulletdrive.perception.pipeline",
+    "Segmenter": "bulletdrive.perception.pipeline", "make_perception": "bulletdrive.perception.pipeline",
+    "PathEstimate": "bulletdrive.types", "PerceptionConfig": "bulletdrive.perception.config",
+    "load_perception_config": "bulletdrive.perception.config", "render_panels": "bulletdrive.perception.render",
+    "run_calibrate": "bulletdrive.perception.evaluate", "run_eval": "bulletdrive.perception.evaluate",
+}
+__all__ = sorted(_API)
 
 
-def __getattr__(name: str):  # heavy helpers (cv2 drawing, matplotlib) load on first use
-    if name == "render_panels":
-        from bulletdrive.perception.render import render_panels
-        return render_panels
-    if name in ("run_eval", "run_calibrate"):
-        from bulletdrive.perception import evaluate
-        return getattr(evaluate, name)
-    raise AttributeError(name)
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        return getattr(importlib.import_module(_API[name]), name)
+    raise AttributeError(f"module 'bulletdrive.perception' has no attribute {name!r}")

@@ -1,23 +1,20 @@
-"""Tracks: centerline geometry with lanes, the procedural generator, presets, meshing and track.json I/O."""
+"""Tracks: centerline geometry with lanes, the procedural generator, presets, meshing and track.json I/O.
+
+Public API (imported lazily on first use, so ``import bulletdrive.track`` loads no numpy/scipy/trimesh)."""
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
-from bulletdrive.track.generator import generate_track
-from bulletdrive.track.geometry import Track
-from bulletdrive.track.presets import list_presets, load_track
-from bulletdrive.track.spec import TrackSpec
-
-__all__ = ["Track", "TrackSpec", "TrackMeshes", "generate_track", "list_presets", "load_track", "mesh_cache_dir",
-           "mesh_files", "track_meshes", "write_meshes"]
-
-_MESH_NAMES = {"TrackMeshes", "mesh_cache_dir", "mesh_files", "track_meshes", "write_meshes"}
+_API = {
+    "generate_track": "generator", "Track": "geometry", "list_presets": "presets", "load_track": "presets",
+    "TrackSpec": "spec", "TrackMeshes": "mesh", "mesh_cache_dir": "mesh", "mesh_files": "mesh",
+    "track_meshes": "mesh", "write_meshes": "mesh",
+}
+__all__ = sorted(_API)
 
 
 def __getattr__(name: str) -> Any:
-    # meshing pulls in trimesh and PIL; import it only when asked for
-    if name in _MESH_NAMES:
-        from bulletdrive.track import mesh
-
-        return getattr(mesh, name)
+    if name in _API:
+        return getattr(importlib.import_module(f"bulletdrive.track.{_API[name]}"), name)
     raise AttributeError(f"module 'bulletdrive.track' has no attribute {name!r}")

@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from bulletdrive.errors import BadInput
 from bulletdrive.resources import list_named, resource_dir
-from bulletdrive.track.geometry import Track
+
+if TYPE_CHECKING:  # geometry pulls in numpy/scipy: imported where a track is loaded
+    from bulletdrive.track.geometry import Track
 
 
 def list_presets() -> list[str]:
@@ -24,6 +27,8 @@ def preset_path(name: str) -> Path:
 
 def load_track(name_or_path: str | Path) -> Track:
     """A track from a preset name (``track7``), a folder holding track.json, or a track.json path."""
+    from bulletdrive.track.geometry import Track
+
     p = Path(name_or_path)
     if p.suffix == ".json" or p.exists() or len(p.parts) > 1:
         if p.is_dir():
