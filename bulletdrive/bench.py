@@ -37,9 +37,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from bulletdrive.cli_options import add_quiet, add_runtime
 from bulletdrive.errors import BadInput
 
-SECTIONS: tuple[str, ...] = ("render", "cnn", "collect", "pp", "mpc", "drive")
+SECTIONS: tuple[str, ...] = ("cli", "render", "cnn", "collect", "pp", "mpc", "drive")
 """Benchmark sections in run order (``pp`` uses the frames ``collect`` wrote)."""
 MODELS: tuple[str, ...] = ("dsunet", "unet")
 CNN_RUNTIMES: tuple[str, ...] = ("torch", "torch-fused", "torch-bf16", "onnxruntime", "onnxruntime-nospin",
@@ -51,6 +52,8 @@ CNN_RUNTIMES: tuple[str, ...] = ("torch", "torch-fused", "torch-bf16", "onnxrunt
 class BenchPlan:
     """How much of each measurement to do (``full`` < 5 min, ``quick`` < 1 min on the 2-core machine)."""
 
+    cli_runs: int = 5
+    """Runs of ``bulletdrive --help`` (and of a bare interpreter) whose median user CPU time is reported."""
     render_n: int = 10
     """Renders per renderer and resolution (after one warm-up)."""
     renderers: tuple[str, ...] = ("egl", "tiny")
@@ -81,7 +84,7 @@ class BenchPlan:
 
 
 FULL = BenchPlan()
-QUICK = BenchPlan(render_n=3, cnn_min_iter=3, cnn_max_iter=10, cnn_budget_s=0.5,
+QUICK = BenchPlan(cli_runs=3, render_n=3, cnn_min_iter=3, cnn_max_iter=10, cnn_budget_s=0.5,
                   cnn_runtimes=(("torch", "onnxruntime", "openvino-bf16", "openvino-int8"), ("openvino-bf16",)),
                   collect_frames=12, collect_workers=2, pp_frames=12, pp_repeat=2, mpc_seconds=4.0,
                   drive_distance_m=25.0)
@@ -275,6 +278,27 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
 
 
 # -- the other sections -------------------------------------------------------------------------------------
+def _child_user_s(argv: list[str]) -> float:
+    """User CPU time [s] of one child process running ``argv`` (``RUSAGE_CHILDREN`` before and after)."""
+    import resource
+    import subprocess
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime
+    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   cwd=Path(__file__).resolve().parent.parent)
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime - before
+
+
+def bench_cli_section(plan: BenchPlan) -> dict[str, Any]:
+    """Median user CPU time [s] of ``python -m bulletdrive --help`` and, for scale, of ``python -c pass`` (user
+    time, not wall: on a loaded machine wall time mostly measures waiting for a core)."""
+    help_s = [_child_user_s([sys.executable, "-m", "bulletdrive", "--help"]) for _ in range(plan.cli_runs)]
+    bare_s = [_child_user_s([sys.executable, "-c", "pass"]) for _ in range(plan.cli_runs)]
+    return {"cli_help_user_s": statistics.median(help_s),
+            "cli_detail": {"runs": plan.cli_runs, "help_user_s": help_s,
+                           "python_startup_user_s": statistics.median(bare_s)}}
+
+
 def bench_render_section(plan: BenchPlan) -> dict[str, Any]:
     from bulletdrive.data.benchmark import bench_render
 
@@ -353,7 +377,7 @@ def run_bench(quick: bool = False, out: str | Path | None = None, sections: tupl
     result: dict[str, Any] = {
         "machine": machine_info(), "load_average_start": load_average(), "quick": bool(quick),
         "sections": list(sections), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "render_ms": {}, "render_rgb_ms": {}, "cnn_fps": {}, "pp_ms_median": None, "mpc_ms_median": None,
+        "cli_help_user_s": None, "render_ms": {}, "render_rgb_ms": {}, "cnn_fps": {}, "pp_ms_median": None, "mpc_ms_median": None,
         "drive_realtime_factor": None, "collect_fps": None, "errors": {}, "section_s": {},
         "load_average_per_section": {},
     }
@@ -386,6 +410,8 @@ def run_bench(quick: bool = False, out: str | Path | None = None, sections: tupl
 
 
 def _run_section(name: str, plan: BenchPlan, work: Path) -> dict[str, Any]:
+    if name == "cli":
+        return bench_cli_section(plan)
     if name == "render":
         return bench_render_section(plan)
     if name == "cnn":
@@ -411,6 +437,7 @@ def format_table(r: dict[str, Any]) -> str:
     lines = [(f"machine: {m.get('cpu')}, {m.get('cpu_count')} cores; load average "
               f"{r.get('load_average_start')} -> {r.get('load_average_end')}; {_fmt(r.get('total_s'), ' s')} in all"),
              f"{'figure':40s} {'value':>14s}"]
+    lines.append(f"{'bulletdrive --help, user CPU (median)':40s} {_fmt(r.get('cli_help_user_s'), ' s', 3):>14s}")
     for k, v in sorted(r.get("render_ms", {}).items()):
         lines.append(f"{'render ' + k:40s} {_fmt(v, ' ms'):>14s}")
     for k, v in sorted(r.get("render_rgb_ms", {}).items()):
@@ -443,7 +470,7 @@ def _one_line(e: BaseException) -> str:
 
 # -- CLI ----------------------------------------------------------------------------------------------------
 DESCRIPTION = """\
-Measure on this machine, in one run so that ratios hold: render time per renderer and resolution, CNN
+Measure on this machine, in one run so that ratios hold: the user CPU time of `bulletdrive --help`, render time per renderer and resolution, CNN
 latency/frames per second of unet and dsunet per runtime at the shipped input size, PP time, MPC solve
 time, the closed-loop real-time factor of drive and collection frames/s. Prints a table; --json prints the
 JSON (design §14 keys) on stdout or writes it to FILE; --out DIR writes DIR/metrics.json and DIR/bench.txt.
@@ -460,9 +487,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--sections", default=",".join(SECTIONS),
                    help=f"comma-separated subset of {','.join(SECTIONS)} (default: all)")
     p.add_argument("--drive-model", default=None, help="drive perception: dsunet (default), unet, oracle, path")
-    p.add_argument("--drive-runtime", default=None, help="CNN runtime in the drive loop (default: fast)")
+    add_runtime(p, None, help="CNN runtime in the drive loop (default: fast)", flag="--drive-runtime")
     p.add_argument("--threads", type=int, default=None, help="intra-op threads of the CNN runtimes (default 2)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    add_quiet(p, help="no progress bar and no table")
     p.set_defaults(func=handler)
 
 

@@ -62,12 +62,20 @@ def test_a_failing_runtime_is_reported_not_fatal():
     assert "error in dsunet_torch_bogus" in format_table(r)
 
 
+def test_cli_section_reports_user_time():
+    r = run_bench(sections=("cli",), plan=replace(TINY, cli_runs=1), progress=False)
+    assert r["errors"] == {}
+    assert _positive(r["cli_help_user_s"]) and r["cli_detail"]["runs"] == 1
+    assert _positive(r["cli_detail"]["python_startup_user_s"])
+    assert "bulletdrive --help, user CPU" in format_table(r)
+
+
 @pytest.mark.slow
 def test_all_sections_give_every_design_key(tmp_path):
     r = run_bench(plan=TINY, out=tmp_path, progress=False)
     assert r["errors"] == {}
     assert r["sections"] == list(SECTIONS)
-    for key in ("machine", "render_ms", "cnn_fps", "pp_ms_median", "mpc_ms_median", "drive_realtime_factor",
+    for key in ("machine", "cli_help_user_s", "render_ms", "cnn_fps", "pp_ms_median", "mpc_ms_median", "drive_realtime_factor",
                 "collect_fps", "load_average_start", "load_average_end"):
         assert r[key] is not None, key
     assert set(r["render_ms"]) == {"tiny_80x60"} and _positive(r["render_ms"]["tiny_80x60"])

@@ -6,6 +6,7 @@ import math
 import sys
 from typing import Any
 
+from bulletdrive.cli_options import add_json
 from bulletdrive.errors import BadInput
 from bulletdrive.io import dumps_json
 
@@ -76,7 +77,7 @@ def register(sub: Any) -> None:
     p.add_argument("--height-m", type=float, help="mount height above the ground [m] (default 1.3)")
     p.add_argument("--pitch-deg", type=float, help="mount pitch, positive looking down [deg] (default 5)")
     p.add_argument("--mount-x-m", type=float, help="mount ahead of the CG [m] (default 0.8)")
-    p.add_argument("--json", action="store_true", help="print the calibration summary as JSON")
+    add_json(p, help="print the calibration summary as JSON")
     p.set_defaults(func=_calibrate)
 
     p = sub.add_parser("camera", help="list or show camera presets / files",
@@ -84,5 +85,5 @@ def register(sub: Any) -> None:
                        "intrinsics, distortion, mount, fields of view and horizon row as JSON.")
     p.add_argument("action", choices=("list", "show"))
     p.add_argument("camera", nargs="?", metavar="NAME|FILE")
-    p.add_argument("--json", action="store_true", help="JSON output for list")
+    add_json(p, help="JSON output for list")
     p.set_defaults(func=_camera)

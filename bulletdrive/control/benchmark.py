@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from bulletdrive.cli_options import add_json
 from bulletdrive.control.base import make_controller
 from bulletdrive.io import dumps_json
 from bulletdrive.sim.vehicle import step_state
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Time the lateral controller (default: the MPC preset).")
     ap.add_argument("--controller", default="mpc")
     ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--json", action="store_true")
+    add_json(ap)
     args = ap.parse_args(argv)
     res = measure_mpc(args.controller, args.seconds)
     if args.json:

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from bulletdrive.cli_options import add_json, add_quiet, add_renderer
+
 
 
 def register(subparsers: Any) -> None:
@@ -42,7 +44,7 @@ def register(subparsers: Any) -> None:
         "default: a new local Ray instance",
     )
     p.add_argument("--seed", type=int, default=0, help="run seed")
-    p.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"], help="rendering back end")
+    add_renderer(p)
     p.add_argument("--resolution", default=None,
                    help="image size WIDTHxHEIGHT (default 640x480, or the --camera's own size)")
     p.add_argument("--camera", default=None, metavar="PRESET|FILE",
@@ -63,8 +65,8 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="no domain randomisation (track colours and paint, default light, nominal camera)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    add_quiet(p)
+    add_json(p, help="print a JSON summary on stdout")
     p.set_defaults(func=handle_collect)
 
 

@@ -6,6 +6,7 @@ import shlex
 import sys
 from typing import Any
 
+from bulletdrive.cli_options import add_json, add_quiet, add_renderer, add_runtime
 from bulletdrive.errors import BadInput
 
 DESCRIPTION = """\
@@ -33,17 +34,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of agents' placement and behaviour")
     p.add_argument("--camera-hz", type=float, default=10.0,
                    help="camera and perception rate [Hz] (default 10)")
-    p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"), help="rendering back end")
+    add_renderer(p)
     p.add_argument("--perception-config", default=None, metavar="TOML", help="perception config file")
-    p.add_argument("--runtime", default="fast",
-                   help="segmenter runtime: torch, onnxruntime, openvino, openvino-int8, ... or fast "
-                        "(default: the fastest available, OpenVINO int8 where installed)")
+    add_runtime(p, "fast", help="fast: the fastest available, OpenVINO int8 where installed")
     p.add_argument("--report", default=None, metavar="DIR",
                    help="write metrics.json, CSV logs, Fig. 4, the trajectory map and report.md here")
     p.add_argument("--video", default=None, metavar="FILE", help="write the Fig. 2 panels per frame (.mp4)")
     p.add_argument("--record", default=None, metavar="FILE.mcap", help="record an MCAP log (ROS 2 messages)")
-    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    add_json(p, help="print the metrics as JSON on stdout")
+    add_quiet(p, help="no progress bar and no table")
     p.set_defaults(func=handler)
 
 

@@ -6,6 +6,7 @@ import os
 import sys
 from pathlib import Path
 
+from bulletdrive.cli_options import BASE_RUNTIMES, add_json, add_quiet, add_runtime
 from bulletdrive.errors import BadInput
 from bulletdrive.io import dumps_json
 
@@ -133,7 +134,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Table of the registered networks with conv-layer count, parameters and "
                        "multiply-accumulates at --input, beside the paper's figures.")
     p.add_argument("--input", default="128x256", metavar="HxW", help="network input size (default 128x256)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    add_json(p, help="print JSON instead of the table")
     p.set_defaults(func=_models)
 
     p = sub.add_parser("train", help="train a lane-segmentation network (eq. 1 loss, Adam)",
@@ -174,8 +175,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-prior-correction", action="store_true",
                    help="store logit_offset 0 (raw eq.-1 output) instead of log(N/P) of the training data")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json(p, help="print the summary as JSON")
+    add_quiet(p)
     p.set_defaults(func=_train)
 
     p = sub.add_parser("eval-seg", help="pixel accuracy/precision/recall/F1 of a network (paper Table 2)",
@@ -186,7 +187,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default="dsunet", help="shipped model name (dsunet, unet) or checkpoint path")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR")
     p.add_argument("--out", metavar="DIR", help="folder for metrics.json")
-    p.add_argument("--runtime", default="torch", choices=("torch", "torch-fused", "torch-bf16", "onnxruntime"))
+    add_runtime(p, "torch", names=BASE_RUNTIMES)
     p.add_argument("--max-frames", type=int, help="score at most N frames")
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--raw", action="store_true",
@@ -194,8 +195,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", metavar="PRESET|FILE",
                    help="camera of real frames: the paint-width labels project 0.15 m through it")
     p.add_argument("--contact-sheet", metavar="PNG", help="write the predictions over the frames as one PNG")
-    p.add_argument("--json", action="store_true", help="print JSON on stdout (table on stderr)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json(p, help="print JSON on stdout (table on stderr)")
+    add_quiet(p)
     p.set_defaults(func=_eval_seg)
 
     p = sub.add_parser("export", help="export a network to ONNX", description="Export a checkpoint to ONNX "

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 
+from bulletdrive.cli_options import add_json
 from bulletdrive.io import dumps_json
 
 
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--config", default=None, help="perception TOML")
-    ap.add_argument("--json", action="store_true")
+    add_json(ap)
     a = ap.parse_args(argv)
     r = run_benchmark(a.data, a.model, a.frames, a.repeat, a.config)
     if a.json:

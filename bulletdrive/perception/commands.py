@@ -6,6 +6,7 @@ import argparse
 import shlex
 import sys
 
+from bulletdrive.cli_options import add_json, add_quiet, add_runtime
 from bulletdrive.io import dumps_json
 
 
@@ -19,8 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, help="dataset folder (bulletdrive collect output or TuSimple)")
     p.add_argument("--out", default=None, help="output folder (default runs/eval-<model>-<data>)")
     p.add_argument("--config", default=None, help="perception TOML (default: built-in defaults)")
-    p.add_argument("--runtime", default="torch",
-                   help="CNN runtime (torch, torch-fused, torch-bf16, onnxruntime, or an add-on one; see models)")
+    add_runtime(p, "torch")
     p.add_argument("--panels", default=None, help="write the paper's Fig. 2 panels as PNGs into this folder")
     p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (H.264)")
     p.add_argument("--limit", type=int, default=None, help="only the first N frames")
@@ -31,8 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="use the dataset's nominal camera for every frame instead of each frame's recorded mount")
     p.add_argument("--no-odometry", action="store_true",
                    help="do not give the pipeline the vehicle's recorded motion between frames (line memory off)")
-    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json(p, help="print the metrics as JSON on stdout")
+    add_quiet(p)
     p.set_defaults(func=_eval)
 
     c = subparsers.add_parser(
@@ -43,13 +43,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--out", required=True, help="perception TOML to write")
     c.add_argument("--model", default="oracle", help="dsunet | unet | oracle | checkpoint path (default oracle)")
     c.add_argument("--config", default=None, help="base perception TOML (other parameters are kept)")
-    c.add_argument("--runtime", default="torch", help="CNN runtime (as for eval)")
+    add_runtime(c, "torch")
     c.add_argument("--limit", type=int, default=None, help="only the first N frames")
     c.add_argument("--no-beta", action="store_true", help="fit α only, keep β")
     c.add_argument("--nominal-camera", action="store_true", help="as for eval")
     c.add_argument("--no-odometry", action="store_true", help="as for eval")
-    c.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json(c)
+    add_quiet(c)
     c.set_defaults(func=_calibrate)
 
 

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from bulletdrive.cli_options import add_json, add_quiet, add_runtime
 from bulletdrive.errors import BadInput
 from bulletdrive.io import dumps_json
 
@@ -57,12 +58,7 @@ def register(subparsers: Any) -> None:
         help="image compression for --record-dataset (default jpeg; h264: foxglove_msgs/CompressedVideo)",
     )
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
-    p.add_argument(
-        "--runtime",
-        default="fast",
-        help="CNN runtime: fast (default: the fastest installed, as for drive), torch, torch-fused, torch-bf16, "
-        "onnxruntime, openvino, openvino-bf16, openvino-int8, onnxruntime-nospin",
-    )
+    add_runtime(p, "fast", help="fast: the fastest installed, as for drive")
     p.add_argument("--camera-topic", metavar="T", help="camera topic (default: found by schema)")
     p.add_argument(
         "--profile",
@@ -107,8 +103,8 @@ def register(subparsers: Any) -> None:
         metavar="DIR",
         help="output folder (default runs/replay/<log name>); with --record-dataset: the MCAP path",
     )
-    p.add_argument("--json", action="store_true", help="print the metrics JSON on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json(p, help="print the metrics JSON on stdout")
+    add_quiet(p)
     p.set_defaults(func=handle)
 
 

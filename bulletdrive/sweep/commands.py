@@ -6,6 +6,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from bulletdrive.cli_options import add_json, add_quiet
+
 DESCRIPTION = """\
 Run a grid of closed-loop drives ([drive]: tracks x seeds x models x controllers x scene options) and/or
 static CNN-PP evaluations ([eval]: datasets x models) from a TOML spec (docs/formats.md, "Sweep spec"), in
@@ -26,8 +28,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--address", default=None,
                    help="Ray cluster address (host:6379, or auto for the cluster this machine joined); "
                         "default: a new local Ray instance")
-    p.add_argument("--json", action="store_true", help="print results.json's cells on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    add_json(p, help="print results.json's cells on stdout")
+    add_quiet(p, help="no progress bar and no summary")
     p.set_defaults(func=handler)
 
 

@@ -11,14 +11,15 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from bulletdrive.cli_options import add_json, add_quiet
 from bulletdrive.errors import BadInput
 from bulletdrive.io import atomic_write_bytes, check_output_path
-from bulletdrive.track.generator import generate_track
-from bulletdrive.track.geometry import Track
 from bulletdrive.track.presets import list_presets, load_track, preset_path
-from bulletdrive.track.spec import TrackSpec
+
+if TYPE_CHECKING:  # numpy/scipy: imported in the functions that build tracks
+    from bulletdrive.track.geometry import Track
 
 
 def _summary(track: Track) -> dict[str, Any]:
@@ -35,6 +36,10 @@ def run_generate(out: str | Path, preset: str | None = None, seed: int = 0, leng
                  banking_rad: float = 0.0, closed: bool = True, name: str = "", meshes: bool = True) -> dict[str, Any]:
     """Write ``out/track.json`` (and ``out/meshes/*.obj|mtl|png`` unless ``meshes=False``) for a preset or a
     new spec. Everything is built in a temporary folder first, so bad input or a failure writes nothing."""
+    from bulletdrive.track.generator import generate_track
+    from bulletdrive.track.geometry import Track
+    from bulletdrive.track.spec import TrackSpec
+
     t0 = time.perf_counter()
     check_output_path(out, "--out", folder=True)
     if preset is not None:
@@ -201,13 +206,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--name", default="", help="track name stored in track.json")
     g.add_argument("--no-meshes", action="store_true", help="write track.json only")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    g.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    g.add_argument("--quiet", action="store_true", help="no summary line")
+    add_json(g, help="print a JSON summary on stdout")
+    add_quiet(g, help="no summary line")
     g.set_defaults(func=_generate)
 
     ls = sub.add_parser("list", help="list the shipped track presets",
                         description="Table of the shipped presets: name, length, lanes, width, min radius.")
-    ls.add_argument("--json", action="store_true", help="print JSON on stdout instead of a table")
+    add_json(ls, help="print JSON on stdout instead of a table")
     ls.set_defaults(func=_list)
 
     sh = sub.add_parser("show", help="draw a track map (PNG)",
@@ -216,5 +221,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sh.add_argument("track", metavar="TRACK", help="preset name or track folder / track.json")
     sh.add_argument("--out", required=True, metavar="PNG", help="output image (.png)")
     sh.add_argument("--dpi", type=int, default=120, help="resolution (default 120)")
-    sh.add_argument("--quiet", action="store_true", help="no confirmation line")
+    add_quiet(sh, help="no confirmation line")
     sh.set_defaults(func=_show)

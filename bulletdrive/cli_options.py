@@ -1,0 +1,42 @@
+"""Options shared by the subcommands (``--json``, ``--quiet``, ``--runtime``, ``--renderer``), declared once.
+
+Standard library only, so building the parser stays light: the vocabularies are static tuples here, and
+``tests/test_cli_options.py`` checks them against the registries they mirror (the segmenter runtimes of
+:mod:`bulletdrive.models.segmenter` / :mod:`bulletdrive.models.fast`, the renderer kinds of
+:mod:`bulletdrive.sim.render`)."""
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+BASE_RUNTIMES: tuple[str, ...] = ("torch", "torch-fused", "torch-bf16", "onnxruntime")
+"""The segmenter runtimes that need only torch and onnxruntime (``models.segmenter.RUNTIMES``)."""
+RUNTIMES: tuple[str, ...] = BASE_RUNTIMES + ("openvino", "openvino-bf16", "openvino-int8", "onnxruntime-nospin",
+                                             "fast")
+"""Every segmenter runtime name (``models.segmenter.all_runtimes()``); ``fast`` is the fastest installed."""
+RENDERERS: tuple[str, ...] = ("auto", "egl", "tiny")
+"""Renderer kinds (``sim.render.RENDERER_KINDS``)."""
+
+
+def add_json(p: argparse.ArgumentParser, help: str = "print the result as JSON on stdout") -> Any:
+    """``--json``: a flag (store_true) asking for JSON on stdout instead of the human-readable output."""
+    return p.add_argument("--json", action="store_true", help=help)
+
+
+def add_quiet(p: argparse.ArgumentParser, help: str = "no progress bar") -> Any:
+    """``--quiet``: a flag (store_true) that turns off the progress bar (and what ``help`` says)."""
+    return p.add_argument("--quiet", action="store_true", help=help)
+
+
+def add_runtime(p: argparse.ArgumentParser, default: str | None, help: str = "", names: tuple[str, ...] = RUNTIMES,
+                flag: str = "--runtime") -> Any:
+    """``--runtime NAME``: a segmenter runtime out of ``names`` (all of them unless a command takes fewer)."""
+    text = f"segmenter runtime: {', '.join(names)}" + (f" (default {default})" if default else "")
+    return p.add_argument(flag, default=default, choices=names, metavar="NAME",
+                          help=f"{help}; {text}" if help else text)
+
+
+def add_renderer(p: argparse.ArgumentParser, default: str = "auto") -> Any:
+    """``--renderer KIND``: the rendering back end (``auto`` tries EGL, then TinyRenderer)."""
+    return p.add_argument("--renderer", default=default, choices=RENDERERS,
+                          help=f"rendering back end (default {default})")
