@@ -13,6 +13,7 @@ import numpy as np
 
 from bulletdrive.control.base import LateralController, register_controller
 from bulletdrive.control.path_hold import LocalPath, PathHoldConfig
+from bulletdrive.sim.vehicle import understeer_gradient  # the one K_us of the linear model (re-exported)
 from bulletdrive.types import VehicleParams, VehicleState
 
 
@@ -32,11 +33,6 @@ class PurePursuitConfig:
     def __post_init__(self) -> None:
         if self.lookahead_min_m <= 0 or self.lookahead_time_s < 0:
             raise ValueError("need lookahead_min_m > 0 and lookahead_time_s >= 0")
-
-
-def understeer_gradient(p: VehicleParams) -> float:
-    """K_us [rad/(m/s²)]: steady-state δ = L κ + K_us v² κ of the linear single-track model."""
-    return p.mass_kg / p.wheelbase_m * (p.lr_m / p.cf_npr - p.lf_m / p.cr_npr)
 
 
 def point_at_distance(xy: np.ndarray, origin: tuple[float, float], dist: float) -> tuple[float, float]:

@@ -12,7 +12,7 @@ import numpy as np
 
 from bulletdrive.control.base import LateralController, register_controller
 from bulletdrive.control.path_hold import LocalPath, PathHoldConfig
-from bulletdrive.control.pure_pursuit import understeer_gradient
+from bulletdrive.sim.vehicle import understeer_gradient
 from bulletdrive.types import VehicleParams, VehicleState
 
 

@@ -9,17 +9,13 @@ from typing import Any
 
 import numpy as np
 
+from bulletdrive.metrics import mae, moving_average  # noqa: F401 - moving_average: re-exported (drive.report)
 from bulletdrive.types import LaneGroundTruth, PathEstimate, VehicleState
 
 
 def _median(xs: list[float]) -> float:
     a = np.asarray([x for x in xs if x is not None and math.isfinite(x)], dtype=float)
     return float(np.median(a)) if a.size else math.nan
-
-
-def _mae(est: np.ndarray, gt: np.ndarray, ok: np.ndarray) -> float:
-    ok = ok & np.isfinite(est) & np.isfinite(gt)
-    return float(np.mean(np.abs(est[ok] - gt[ok]))) if ok.any() else math.nan
 
 
 @dataclass
@@ -100,10 +96,10 @@ class DriveLog:
             roi = f["offset_roi"].astype(float)
             roi_ok = np.isfinite(roi)
             out.update(
-                mae_offset_m=_mae(f["offset"].astype(float), f["gt_offset"].astype(float), off_ok),
-                mae_curvature_1pm=_mae(f["curvature"].astype(float), f["gt_curvature"].astype(float), kap_ok),
+                mae_offset_m=mae(f["offset"].astype(float), f["gt_offset"].astype(float), off_ok),
+                mae_curvature_1pm=mae(f["curvature"].astype(float), f["gt_curvature"].astype(float), kap_ok),
                 avail_offset_pct=100.0 * off_ok.mean(), avail_curvature_pct=100.0 * kap_ok.mean(),
-                mae_offset_roi_m=_mae(roi, f["gt_offset"].astype(float), roi_ok),
+                mae_offset_roi_m=mae(roi, f["gt_offset"].astype(float), roi_ok),
                 avail_offset_roi_pct=100.0 * roi_ok.mean(),
                 perception_ms_median=_median(list(f["total_ms"])), cnn_ms_median=_median(list(f["cnn_ms"])),
                 pp_ms_median=_median(list(f["pp_ms"])), render_ms_median=_median(list(f["render_ms"])),
@@ -134,8 +130,8 @@ class DriveLog:
                        mpc_solve_ms_median=_median(list(g["solve_ms"])),
                        control_ms_median=_median(list(g["control_ms"])),
                        min_gap_m=float(np.min(g["gap"].astype(float))) if m else math.inf,
-                       mae_offset_tracked_m=_mae(g["tracked_e_y"].astype(float), e, usable),
-                       mae_curvature_tracked_1pm=_mae(g["tracked_kappa"].astype(float),
+                       mae_offset_tracked_m=mae(g["tracked_e_y"].astype(float), e, usable),
+                       mae_curvature_tracked_1pm=mae(g["tracked_kappa"].astype(float),
                                                       g["gt_kappa"].astype(float), usable),
                        max_speed_kph=3.6 * float(np.max(g["speed"])))
         else:
@@ -151,12 +147,3 @@ def _most_common(xs: list[str]) -> str:
     return str(vals[int(np.argmax(counts))])
 
 
-def moving_average(x: np.ndarray, n: int = 11) -> np.ndarray:
-    """Centred n-frame average (the paper's Fig. 4 smoothing), ignoring NaN; NaN where no sample exists."""
-    x = np.asarray(x, dtype=float)
-    ok = np.isfinite(x)
-    k = np.ones(n)
-    num = np.convolve(np.where(ok, x, 0.0), k, mode="same")
-    den = np.convolve(ok.astype(float), k, mode="same")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(den > 0, num / den, np.nan)

@@ -24,6 +24,7 @@ import numpy as np
 from bulletdrive.errors import BadInput, WorkFailed, one_line
 from bulletdrive.io import (atomic_write_bytes, atomic_write_text, check_output_path, dumps_json,
                             write_incomplete, write_json)
+from bulletdrive.metrics import mae, moving_average, percent
 from bulletdrive.perception.config import PerceptionConfig, config_to_toml, load_perception_config
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception, make_perception
@@ -131,15 +132,6 @@ def iterate_estimates(ds: Any, perception: Perception, model: str, limit: int | 
         yield i, rgb, perception.last_prob, est
 
 
-def _mae(est: np.ndarray, gt: np.ndarray, ok: np.ndarray) -> float:
-    m = ok & np.isfinite(est) & np.isfinite(gt)
-    return float(np.mean(np.abs(est[m] - gt[m]))) if m.any() else math.nan
-
-
-def _pct(ok: np.ndarray) -> float:
-    return float(100.0 * ok.mean()) if ok.size else math.nan
-
-
 def summarise(rows: list[dict[str, Any]], model: str, track: str) -> dict[str, Any]:
     """Design §14 metrics (plus extras) from the per-frame rows."""
     def col(k: str) -> np.ndarray:
@@ -153,13 +145,13 @@ def summarise(rows: list[dict[str, Any]], model: str, track: str) -> dict[str, A
     sources = [r["offset_source"] for r in rows if r["offset_source"]]
     return {
         "model": model, "track": track, "frames": len(rows),
-        "mae_offset_m": _mae(off, gt_off, off_ok), "mae_curvature_1pm": _mae(kap, gt_kap, kap_ok),
-        "avail_offset_pct": _pct(off_ok), "avail_curvature_pct": _pct(kap_ok),
-        "mae_offset_roi_m": _mae(roi, gt_off, roi_ok), "avail_offset_roi_pct": _pct(roi_ok),
-        "mae_offset_fit_m": _mae(fit, gt_off, fit_ok), "avail_offset_fit_pct": _pct(fit_ok),
-        "mae_heading_rad": _mae(psi, gt_psi, np.isfinite(psi)),
+        "mae_offset_m": mae(off, gt_off, off_ok), "mae_curvature_1pm": mae(kap, gt_kap, kap_ok),
+        "avail_offset_pct": percent(off_ok), "avail_curvature_pct": percent(kap_ok),
+        "mae_offset_roi_m": mae(roi, gt_off, roi_ok), "avail_offset_roi_pct": percent(roi_ok),
+        "mae_offset_fit_m": mae(fit, gt_off, fit_ok), "avail_offset_fit_pct": percent(fit_ok),
+        "mae_heading_rad": mae(psi, gt_psi, np.isfinite(psi)),
         "offset_source_counts": {s: sources.count(s) for s in sorted(set(sources))},
-        "valid_pct": _pct(np.array([bool(r["valid"]) for r in rows])),
+        "valid_pct": percent(np.array([bool(r["valid"]) for r in rows])),
         "pp_ms_median": float(np.median(pp)) if len(pp) else math.nan,
         "cnn_ms_median": float(np.nanmedian(cnn)) if np.isfinite(cnn).any() else math.nan,
         "ground_truth": bool(np.isfinite(gt_off).any()),
@@ -187,20 +179,6 @@ def csv_text(rows: list[dict[str, Any]]) -> str:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) and math.isfinite(v) else
                         ("" if isinstance(v, float) else v)) for k, v in r.items()})
     return buf.getvalue()
-
-
-def moving_average(x: np.ndarray, n: int = 11) -> np.ndarray:
-    """Centred n-frame average ignoring NaN (the paper's 11-frame averaging); NaN where no value is near."""
-    x = np.asarray(x, dtype=float)
-    ok = np.isfinite(x)
-    h = n // 2
-    cs = np.concatenate([[0.0], np.cumsum(np.where(ok, x, 0.0))])
-    cc = np.concatenate([[0.0], np.cumsum(ok.astype(float))])
-    lo = np.clip(np.arange(len(x)) - h, 0, len(x))
-    hi = np.clip(np.arange(len(x)) + h + 1, 0, len(x))
-    s, c = cs[hi] - cs[lo], cc[hi] - cc[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(c > 0, s / c, np.nan)
 
 
 def fig4_png(rows: list[dict[str, Any]], title: str, average: int = 11) -> bytes:
