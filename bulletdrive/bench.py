@@ -193,6 +193,17 @@ def _round_robin(calls: dict[str, Any], min_iter: int, max_iter: int, budget_s: 
     return wall, cpu
 
 
+def _time_prepost(tr: Any, rng: Any) -> dict[str, float]:
+    """Median time [ms] of the input transform's pre- and post-processing of one 640x480 frame."""
+    import numpy as np
+
+    rgb = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    small = np.zeros((tr.height, tr.width), np.float32)
+    return {"preprocess_640x480": statistics.median(_time_calls(functools.partial(tr.preprocess, rgb), 5, 20, 0.2)),
+            "postprocess_640x480": statistics.median(
+                _time_calls(functools.partial(tr.postprocess, small, (480, 640)), 5, 20, 0.2))}
+
+
 def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
     """Latency of each model on each runtime at the shipped input size, one image per call. All sessions are
     built first, then timed round-robin (one call of each per round), so that a change of the machine's load
@@ -244,12 +255,7 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
                 ms[key] = None
                 errors[key] = _one_line(e)
         if name == plan.cnn_models[0]:
-            rgb = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
-            small = np.zeros((tr.height, tr.width), np.float32)
-            prepost["preprocess_640x480"] = statistics.median(
-                _time_calls(functools.partial(tr.preprocess, rgb), 5, 20, 0.2))
-            prepost["postprocess_640x480"] = statistics.median(
-                _time_calls(functools.partial(tr.postprocess, small, (480, 640)), 5, 20, 0.2))
+            prepost = _time_prepost(tr, rng)
     wall, cpu = _round_robin(calls, plan.cnn_min_iter, plan.cnn_max_iter, plan.cnn_budget_s, errors)
     for key in calls:
         if key in errors:

@@ -202,6 +202,39 @@ def write_manifest(out: Path, unit: WorkUnit, records: list[dict[str, Any]]) -> 
     write_json(out / STATE_DIR / "units" / f"{unit.index:05d}.json", records)
 
 
+def _emit_frame(cfg: CollectConfig, unit: WorkUnit, fid: int, emit: Callable[[str, bytes], None], world: Any,
+                host: Any, res: Any, labels: Any, randomization: dict[str, Any], manoeuvre: Any,
+                cam: Any) -> dict[str, Any]:
+    """Hand frame ``fid``'s image, mask and lane-id image to ``emit`` and return its JSON-clean record."""
+    from bulletdrive.sim.labels import ground_truth_record
+
+    files = _file_names(cfg, unit, fid)
+    ext = "." + cfg.image_format
+    emit(files["image"], encode_image(res.rgb, ext))
+    emit(files["mask"], encode_image(labels.mask * np.uint8(255), ".png"))
+    emit(files["lanes"], encode_image(labels.lanes, ".png"))
+    rec = ground_truth_record(labels.gt, host)
+    rec.update(
+        {
+            "id": fid,
+            "track": unit.track,
+            "split": cfg.split,
+            "unit": unit.index,
+            "files": files,
+            "tusimple": {
+                "lanes": labels.tusimple_lanes,
+                "h_samples": labels.h_samples,
+                "ids": labels.tusimple_ids,
+            },
+            "camera_mount": dataclasses.asdict(cam.mount),
+            "randomization": randomization,
+            "manoeuvre": manoeuvre,
+            "agents_visible": int(sum(1 for v in world.agents if (res.seg == v.body_id).any())),
+        }
+    )
+    return json.loads(dumps_json(rec))
+
+
 def produce_unit(
     cfg: CollectConfig,
     unit: WorkUnit,
@@ -214,7 +247,7 @@ def produce_unit(
     returns the frame records."""
     from bulletdrive.data.drive_plan import HostManoeuvres
     from bulletdrive.sim.driver import GroundTruthDriver
-    from bulletdrive.sim.labels import ground_truth_record, make_labels
+    from bulletdrive.sim.labels import make_labels
     from bulletdrive.sim.render import Renderer
     from bulletdrive.sim.world import World, WorldConfig
 
@@ -275,32 +308,8 @@ def produce_unit(
             T = host.pose_matrix()
             res = renderer_obj.render(T, camera=cam, lighting=fr.lighting)
             labels = make_labels(world, host, cam, res.seg, h_samples=h_samples)
-            fid = unit.first_id + k
-            files = _file_names(cfg, unit, fid)
-            ext = "." + cfg.image_format
-            emit(files["image"], encode_image(res.rgb, ext))
-            emit(files["mask"], encode_image(labels.mask * np.uint8(255), ".png"))
-            emit(files["lanes"], encode_image(labels.lanes, ".png"))
-            rec = ground_truth_record(labels.gt, host)
-            rec.update(
-                {
-                    "id": fid,
-                    "track": unit.track,
-                    "split": cfg.split,
-                    "unit": unit.index,
-                    "files": files,
-                    "tusimple": {
-                        "lanes": labels.tusimple_lanes,
-                        "h_samples": labels.h_samples,
-                        "ids": labels.tusimple_ids,
-                    },
-                    "camera_mount": dataclasses.asdict(cam.mount),
-                    "randomization": {**unit_dr.to_dict(), **fr.to_dict()},
-                    "manoeuvre": plan.state(world.t),
-                    "agents_visible": int(sum(1 for v in world.agents if (res.seg == v.body_id).any())),
-                }
-            )
-            records.append(json.loads(dumps_json(rec)))
+            records.append(_emit_frame(cfg, unit, unit.first_id + k, emit, world, host, res, labels,
+                                       {**unit_dr.to_dict(), **fr.to_dict()}, plan.state(world.t), cam))
             on_frame()
         renderer_obj.close()
     return records

@@ -229,6 +229,16 @@ EVAL_FILES = ["frames.csv", "fig4.png", "config.toml", "report.html", "metrics.j
 """Files :func:`run_eval` writes into ``out``."""
 
 
+def _video_sink(ds: Any, video: str | Path) -> Any:
+    """A :class:`~bulletdrive.video.VideoSink` at the dataset's frame rate (median of the first 50 frame
+    intervals, clipped to 1-60 [Hz]; 10 Hz when the frames carry no times)."""
+    from bulletdrive.video import VideoSink
+
+    dt = np.diff([_float(f.get("t")) for f in ds.frames[:50]])
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    return VideoSink(Path(video), float(np.clip(1.0 / np.median(dt), 1, 60)) if len(dt) else 10.0)
+
+
 def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
@@ -260,13 +270,7 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
     camera = _camera(ds) if camera_spec is None else _given_camera(ds, camera_spec)
     perception = make_perception(str(model), camera, cfg, runtime)
     panels_dir = Path(panels) if panels else None
-    sink = None
-    if video:
-        dt = np.diff([_float(f.get("t")) for f in ds.frames[:50]])
-        dt = dt[np.isfinite(dt) & (dt > 0)]
-        from bulletdrive.video import VideoSink
-
-        sink = VideoSink(Path(video), float(np.clip(1.0 / np.median(dt), 1, 60)) if len(dt) else 10.0)
+    sink = _video_sink(ds, video) if video else None
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
