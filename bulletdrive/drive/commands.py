@@ -34,6 +34,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--camera-hz", type=float, default=10.0,
                    help="camera and perception rate [Hz] (default 10)")
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"), help="rendering back end")
+    p.add_argument("--camera", default=None, metavar="PRESET|FILE",
+                   help="host camera: preset (bulletdrive camera list) or camera file, scaled to 640 px wide")
     p.add_argument("--perception-config", default=None, metavar="TOML", help="perception config file")
     p.add_argument("--runtime", default="fast",
                    help="segmenter runtime: torch, onnxruntime, openvino, openvino-int8, ... or fast "
@@ -63,7 +65,7 @@ def handler(args: argparse.Namespace) -> int:
                         controller=args.controller, seed=args.seed, report=args.report, video=args.video,
                         record=args.record, camera_hz=args.camera_hz, renderer=args.renderer,
                         progress=not args.quiet, perception_config=args.perception_config,
-                        runtime=args.runtime,
+                        runtime=args.runtime, camera=args.camera,
                         command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     if args.json:
         print(dumps_json(metrics))

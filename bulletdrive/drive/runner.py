@@ -57,6 +57,9 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
+    camera: str | None = None
+    """Camera preset name or camera file (``--camera``); None: the default camera. It is scaled to ``width``
+    at its own aspect ratio."""
     runtime: str = "fast"
     """Segmenter runtime (see ``bulletdrive.models.segmenter``: torch, onnxruntime, openvino, ..., fast).
     ``fast`` (OpenVINO int8 where available) is the default: on the 2-core CPU machine it runs DSUNet about
@@ -117,6 +120,18 @@ def _lead_vehicle(world: Any, host: Any, lane: int) -> tuple[float | None, float
     return gap, float(world.speeds()[j])
 
 
+def drive_camera(setup: DriveSetup) -> Camera:
+    """The host camera of a drive: ``setup.camera`` (preset/file) scaled to ``setup.width`` at its own aspect
+    ratio, else the default camera at ``setup.width`` x ``setup.height``."""
+    if not setup.camera:
+        return Camera().scaled(setup.width, setup.height)
+    from bulletdrive.cameras import load_camera
+
+    cam = load_camera(setup.camera)
+    h = max(2, int(round(setup.width * cam.height / cam.width / 2)) * 2)
+    return cam if (cam.width, cam.height) == (setup.width, h) else cam.scaled(setup.width, h)
+
+
 def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), progress: bool = True,
                    video: str | Path | None = None, record: str | Path | None = None) -> DriveResult:
     """Run the closed loop and return its metrics and log (no files written except ``video``/``record``)."""
@@ -138,7 +153,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
     distance = setup.distance_m if setup.distance_m is not None else setup.laps * track.length_m
     if not (distance > 0 and math.isfinite(distance)):
         raise BadInput(f"--laps/--distance: expected a positive distance, got {distance}")
-    camera = Camera().scaled(setup.width, setup.height)
+    camera = drive_camera(setup)
     perception = make_perception(model, camera, _perception_config(setup.perception_config),
                                  runtime=setup.runtime)
     oracle = model == "oracle"
@@ -349,7 +364,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               record: str | Path | None = None, camera_hz: float = 10.0, renderer: str = "auto",
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
-              runtime: str = "fast", command: str = "") -> dict[str, Any]:
+              runtime: str = "fast", command: str = "", camera: str | None = None) -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
@@ -370,7 +385,9 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        perception_latency_s=float(perception_latency_s), renderer=renderer,
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
-                       perception_config=perception_config, runtime=runtime)
+                       perception_config=perception_config, runtime=runtime, camera=camera)
+    if camera is not None:
+        drive_camera(setup)  # a bad --camera is a one-line error before anything runs
     result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
     if video is not None:
         result.metrics["video"] = str(video)

@@ -5,7 +5,6 @@ holds),
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -63,8 +62,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--camera",
-        metavar="FILE",
-        help="camera model JSON (Camera.to_dict form, as in dataset.json) overriding the log's",
+        metavar="PRESET|FILE",
+        help="camera preset or camera file (TOML/JSON, dataset.json camera, OpenCV/ROS calibration) overriding the log's",
     )
     p.add_argument("--camera-height-m", type=float, metavar="M", help="override the camera height [m]")
     p.add_argument(
@@ -98,18 +97,11 @@ def register(subparsers: Any) -> None:
 
 
 def _load_camera(path: str):
-    from bulletdrive.sim.camera import Camera
+    """``--camera``: a camera preset or file (bulletdrive TOML/JSON, dataset.json's camera, OpenCV or ROS
+    calibration), through the one loader (bulletdrive.cameras)."""
+    from bulletdrive.cameras import load_camera
 
-    try:
-        d = json.loads(Path(path).read_text())
-        d = d.get("camera", d)
-        return Camera.from_dict(d)
-    except FileNotFoundError:
-        raise BadInput(f"--camera {path}: no such file") from None
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
-        raise BadInput(
-            f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({e})"
-        ) from None
+    return load_camera(path, where="--camera")
 
 
 def handle(args: argparse.Namespace) -> int:

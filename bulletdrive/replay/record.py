@@ -63,7 +63,7 @@ def seconds_to_ns(t: float) -> int:
 
 
 def camera_info_msg(camera: Camera, t: float, frame_id: str) -> dict[str, Any]:
-    """sensor_msgs/CameraInfo of the pinhole ``camera`` (no distortion; P = [K | 0])."""
+    """sensor_msgs/CameraInfo of ``camera`` (its distortion as plumb_bob / rational_polynomial; P = [K | 0])."""
     K = camera.K
     P = np.zeros((3, 4))
     P[:, :3] = K
@@ -71,8 +71,8 @@ def camera_info_msg(camera: Camera, t: float, frame_id: str) -> dict[str, Any]:
         "header": rs.header(t, frame_id),
         "height": camera.height,
         "width": camera.width,
-        "distortion_model": "plumb_bob",
-        "d": np.zeros(5),
+        "distortion_model": "rational_polynomial" if len(camera.dist) == 8 else "plumb_bob",
+        "d": np.array(camera.dist, dtype=float) if camera.dist else np.zeros(5),
         "k": K.ravel(),
         "r": np.eye(3).ravel(),
         "p": P.ravel(),

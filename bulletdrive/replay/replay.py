@@ -70,11 +70,11 @@ def _resolve_camera(
                 src + f" + mount from profile {prof.name}",
             )
     elif aux.camera_info is not None and int(aux.camera_info.get("width", 0)) > 0:
+        from bulletdrive.cameras import camera_from_camera_info
+
         ci = aux.camera_info
-        K = np.asarray(ci["k"], float).reshape(3, 3)
-        cam = Camera.from_intrinsics(
-            K, int(ci["width"]), int(ci["height"]), mount=prof.camera.mount(base_mount)
-        )
+        cam = camera_from_camera_info(ci, mount=prof.camera.mount(base_mount),
+                                      where=f"CameraInfo {aux.info_topic}: ")  # K and distortion
         src = f"CameraInfo {aux.info_topic}" + (
             f" + mount from profile {prof.name}" if prof.camera.has_mount else " + default mount"
         )
