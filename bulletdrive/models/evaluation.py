@@ -148,6 +148,7 @@ class RealFrameScorer:
         """The thumbnails in a grid (RGB uint8), frames in scoring order."""
         if not self.thumbs:
             raise BadInput("--contact-sheet: no frame with lane labels was scored")
+        columns = max(1, min(columns, len(self.thumbs)))
         h = max(t.shape[0] for t in self.thumbs)
         w = self.thumb_width
         rows = math.ceil(len(self.thumbs) / columns)
