@@ -389,6 +389,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
     if camera is not None:
         drive_camera(setup)  # a bad --camera is a one-line error before anything runs
     result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    result.metrics["camera"] = str(camera) if camera is not None else "default"
     if video is not None:
         result.metrics["video"] = str(video)
     if record is not None:
