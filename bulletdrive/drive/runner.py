@@ -411,6 +411,15 @@ class ClosedLoop:
         self._s_prev = s_now
         return s_now, d_now
 
+    def distance_now_m(self) -> float:
+        """Distance driven along the centerline up to now [m] (``driven_m`` counts to the last control
+        tick; the run ends at the first control tick where it reaches ``distance_m``)."""
+        track = self.track
+        ds = float(self.world.lane_coordinates()[0][self.host.index]) - self._s_prev
+        if track.closed:
+            ds = (ds + 0.5 * track.length_m) % track.length_m - 0.5 * track.length_m
+        return self.driven_m + ds
+
     def _end_reason(self, t: float, vx: float, d_now: float) -> str:
         if self.driven_m >= self.distance_m:
             return "distance reached"
@@ -495,6 +504,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         try:
             while loop.tick():
                 bar.advance(loop.driven_m)
+            bar.advance(loop.driven_m)  # the last control tick ended the run
         finally:
             bar.close()
         return loop.finish()
@@ -562,9 +572,9 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
     writes the Fig. 2 panels as an MP4; ``record`` an MCAP log (bulletdrive.replay.record.McapRecorder)."""
     if report is not None:
-        rp = Path(report)
-        if rp.exists() and not rp.is_dir():
-            raise BadInput(f"--report {rp}: exists and is not a folder")
+        from bulletdrive.io import check_output_path
+
+        check_output_path(report, "--report", folder=True)
     for flag, target in (("--video", video), ("--record", record)):
         if target is not None and Path(target).is_dir():
             raise BadInput(f"{flag} {target}: is a folder, expected a file name")
@@ -580,8 +590,22 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        perception_config=perception_config, runtime=runtime, camera=camera)
     if camera is not None:
         drive_camera(setup)  # a bad --camera is a one-line error before anything runs
-    result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    try:
+        result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    except BadInput:
+        raise  # rejected before the drive started: nothing was written
+    except Exception as e:
+        if report is not None:  # honest outputs: the report folder says the drive did not complete
+            from bulletdrive.drive.report import REPORT_FILES
+            from bulletdrive.io import write_incomplete
+
+            write_incomplete(report, e, REPORT_FILES, {"model": str(model), "track": str(track), "seed": int(seed),
+                                                       "controller": str(controller), "completed": False})
+        raise
     result.metrics["camera"] = str(camera) if camera is not None else "default"
+    result.metrics["complete"] = bool(result.metrics.get("completed"))
+    if not result.metrics["complete"]:
+        result.metrics.setdefault("error", result.metrics.get("end_reason") or "the drive ended early")
     if video is not None:
         result.metrics["video"] = str(video)
     if record is not None:

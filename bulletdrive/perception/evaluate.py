@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from bulletdrive.errors import BadInput, WorkFailed
-from bulletdrive.io import atomic_write_bytes, atomic_write_text, dumps_json, write_json
+from bulletdrive.errors import BadInput, WorkFailed, one_line
+from bulletdrive.io import (atomic_write_bytes, atomic_write_text, check_output_path, dumps_json,
+                            write_incomplete, write_json)
 from bulletdrive.perception.config import PerceptionConfig, config_to_toml, load_perception_config
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception, make_perception
@@ -204,13 +205,11 @@ def moving_average(x: np.ndarray, n: int = 11) -> np.ndarray:
 
 def fig4_png(rows: list[dict[str, Any]], title: str, average: int = 11) -> bytes:
     """The paper's Fig. 4: κ and Δ per frame, ground truth red, estimate blue (dotted), ``average``-frame means."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # an Agg-rendered figure: no pyplot, no process-wide backend
 
     idx = np.array([r["index"] for r in rows])
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fig = Figure(figsize=(10, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     for ax, est_key, gt_key, label in ((axes[0], "curvature_1pm", "gt_curvature_1pm", "κ [1/m]"),
                                        (axes[1], "offset_m", "gt_offset_m", "Δ [m]")):
         gt = moving_average(np.array([_float(r[gt_key]) for r in rows]), average)
@@ -225,7 +224,6 @@ def fig4_png(rows: list[dict[str, Any]], title: str, average: int = 11) -> bytes
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
     return buf.getvalue()
 
 
@@ -247,6 +245,10 @@ def table3_text(m: dict[str, Any]) -> str:
              (f"track {m['track']}, {m['frames']} frames, Δ from {m.get('offset_source_counts', {})}, "
               f"PP {f(m['pp_ms_median'], '.2f')} ms median")]
     return "\n".join(lines)
+
+
+EVAL_FILES = ["frames.csv", "fig4.png", "config.toml", "report.html", "metrics.json"]
+"""Files :func:`run_eval` writes into ``out``."""
 
 
 def run_eval(model: str, data: str | Path, out: str | Path | None = None,
@@ -271,13 +273,14 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
 
     from bulletdrive.perception.render import render_panels
 
+    model_name = Path(str(model)).stem if str(model) not in ("dsunet", "unet", "oracle") else str(model)
+    out = Path(out) if out else Path("runs") / f"eval-{model_name}-{Path(str(data)).resolve().name}"
+    check_output_path(out, "--out", folder=True)
     cfg = _config(config)
     ds = _open(data)
     camera_spec = camera
     camera = _camera(ds) if camera_spec is None else _given_camera(ds, camera_spec)
     perception = make_perception(str(model), camera, cfg, runtime)
-    model_name = Path(str(model)).stem if str(model) not in ("dsunet", "unet", "oracle") else str(model)
-    out = Path(out) if out else Path("runs") / f"eval-{model_name}-{Path(str(data)).resolve().name}"
     panels_dir = Path(panels) if panels else None
     sink = None
     if video:
@@ -303,16 +306,19 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
                                        else panels_dir / f"{i:06d}.png", buf.tobytes())
                 if sink is not None:
                     sink.write(img)
-    except BaseException:
+    except BaseException as e:
         if sink is not None:
             sink.abort()
+        if isinstance(e, Exception) and not (isinstance(e, BadInput) and not rows):
+            write_incomplete(out, f"at frame {len(rows)}: {type(e).__name__}: {one_line(e)}", EVAL_FILES,
+                             {"model": model_name, "data": str(data), "frames": len(rows)})
         raise
     if sink is not None:
         sink.close()
     tracks = sorted({str(r["track"]) for r in rows if r["track"] != ""})
     track = ",".join(Path(t).stem if t.endswith(".json") else t for t in tracks) or Path(str(data)).name
     metrics = summarise(rows, model_name, track)
-    metrics.update({"data": str(data), "runtime": runtime if model != "oracle" else "",
+    metrics.update({"data": str(data), "complete": True, "runtime": runtime if model != "oracle" else "",
                     "frame_camera": frame_camera, "odometry": odometry, "wall_s": time.perf_counter() - t0,
                     "camera": {"width": camera.width, "height": camera.height,
                                "spec": str(camera_spec) if camera_spec is not None else None}})
