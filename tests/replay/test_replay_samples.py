@@ -61,3 +61,15 @@ def test_udacity_camera_info_carries_the_calibration() -> None:
     assert ci["header"]["frame_id"] == "camera_front_optical" and (ci["width"], ci["height"]) == (1280, 720)
     assert ci["d"][0] == pytest.approx(-0.2467, abs=1e-3)
     np.testing.assert_allclose(np.asarray(ci["k"]).reshape(3, 3)[0, 0], 1156.46, atol=0.01)
+
+
+def test_real_udacity_video_opens_as_a_log(real_data, capsys) -> None:
+    """The real dashcam piece (../shared/data/real/udacity_p4) is a log of 200 frames at 25 fps; --info says so."""
+    path = real_data / "udacity_p4" / "seg0_0-8s_hortovanyi.mp4"
+    log = open_log(path, speed_mps=25.0)
+    img = log.topics["/video/image"]
+    assert (img.count, log.width, log.height, log.codec) == (200, 1280, 720, "h264")
+    assert (img.end_ns - img.start_ns) * 1e-9 == pytest.approx(199 / 25, abs=1e-6)
+    assert log.topics["/video/odometry"].count == 200
+    info = json.loads(_info(path, capsys))
+    assert info["profile"] == "video" and info["messages"] == 200
