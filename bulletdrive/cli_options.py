@@ -29,10 +29,12 @@ def add_quiet(p: argparse.ArgumentParser, help: str = "no progress bar") -> Any:
 
 
 def add_runtime(p: argparse.ArgumentParser, default: str | None, help: str = "", names: tuple[str, ...] = RUNTIMES,
-                flag: str = "--runtime") -> Any:
-    """``--runtime NAME``: a segmenter runtime out of ``names`` (all of them unless a command takes fewer)."""
+                flag: str = "--runtime", restrict: bool = False) -> Any:
+    """``--runtime NAME``: a segmenter runtime out of ``names``, listed in the help. The library checks the
+    name (a one-line :class:`~bulletdrive.errors.BadInput`, exit 2); ``restrict`` makes argparse refuse
+    others instead (a command that takes fewer than all)."""
     text = f"segmenter runtime: {', '.join(names)}" + (f" (default {default})" if default else "")
-    return p.add_argument(flag, default=default, choices=names, metavar="NAME",
+    return p.add_argument(flag, default=default, choices=names if restrict else None, metavar="NAME",
                           help=f"{help}; {text}" if help else text)
 
 

@@ -32,7 +32,12 @@ def test_helpers_parse_and_reject():
     assert (a.json, a.quiet, a.runtime, a.renderer) == (False, False, "fast", "auto")
     a = p.parse_args(["--json", "--quiet", "--runtime", "torch", "--renderer", "tiny"])
     assert (a.json, a.quiet, a.runtime, a.renderer) == (True, True, "torch", "tiny")
-    for bad in (["--runtime", "warp"], ["--renderer", "vulkan"]):
+    assert p.parse_args(["--runtime", "warp"]).runtime == "warp"  # checked by the library (one line, exit 2)
+    q = argparse.ArgumentParser()
+    cli_options.add_runtime(q, "torch", names=cli_options.BASE_RUNTIMES, restrict=True)
+    with pytest.raises(SystemExit):
+        q.parse_args(["--runtime", "openvino"])
+    for bad in (["--renderer", "vulkan"],):
         with pytest.raises(SystemExit) as e:
             p.parse_args(bad)
         assert e.value.code == 2
@@ -55,7 +60,8 @@ def test_every_json_quiet_runtime_renderer_option_comes_from_the_helpers():
                     stack.extend(a.choices.values())
                 elif "--runtime" in a.option_strings or "--drive-runtime" in a.option_strings:
                     seen += 1
-                    assert set(a.choices) <= set(cli_options.RUNTIMES), name
+                    assert a.choices is None or set(a.choices) <= set(cli_options.RUNTIMES), name
+                    assert "segmenter runtime: torch, " in a.help, name
                 elif "--renderer" in a.option_strings:
                     seen += 1
                     assert tuple(a.choices) == cli_options.RENDERERS, name

@@ -187,7 +187,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default="dsunet", help="shipped model name (dsunet, unet) or checkpoint path")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR")
     p.add_argument("--out", metavar="DIR", help="folder for metrics.json")
-    add_runtime(p, "torch", names=BASE_RUNTIMES)
+    add_runtime(p, "torch", names=BASE_RUNTIMES, restrict=True)
     p.add_argument("--max-frames", type=int, help="score at most N frames")
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--raw", action="store_true",
