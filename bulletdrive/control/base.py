@@ -141,7 +141,7 @@ def load_preset(name_or_path: str) -> ControllerPreset:
         raise BadInput(f"{p}: unknown key {unknown[0]!r} (valid keys: {', '.join(sorted(_PRESET_KEYS))})")
     kind = data.get("type")
     _load_builtin()
-    if kind not in _REGISTRY:
+    if not isinstance(kind, str) or kind not in _REGISTRY:
         raise BadInput(f"{p}: type: expected one of {', '.join(sorted(_REGISTRY))}, got {kind!r}")
     rate = data.get("rate_hz", 50.0)
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 1.0 <= rate <= 1000.0:

@@ -120,6 +120,7 @@ def check_metadata(meta: dict[str, Any], path: str | Path) -> None:
     out = meta.get("output", info.output)
     if out not in ("sigmoid", "softmax"):
         raise bad("output", f"expected 'sigmoid' or 'softmax', got {out!r:.40}")
+    meta["output"] = out  # absent: the architecture's own
     lo = meta.get("logit_offset", 0.0)
     if isinstance(lo, bool) or not isinstance(lo, (int, float)) or not math.isfinite(lo):
         raise bad("logit_offset", f"expected a finite number, got {lo!r:.40}")

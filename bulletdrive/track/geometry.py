@@ -331,6 +331,8 @@ class Track:
                         ("length_m", length)):
             if not math.isfinite(v) or abs(v) > 1e7:
                 raise BadInput(f"{where}: {name}: expected a finite number of magnitude below 1e7, got {v!r}")
+        if s_arr.ndim != 1 or k_arr.ndim != 1:
+            raise BadInput(f"{where}: profile.s_m and profile.kappa_1pm must be lists of numbers")
         if len(s_arr) > MAX_PROFILE_KNOTS:
             raise BadInput(f"{where}: profile has {len(s_arr)} knots, at most {MAX_PROFILE_KNOTS} are accepted")
         k_max = float(np.max(np.abs(k_arr))) if k_arr.size and np.all(np.isfinite(k_arr)) else 0.0

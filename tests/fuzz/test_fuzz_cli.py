@@ -253,6 +253,7 @@ CASES: list[Case] = [
     Case("ckpt-transform-height-0", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"transform": {"height": 0, "width": 64}}))), "transform"),
     Case("ckpt-output-tanh", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"output": "tanh"}))), "output"),
     Case("ckpt-logit-offset-string", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"logit_offset": "abc"}))), "logit_offset"),
+    Case("ckpt-no-output-recovers", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"output": DROP}))), "", expect=0),
     Case("ckpt-huge-input", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"transform": {"height": 160000, "width": 320000}}))), "exceeds 2048"),
     Case("ckpt-nan-weights", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(nan_weights=True))), "NaN or inf"),
     Case("ckpt-nan-std", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(raw_meta='{"format": "bulletdrive-segmenter", "architecture": "dsunet", "transform": {"std": [NaN, 1, 1]}}'))), "not valid JSON"),
@@ -268,6 +269,7 @@ CASES: list[Case] = [
     Case("track-inf-length", lambda e: ["track", "show", _track(e, length_m="INF"), "--out", str(e.out / "t.png")], "length_m"),
     Case("track-lane-width-0", lambda e: ["track", "show", _track(e, **{"spec.lane_width_m": 0}), "--out", str(e.out / "t.png")], "lane_width_m"),
     Case("track-curvier-than-spec", lambda e: ["track", "show", _track_curvier(e), "--out", str(e.out / "t.png")], "min_radius_m"),
+    Case("track-profile-scalar", lambda e: ["track", "show", _track(e, profile={"s_m": 5, "kappa_1pm": 0}), "--out", str(e.out / "t.png")], "profile"),
     Case("track-deep", lambda e: ["track", "show", str(e.c.text("track.json", deep_json())), "--out", str(e.out / "t.png")], "nested 10000"),
     Case("track-binary", lambda e: ["track", "show", str(e.c.text("track.json", b"\xff\xd8\xff")), "--out", str(e.out / "t.png")], "UTF-8"),
     Case("track-elevation-1e300", lambda e: ["track", "generate", "--length", "1000", "--lanes", "2", "--elevation", "1e300", "--out", str(e.out)], "elevation_m"),
@@ -279,6 +281,7 @@ CASES: list[Case] = [
     Case("preset-horizon-100000", lambda e: _drive(e, "--controller", _preset(e, lateral="horizon_s = 100000.0")), "horizon_s"),
     Case("preset-dt-1e-5", lambda e: _drive(e, "--controller", _preset(e, lateral="dt_s = 1e-5")), "dt_s"),
     Case("preset-invalid-utf8", lambda e: _drive(e, "--controller", str(e.c.text("p.toml", b"type = \"\xff\"\n"))), "UTF-8"),
+    Case("preset-type-table", lambda e: _drive(e, "--controller", str(e.c.text("p.toml", "[type]\nx = 1\n"))), "type"),
     Case("preset-folder", lambda e: _drive(e, "--controller", str(e.c.folder("preset.toml"))), "folder"),
     Case("perception-history-1e8", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "history = 100000000\n"))), "history"),
     Case("perception-lane-width-0", lambda e: _eval(e, "--config", str(e.c.text("p.toml", 'roi_to_metres = "lane_width"\nlane_width_m = 0.0\n'))), "lane_width_m"),
@@ -364,7 +367,7 @@ def test_fuzz_case(case: Case, env_base, tmp_path, capsys, caplog, monkeypatch) 
         assert lines[0].startswith(f"bulletdrive {argv[0]}: error: "), err
         assert case.needle in lines[0], err
         assert not e.out.exists() or not any(e.out.iterdir()), f"wrote {list(e.out.iterdir())}"
-    else:  # a recovery: exactly one warning (logging goes to stderr on the command line; here to caplog)
+    elif case.needle:  # a recovery: exactly one warning (logging goes to stderr on the command line; caplog here)
         warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
         assert len(warnings) == 1 and case.needle in warnings[0] and "\n" not in warnings[0], warnings
     assert peak < MEMORY_CAP_BYTES, f"peak traced memory {peak / 2**20:.0f} MiB"
