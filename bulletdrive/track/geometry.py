@@ -9,12 +9,17 @@ onto the centerline with a KD-tree on the grid followed by Newton steps.
 
 Lanes (see docs/architecture.md): lane k (0 = rightmost) has its centre at d = (k + 0.5) w - n w / 2;
 line j = 0..n lies at d = j w - n w / 2; lines 0 and n are solid edges, the others dashed separators.
+
+The *general road model* (:class:`bulletdrive.track.road.RoadTrack`, imported OpenDRIVE roads) has the same
+interface with everything a function of s: lane sections, per-lane widths, a lane offset, marks per line along
+s, elevation and superelevation, lines beyond the host's lanes (shoulders, the opposite carriageway). A
+procedural track is its constant special case; the methods taking ``s`` below ignore it here.
 """
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -26,12 +31,25 @@ from bulletdrive.io import atomic_write_text, dumps_json
 from bulletdrive.track.spec import TrackSpec
 
 FORMAT = "bulletdrive.track"
-VERSION = 1
+VERSION = 2  # written; version 1 (no "kind") is still read
 GRID_STEP_M = 1.0
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
 _GL_W = 0.5 * _GL_W
 _N_HILLS = 2  # elevation: this many smooth hills per lap
+
+
+@dataclass(frozen=True)
+class MarkPiece:
+    """One painted stripe of a lane line over [s0, s1] of the centerline [m]: lateral offset from the line
+    [m] (left positive), width [m], colour ("white" / "yellow") and the mark type of its record."""
+
+    s0: float
+    s1: float
+    offset_m: float
+    width_m: float
+    colour: str
+    type: str
 
 
 class Track:
@@ -230,7 +248,7 @@ class Track:
         s1 = self.length_m if s1 is None else s1
         n = max(1, int(math.ceil((s1 - s0) / step_m)))
         s = np.linspace(s0, s1, n + 1)
-        return self.pose(s, self.line_d(j))[:, :3]
+        return self.pose(s, self.line_d_at(j, s))[:, :3]
 
     def is_dashed(self, j: int) -> bool:
         """True for the separators between lanes, False for the two solid edge lines."""
@@ -265,12 +283,89 @@ class Track:
                 out.append((float(a), float(b)))
         return out
 
+    # ---------------------------------------------------------------- general road model (constant here)
+    @property
+    def line_ids(self) -> list[int]:
+        """Indices j of every lane line (0..n here; imported roads add lines beyond the host's lanes)."""
+        return list(range(self.n_lanes + 1))
+
+    @property
+    def default_lane(self) -> int:
+        """The lane a drive starts in when none is given (the middle one)."""
+        return self.n_lanes // 2
+
+    @property
+    def has_relief(self) -> bool:
+        """True when the road has elevation or banking anywhere."""
+        return bool(self.spec.elevation_m or self.spec.banking_rad)
+
+    def lane_d(self, lane: int, s: Any = 0.0) -> float | np.ndarray:
+        """Lateral offset of the centre of ``lane`` at s [m] (broadcast over s)."""
+        out = np.broadcast_to(np.asarray(self.lane_center_d(lane), dtype=float), np.shape(s))
+        return float(out) if out.ndim == 0 else out.copy()
+
+    def line_d_at(self, j: int, s: Any = 0.0) -> float | np.ndarray:
+        """Lateral offset of line j at s [m] (NaN where the line does not exist)."""
+        out = np.broadcast_to(np.asarray(self.line_d(j), dtype=float), np.shape(s))
+        return float(out) if out.ndim == 0 else out.copy()
+
+    def lane_width(self, lane: int, s: Any = 0.0) -> float | np.ndarray:
+        """Width of ``lane`` at s [m]."""
+        self.lane_center_d(lane)
+        out = np.full(np.shape(s), self.lane_width_m)
+        return float(out) if out.ndim == 0 else out
+
+    def lane_curvature(self, lane: int, s: Any) -> float | np.ndarray:
+        """Exact curvature of the centre curve of ``lane`` at s [1/m]."""
+        return self.curvature_at(s, self.lane_center_d(lane))
+
+    def lane_usable(self, lane: int, s: Any) -> bool | np.ndarray:
+        """True where ``lane`` exists, is a driving lane of the host's direction and is wide enough to drive."""
+        ok = 0 <= lane < self.n_lanes
+        out = np.full(np.shape(s), ok)
+        return bool(out) if out.ndim == 0 else out
+
+    def lane_usable_ahead(self, lane: int, s: float, ahead_m: float) -> bool:
+        """True when ``lane`` is usable from s to s + ahead_m (or to the end of an open road)."""
+        if not 0 <= lane < self.n_lanes:
+            return False
+        end = s + ahead_m if self.closed else min(s + ahead_m, self.length_m)
+        if end <= s:
+            return bool(self.lane_usable(lane, s))
+        return bool(np.all(self.lane_usable(lane, np.linspace(s, end, max(2, int((end - s) / 2.0) + 1)))))
+
+    def host_edges_d(self, s: Any = 0.0) -> tuple[Any, Any]:
+        """Lateral offsets of the right and left edges of the host's carriageway at s [m]."""
+        return self.line_d_at(0, s), self.line_d_at(self.n_lanes, s)
+
+    def surface_sections(self) -> list[tuple[float, float, Any]]:
+        """Road surface as [(s0, s1, cols)]: ``cols(s)`` gives (len(s), K) increasing lateral offsets [m] of the
+        surface strip's columns (edges, lines) at stations s."""
+        edge = self.road_half_width_m + self.spec.shoulder_m
+        cols = np.array([-edge] + [self.line_d(j) for j in range(self.n_lanes + 1)] + [edge])
+        return [(0.0, self.length_m, lambda s: np.broadcast_to(cols, (len(s), len(cols))))]
+
+    def mark_pieces(self, j: int) -> list[MarkPiece]:
+        """Painted stripes of line j along the whole track."""
+        kind = "broken" if self.is_dashed(j) else "solid"
+        return [MarkPiece(a, b, 0.0, self.spec.line_width_m, "white", kind)
+                for a, b in self.dash_intervals(j, 0.0, self.length_m)]
+
+    def mark_type(self, j: int, s: float) -> str:
+        """Mark type of line j at s ("solid", "broken", ...)."""
+        return "broken" if self.is_dashed(j) else "solid"
+
+    def present_lanes(self, s: float) -> list[int]:
+        """Host lanes that exist at s, right to left."""
+        return list(range(self.n_lanes))
+
     # ---------------------------------------------------------------- I/O
     def to_json(self) -> dict[str, Any]:
         """Everything needed to rebuild this exact geometry: the spec, the start pose and the profile."""
         return {
             "format": FORMAT,
             "version": VERSION,
+            "kind": "profile",
             "name": self.name,
             "spec": self.spec.to_dict(),
             "length_m": self.length_m,
@@ -303,8 +398,16 @@ class Track:
         fmt = get(data, "format", "")
         if fmt != FORMAT:
             raise BadInput(f"{where}: format must be {FORMAT!r}, got {fmt!r}")
-        if get(data, "version", "") != VERSION:
-            raise BadInput(f"{where}: version must be {VERSION}, got {data['version']!r}")
+        version = get(data, "version", "")
+        if version not in (1, VERSION):
+            raise BadInput(f"{where}: version must be 1 or {VERSION}, got {version!r}")
+        kind = data.get("kind", "profile") if version >= 2 else "profile"
+        if kind == "opendrive":
+            from bulletdrive.track.road import RoadTrack
+
+            return RoadTrack.from_json(data, where)
+        if kind != "profile":
+            raise BadInput(f"{where}: kind must be 'profile' or 'opendrive', got {kind!r}")
         spec_d = get(data, "spec", "")
         for f in fields(TrackSpec):
             get(spec_d, f.name, "spec")
@@ -339,8 +442,12 @@ class Track:
 
     @classmethod
     def load(cls, path: str | Path) -> Track:
-        """Read a track.json (or a folder holding one)."""
+        """Read a track.json (or a folder holding one, or an OpenDRIVE .xodr file: its --auto route)."""
         path = Path(path)
+        if path.suffix.lower() == ".xodr":
+            from bulletdrive.track.road import road_from_xodr
+
+            return road_from_xodr(path)
         if path.is_dir():
             path = path / "track.json"
         try:
