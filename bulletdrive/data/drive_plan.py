@@ -59,7 +59,8 @@ class HostManoeuvres:
         else:
             need = self.duration_s * self.target_speed_mps + 60.0
             self.s0_m = float(rng.uniform(30.0, max(30.0, tr.length_m - need)))
-        self.lane0 = int(rng.integers(tr.n_lanes))
+        usable = [k for k in range(tr.n_lanes) if tr.lane_usable_ahead(k, self.s0_m, 60.0)] or [tr.default_lane]
+        self.lane0 = int(usable[int(rng.integers(len(usable)))])  # a lane that exists here (imported roads)
         self.offset0_m = float(rng.uniform(-1.0, 1.0) * self.max_offset_m)
         self.events: list[_Event] = []
         self.pulses: list[_Pulse] = []

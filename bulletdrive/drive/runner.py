@@ -100,7 +100,7 @@ def _lead_vehicle(world: Any, host: Any, lane: int) -> tuple[float | None, float
     track = world.track
     s_all, d_all = world.lane_coordinates()
     half_w = np.array([0.5 * v.params.width_m for v in world.vehicles])
-    occ = lane_occupancy(d_all, half_w, track, 0.2)
+    occ = lane_occupancy(d_all, half_w, track, 0.2, s_all)
     i = host.index
     uses = occ[i].copy()
     uses[lane] = True
@@ -142,7 +142,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
     perception = make_perception(model, camera, _perception_config(setup.perception_config),
                                  runtime=setup.runtime)
     oracle = model == "oracle"
-    lane = track.n_lanes // 2 if setup.lane is None else int(setup.lane)
+    lane = track.default_lane if setup.lane is None else int(setup.lane)
     if not 0 <= lane < track.n_lanes:
         raise BadInput(f"lane {lane}: {track.name} has lanes 0..{track.n_lanes - 1}")
 
@@ -159,7 +159,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         ctrl_every = max(1, int(round(1.0 / (preset.rate_hz * dt))))
         cam_every = max(1, int(round(1.0 / (setup.camera_hz * dt))))
         dt_ctrl = ctrl_every * dt
-        lane_c = track.lane_center_d(lane)
+        lane_c = float(track.lane_d(lane, setup.start_s_m))
         half_lane = 0.5 * track.lane_width_m
         half_car = 0.5 * host.params.width_m
         dlog = DriveLog(lane_width_m=track.lane_width_m, car_half_width_m=half_car)
@@ -222,8 +222,9 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                     driven += ds
                     s_prev = s_now
                     bar.update(max(0.0, min(driven, distance) - bar.n))
+                    lane_c = float(track.lane_d(lane, s_now))  # lanes may change width/offset along s
                     dlog.add_step(t, st, d_now - lane_c, s_now, steer, accel, rec, lon.last_record, ctrl_ms,
-                                  gap, float(track.curvature_at(s_now, lane_c)))
+                                  gap, float(track.lane_curvature(lane, s_now)))
                     if recorder is not None:
                         recorder.write_odometry(t, st)
                         recorder.write_vehicle(t, st.speed, st.steer)

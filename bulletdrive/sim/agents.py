@@ -162,14 +162,20 @@ class SpeedProfile:
         return self.v[i]
 
 
-def lane_occupancy(d: np.ndarray, half_width: np.ndarray, track: Track, margin: float) -> np.ndarray:
-    """(N, n_lanes) bool: which lanes each body (centre offset d, half width) overlaps, margin included."""
-    k = np.arange(track.n_lanes)
-    right = k * track.lane_width_m - track.road_half_width_m
-    left = right + track.lane_width_m
+def lane_occupancy(d: np.ndarray, half_width: np.ndarray, track: Track, margin: float,
+                   s: np.ndarray | None = None) -> np.ndarray:
+    """(N, n_lanes) bool: which lanes each body (centre offset d, half width, at arc length s) overlaps, margin
+    included; lanes of zero width at s hold nobody."""
+    if s is None:
+        k = np.arange(track.n_lanes)
+        right = (k * track.lane_width_m - track.road_half_width_m)[None, :]
+        left = right + track.lane_width_m
+    else:
+        lines = track.host_lines_d(np.asarray(s, dtype=float))
+        right, left = lines[:, :-1], lines[:, 1:]
     lo = (d - half_width - margin)[:, None]
     hi = (d + half_width + margin)[:, None]
-    return (hi > right[None, :]) & (lo < left[None, :])
+    return (hi > right) & (lo < left) & (left - right > 1e-6)
 
 
 def signed_gap_s(s: np.ndarray, length_m: float, closed: bool) -> np.ndarray:
@@ -249,7 +255,7 @@ class AgentTraffic:
         self.v0 = np.append(self.v0, v0)
         self.headway = np.append(self.headway, T)
         self.lane = np.append(self.lane, lane)
-        self.lc_from_d = np.append(self.lc_from_d, self.track.lane_center_d(lane))
+        self.lc_from_d = np.append(self.lc_from_d, 0.0)
         self.lc_t0 = np.append(self.lc_t0, -np.inf)
         self.next_decision_t = np.append(self.next_decision_t, t + rng.uniform(0.0, c.decision_period_s))
         self.next_speed_t = np.append(self.next_speed_t, t + self._speed_hold(rng))
@@ -268,14 +274,19 @@ class AgentTraffic:
         return len(self.vehicle_index)
 
     # ------------------------------------------------------------------ lateral reference
-    def _lane_center(self, lane: np.ndarray) -> np.ndarray:
-        return (lane + 0.5) * self.track.lane_width_m - self.track.road_half_width_m
+    def _lane_center(self, lane: np.ndarray, s: np.ndarray) -> np.ndarray:
+        out = np.empty(len(lane))
+        for k in np.unique(lane):
+            m = lane == k
+            out[m] = self.track.lane_d(int(k), s[m])
+        return out
 
-    def reference_d(self, t: float | np.ndarray) -> np.ndarray:
-        """Lateral reference offset of every agent at time t [m] (quintic blend during a lane change)."""
+    def reference_d(self, t: float | np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Lateral reference offset of every agent at time t and arc lengths s [m]: its lane's centre plus a
+        quintic blend-out of the offset it had from that lane when its lane change started."""
         tau = (np.asarray(t) - self.lc_t0) / self.cfg.lane_change_duration_s
-        to = self._lane_center(self.lane)
-        return self.lc_from_d + (to - self.lc_from_d) * quintic(tau)
+        to = self._lane_center(self.lane, np.asarray(s, dtype=float))
+        return to + self.lc_from_d * (1.0 - quintic(tau))
 
     def changing(self, t: float) -> np.ndarray:
         """Bool per agent: a lane change is in progress at time t."""
@@ -295,7 +306,7 @@ class AgentTraffic:
         c = self.cfg
         ai = self.vehicle_index
         track = self.track
-        occ = lane_occupancy(snap.d, snap.half_width, track, c.lane_margin_m)
+        occ = lane_occupancy(snap.d, snap.half_width, track, c.lane_margin_m, snap.s)
         if snap.claim is not None and (snap.claim >= 0).any():
             who = np.flatnonzero(snap.claim >= 0)
             occ[who, snap.claim[who]] = True
@@ -314,6 +325,12 @@ class AgentTraffic:
             self.v0[redraw] = self._draw_speed(rng, redraw.size)
             snap.v0[ai[redraw]] = self.v0[redraw]
             self.next_speed_t[redraw] = t + self._speed_hold(rng, redraw.size)
+        # Merges: an agent whose lane ends ahead must leave it (the end also stops it, see _idm_to).
+        for a in np.flatnonzero(~self.changing(t)):
+            i = int(ai[a])
+            horizon = 30.0 + 8.0 * max(float(snap.v[i]), 0.0)
+            if track.lane_end_distance(int(self.lane[a]), float(snap.s[i]), horizon) < math.inf:
+                self._consider_lane_change(int(a), accel[a], lead[a], occ, uses, ds, snap, t, forced=True)
         due = np.flatnonzero((t >= self.next_decision_t) & ~self.changing(t))
         if due.size:
             self.next_decision_t[due] = t + c.decision_period_s * rng.uniform(0.5, 1.5, size=due.size)
@@ -325,7 +342,7 @@ class AgentTraffic:
         # Lateral: pure pursuit on the (possibly blended) reference offset.
         v = np.maximum(state[ai, VX], 0.0)
         ld = c.lookahead_min_m + c.lookahead_time_s * v
-        d_t = self.reference_d(t + ld / np.maximum(v, 1.0))
+        d_t = self.reference_d(t + ld / np.maximum(v, 1.0), snap.s[ai] + ld)
         target = track.pose(snap.s[ai] + ld, d_t)[:, :2]
         sub = ParamArrays(*(getattr(params, f)[ai] for f in ParamArrays.__dataclass_fields__))
         steer = pursuit_steer(state[ai], target, sub, k_us[ai])
@@ -347,6 +364,16 @@ class AgentTraffic:
             at_end = end_gap < gap
             gap = np.where(at_end, end_gap, gap)
             dv = np.where(at_end, snap.v[idx], dv)
+        # so is the end of a lane that ends (before the agent has moved out of it)
+        lane_of = {int(v): int(k) for k, v in enumerate(self.vehicle_index)}
+        for q, i in enumerate(idx):
+            a = lane_of.get(int(i))
+            if a is None:
+                continue
+            e = self.track.lane_end_distance(int(self.lane[a]), float(snap.s[i]), 30.0 + 8.0 * float(snap.v[i]))
+            if e < math.inf and e - 0.5 * snap.length[i] < gap[q]:
+                gap[q] = max(e - 0.5 * snap.length[i], 0.1)
+                dv[q] = snap.v[i]
         caution = np.minimum(snap.v0[idx] / self.max_speed_mps, 1.0)
         v0 = np.minimum(snap.v0[idx], self.profile(snap.s[idx]) * caution)
         return idm_accel(
@@ -363,8 +390,11 @@ class AgentTraffic:
         ds: np.ndarray,
         snap: TrafficSnapshot,
         t: float,
+        forced: bool = False,
     ) -> None:
-        """MOBIL: change to the adjacent lane with the best incentive that passes the safety criterion."""
+        """MOBIL: change to the adjacent lane with the best incentive that passes the safety criterion. Never
+        into a lane that ends within the look-ahead; ``forced`` (the agent's own lane ends) drops the incentive
+        test."""
         c = self.cfg
         i = int(self.vehicle_index[a])
         lane = int(self.lane[a])
@@ -374,8 +404,12 @@ class AgentTraffic:
         behind_rel = others & (occ[:, uses[i]].any(axis=1))
         old_f, old_f_dist = nearest_in_lanes(ds[i : i + 1], behind_rel[None, :], ahead=False)
         old_f, old_f_dist = int(old_f[0]), float(old_f_dist[0])
+        s_i = float(snap.s[i])
+        horizon = 30.0 + 8.0 * max(float(snap.v[i]), 0.0)
         for k in (lane - 1, lane + 1):
             if not 0 <= k < self.track.n_lanes:
+                continue
+            if not self.track.lane_usable_ahead(k, s_i, horizon):
                 continue
             in_k = others & occ[:, k]
             # Agents heading into lane k count as in it.
@@ -412,10 +446,13 @@ class AgentTraffic:
                 gain_followers += of_new - of_old
             bias = c.keep_right_bias_mps2 if k > lane else -c.keep_right_bias_mps2
             gain = acc_new - acc_now + c.politeness * gain_followers - c.change_threshold_mps2 - bias
+            if forced:
+                gain = acc_new + 1e3
             if gain > 0 and gain > best_gain:
                 best, best_gain = k, gain
         if best >= 0:
-            self.lc_from_d[a] = float(self.reference_d(t)[a])
+            self.lc_from_d[a] = float(self.reference_d(t, snap.s[self.vehicle_index])[a]) - float(
+                self.track.lane_d(best, s_i))
             self.lc_t0[a] = t
             self.lane[a] = best
             self.lane_changes += 1

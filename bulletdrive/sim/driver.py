@@ -100,9 +100,11 @@ class GroundTruthDriver:
         )
         self.lane: int | None = lane
         """Lane the driver keeps (None: the lane the car is in at the first update)."""
-        self._lane_d: _Blend | None = None if lane is None else _Blend(track.lane_center_d(lane))
+        # offset from the kept lane's centre left over from a lane change, blended out to 0
+        self._lane_d: _Blend | None = None if lane is None else _Blend(0.0)
         self._offset = _Blend(offset_m)
         self.requested_lane: int | None = None
+        self._s = 0.0
         """Lane change waiting for a safe gap (None: none)."""
         self._requested_T = config.lane_change_duration_s
         self._t = 0.0
@@ -118,16 +120,17 @@ class GroundTruthDriver:
         if not 0 <= target_lane < self.track.n_lanes:
             raise ValueError(f"lane {target_lane} out of range 0..{self.track.n_lanes - 1}")
         if self._lane_d is None:
-            self._lane_d = _Blend(self.track.lane_center_d(target_lane))
+            self._lane_d = _Blend(0.0)
             self.lane = target_lane
             self.requested_lane = None
             return
         self.requested_lane = target_lane
         self._requested_T = self.cfg.lane_change_duration_s if duration_s is None else duration_s
 
-    def _start_lane_change(self, t: float) -> None:
+    def _start_lane_change(self, t: float, s: float) -> None:
         lane = int(self.requested_lane)
-        self._lane_d.start(t, self._lane_d(t), self.track.lane_center_d(lane), self._requested_T)
+        now = float(self.track.lane_d(self.lane, s)) + self._lane_d(t)
+        self._lane_d.start(t, now - float(self.track.lane_d(lane, s)), 0.0, self._requested_T)
         self.lane = lane
         self.requested_lane = None
 
@@ -136,10 +139,12 @@ class GroundTruthDriver:
         T = self.cfg.offset_change_duration_s if duration_s is None else duration_s
         self._offset.start(self._t, self._offset(self._t), float(offset_m), T)
 
-    def reference_offset(self, t: float) -> float:
-        """Lateral reference d (from the centerline) at time t [m]."""
-        base = self._lane_d(t) if self._lane_d is not None else 0.0
-        return base + self._offset(t)
+    def reference_offset(self, t: float, s: float | None = None) -> float:
+        """Lateral reference d (from the centerline) at time t and arc length s [m] (s: where the car is)."""
+        if self._lane_d is None or self.lane is None:
+            return self._offset(t)
+        s = self._s if s is None else s
+        return float(self.track.lane_d(self.lane, s)) + self._lane_d(t) + self._offset(t)
 
     # ------------------------------------------------------------------ control
     def _gap_is_safe(
@@ -177,9 +182,10 @@ class GroundTruthDriver:
         track = self.track
         vx = max(float(x[VX]), 0.5)
         h = 0.05
-        ref = self.reference_offset(t)
-        ref_d1 = (self.reference_offset(t + h) - self.reference_offset(t - h)) / (2 * h)
-        ref_d2 = (self.reference_offset(t + h) - 2 * ref + self.reference_offset(t - h)) / (h * h)
+        ref = self.reference_offset(t, s)
+        ref_p, ref_m = self.reference_offset(t + h, s + vx * h), self.reference_offset(t - h, s - vx * h)
+        ref_d1 = (ref_p - ref_m) / (2 * h)
+        ref_d2 = (ref_p - 2 * ref + ref_m) / (h * h)
         course = float(x[YAW]) + math.atan2(float(x[VY]), vx)
         psi = float(wrap_angle(course - float(track.heading(s))))
         e = d - ref
@@ -198,16 +204,25 @@ class GroundTruthDriver:
         s_all, d_all = world.lane_coordinates()
         i = vehicle.index
         s, d = float(s_all[i]), float(d_all[i])
+        self._s = s
         if self._lane_d is None:
             lane = int(track.lane_at(s, d))
-            self.set_lane(
-                lane
-                if lane >= 0
-                else int(np.argmin([abs(track.lane_center_d(k) - d) for k in range(track.n_lanes)]))
-            )
+            present = track.present_lanes(s) or list(range(track.n_lanes))
+            self.set_lane(lane if lane >= 0 else int(min(present, key=lambda k: abs(float(track.lane_d(k, s)) - d))))
         X = world.state_array()
+        v_now = max(float(X[i, VX]), 0.0)
+        horizon = 30.0 + 8.0 * v_now
+        end_d = track.lane_end_distance(int(self.lane), s, horizon)
+        if end_d < math.inf and self.requested_lane is None:  # merge: my lane ends ahead
+            for k in (self.lane + 1, self.lane - 1):
+                if track.lane_usable_ahead(k, s, horizon):
+                    self.requested_lane = k
+                    self._requested_T = self.cfg.lane_change_duration_s
+                    break
+        if self.requested_lane is not None and not track.lane_usable_ahead(self.requested_lane, s, horizon):
+            self.requested_lane = None  # never into a lane that ends
         half_w = np.array([0.5 * veh.params.width_m for veh in world.vehicles])
-        occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m)
+        occ = lane_occupancy(d_all, half_w, track, cfg.lane_margin_m, s_all)
         tr = world.traffic
         occ[tr.vehicle_index, tr.lane] = True  # agents count in the lane they keep or are moving into
         ds = signed_gap_s(s_all, track.length_m, track.closed)[i : i + 1]
@@ -215,11 +230,11 @@ class GroundTruthDriver:
             if self.requested_lane == self.lane:
                 self.requested_lane = None
             elif self._gap_is_safe(world, i, self.requested_lane, occ, ds, X):
-                self._start_lane_change(t)
+                self._start_lane_change(t, s)
         # Announce the target lane during the manoeuvre, so agents behind in it keep their distance (not while
         # waiting for a gap: a car alongside would see a leader at a negative gap and brake hard).
         ld = self._lane_d
-        changing = ld.a != ld.b and t < ld.t0 + ld.T
+        changing = ld.a != ld.b and ld.t0 <= t < ld.t0 + ld.T
         world.claim_lane(vehicle, self.lane if changing else None)
         v = max(float(X[i, VX]), 0.0)
         steer = self._lateral(X[i], s, d, t)
@@ -240,6 +255,11 @@ class GroundTruthDriver:
             dv = v - float(X[j, VX])
         else:
             gap, dv = math.inf, 0.0
+        end_now = track.lane_end_distance(int(self.lane), s, horizon)
+        if end_now < math.inf and not changing:  # the end of my lane is a standing obstacle
+            e = max(end_now - 0.5 * self.params.length_m, 0.1)
+            if e < gap:
+                gap, dv = e, v
         self.last_gap_m = gap
         accel = float(
             idm_accel(

@@ -10,6 +10,12 @@ never labelled. From that:
 - TuSimple lanes: for each visible line, the x of the centroid of its pixels in each ``h_samples`` row
   (-2 where the row shows none of it), lines ordered left to right.
 - ``gt``: the host's exact lane-relative state from the track geometry (``World.ground_truth``).
+
+On imported roads (the general road model) line indices may skip lanes that do not exist at the host's s (a
+lane that opens or ends has zero width there), and lines beyond the host's lanes (shoulders, the centre line,
+the opposite carriageway) have j < 0 or j > n: lines are counted among the lanes present at the host's s
+(:func:`line_ranks`), so "ego-left" is always the next painted line left of the host. White and yellow paint
+are both lane lines.
 """
 
 from __future__ import annotations
@@ -73,13 +79,34 @@ def default_h_samples(camera: Camera, step_px: int | None = None) -> list[int]:
     return list(range(first, camera.height, step))
 
 
-def lane_id_image(seg: np.ndarray, line_bodies: dict[int, int], lane: int) -> np.ndarray:
-    """Per-pixel line ids (uint8) from a body-id segmentation ``seg`` (H, W) int, for the host in ``lane``."""
+def line_ranks(track: Any, s: float) -> tuple[dict[int, int], int, int]:
+    """Position of every line of ``track`` counted over the host lanes present at s: ({j: rank}, rank of the
+    first present lane, number of present lanes). Lanes of zero width at s are skipped, so consecutive ranks
+    are neighbouring painted lines there."""
+    n = int(track.n_lanes)
+    present = [int(g) for g in track.present_lanes(s)] if hasattr(track, "present_lanes") else list(range(n))
+    ids = list(getattr(track, "line_ids", range(n + 1)))
+    ranks: dict[int, int] = {}
+    for j in ids:
+        if j <= 0:
+            ranks[j] = j
+        elif j <= n:
+            ranks[j] = sum(1 for g in present if g < j)
+        else:
+            ranks[j] = len(present) + (j - n)
+    return ranks, 0, len(present)
+
+
+def lane_id_image(seg: np.ndarray, line_bodies: dict[int, int], lane: int,
+                  ranks: dict[int, int] | None = None) -> np.ndarray:
+    """Per-pixel line ids (uint8) from a body-id segmentation ``seg`` (H, W) int, for the host in ``lane``;
+    ``ranks`` (from :func:`line_ranks`, with ``lane`` the host's rank) maps line indices first."""
     seg = np.asarray(seg)
     top = max([int(seg.max()) if seg.size else 0] + [int(b) for b in line_bodies]) + 2
     lut = np.zeros(top, dtype=np.uint8)
     for body, j in line_bodies.items():
-        lut[int(body) + 1] = min(255, line_label_id(int(j), lane))
+        r = ranks.get(int(j), int(j)) if ranks is not None else int(j)
+        lut[int(body) + 1] = min(255, line_label_id(r, lane))
     return lut[np.clip(seg, -1, top - 2) + 1]
 
 
@@ -116,13 +143,16 @@ def make_labels(
 
     ``world`` provides ``line_bodies`` (body id -> line j), ``track`` and ``ground_truth(host)``."""
     gt: LaneGroundTruth = world.ground_truth(host)
-    n_lanes = int(world.track.n_lanes)
+    track = world.track
+    n_lanes = int(track.n_lanes)
     lane = min(max(int(gt.lane), 0), n_lanes - 1)
-    lanes = lane_id_image(seg, world.line_bodies, lane)
+    ranks, _, n_present = line_ranks(track, float(gt.s_m))
+    rank = ranks.get(lane, lane) if 0 <= lane <= n_lanes else lane
+    lanes = lane_id_image(seg, world.line_bodies, rank, ranks)
     mask = ((lanes == 1) | (lanes == 2)).astype(np.uint8)
     hs = list(h_samples) if h_samples is not None else default_h_samples(camera)
-    # Left to right in the world: highest line index first.
-    order = [line_label_id(j, lane) for j in range(n_lanes, -1, -1)]
+    # Left to right in the world: highest line rank first.
+    order = list(dict.fromkeys(line_label_id(r, rank) for r in sorted(set(ranks.values()), reverse=True)))
     tl, ids = tusimple_from_lanes(lanes, hs, line_order=order)
     return FrameLabels(mask=mask, lanes=lanes, tusimple_lanes=tl, h_samples=hs, gt=gt, tusimple_ids=ids)
 

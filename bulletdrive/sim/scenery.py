@@ -32,14 +32,17 @@ def _visual_body(client: int, obj: Path) -> int:
 def load_scenery(client: int, track: Track) -> tuple[dict[str, int], dict[int, int]]:
     """Create the scenery bodies of ``track`` in ``client``.
 
-    Returns (bodies by name: "road", "ground", "line_<j>"; line_bodies: body id -> lane line index j)."""
+    Returns (bodies by name: "road", "ground", "line_<j>" and "line_<j>_yellow"; line_bodies: body id -> lane
+    line index j, white and yellow paint alike)."""
+    from bulletdrive.track.mesh import line_of_mesh
+
     files = mesh_files(track)
     bodies: dict[str, int] = {}
     line_bodies: dict[int, int] = {}
     for name in ("ground", "road"):
         bodies[name] = _visual_body(client, files[name])
-    for j in range(track.n_lanes + 1):
-        body = _visual_body(client, files[f"line_{j}"])
-        bodies[f"line_{j}"] = body
-        line_bodies[body] = j
+    for name in sorted((k for k in files if k.startswith("line_")), key=lambda k: (line_of_mesh(k), k)):
+        body = _visual_body(client, files[name])
+        bodies[name] = body
+        line_bodies[body] = line_of_mesh(name)
     return bodies, line_bodies

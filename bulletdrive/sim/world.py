@@ -169,9 +169,7 @@ class World:
         self._contact_free_steps = 0
         self.contact_events: list[tuple[float, int, int]] = []
         """(t [s], vehicle id a, vehicle id b) each time two cars start touching (a < b)."""
-        self._has_relief = bool(
-            getattr(track.spec, "elevation_m", 0.0) or getattr(track.spec, "banking_rad", 0.0)
-        )
+        self._has_relief = bool(track.has_relief)
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
@@ -236,7 +234,7 @@ class World:
         the lane centre [m], aligned with the lane, at ``speed_mps``."""
         if self.host is not None:
             raise RuntimeError("this world already has a host")
-        d = self.track.lane_center_d(lane) + offset_m
+        d = float(self.track.lane_d(lane, s_m)) + offset_m
         self.host = self._add_vehicle(s_m, d, speed_mps, HOST_COLOR, True, self.config.host_visible)
         return self.host
 
@@ -256,6 +254,7 @@ class World:
         offsets = np.arange(spacing, reach + 1e-9, spacing)
         offsets = np.concatenate([offsets, -offsets])
         slots = [(float(o), k) for o in offsets for k in range(track.n_lanes)]
+        ahead = 2.0 * spacing
         order = rng.permutation(len(slots))
         new: list[Vehicle] = []
         for idx in order:
@@ -265,7 +264,9 @@ class World:
             s = s_ref + off
             if not track.closed and not (10.0 <= s <= track.length_m - 10.0):
                 continue
-            d = track.lane_center_d(lane)
+            if not track.lane_usable_ahead(lane, float(track._wrap(s)), ahead):
+                continue  # never spawn into a lane that ends (or does not exist) here
+            d = float(track.lane_d(lane, s))
             if self._slot_taken(s, d, spacing):
                 continue
             speed = rng.uniform(0.6, 0.9) * self.config.agent_max_speed_mps
@@ -290,7 +291,7 @@ class World:
         ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
         rng = self.rng if rng is None else rng
         color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
-        vehicle = self._add_vehicle(s_m, self.track.lane_center_d(lane), speed_mps, color, False, True)
+        vehicle = self._add_vehicle(s_m, float(self.track.lane_d(lane, s_m)), speed_mps, color, False, True)
         self._traffic.add(vehicle.index, lane, rng, self.t)
         if desired_speed_mps is not None:  # a fixed desired speed (never re-drawn)
             self._traffic.v0[-1] = desired_speed_mps
@@ -306,7 +307,7 @@ class World:
         if self.track.closed:
             L = self.track.length_m
             ds = np.mod(ds + 0.5 * L, L) - 0.5 * L
-        same_lane = np.abs(self._d - d) < 0.5 * self.track.lane_width_m
+        same_lane = np.abs(self._d - d) < 0.5 * float(self.track.lane_width_m)
         return bool(np.any(same_lane & (np.abs(ds) < spacing - 1e-6)))
 
     # ------------------------------------------------------------------ stepping
@@ -521,18 +522,21 @@ class World:
         s_arr, d_arr = track.frenet(np.array([[row[X], row[Y]]]))
         s, d = float(s_arr[0]), float(d_arr[0])
         lane = int(track.lane_at(s, d))
-        if lane < 0:
-            lane = int(
-                np.clip(math.floor((d + track.road_half_width_m) / track.lane_width_m), 0, track.n_lanes - 1)
-            )
-        dc = track.lane_center_d(lane)
+        if lane < 0:  # off the host's lanes: the nearest lane that exists here
+            present = track.present_lanes(s) or list(range(track.n_lanes))
+            lane = int(min(present, key=lambda g: abs(float(track.lane_d(g, s)) - d)))
+        dc = float(track.lane_d(lane, s))
+        # the lane centre's own direction (lanes of varying width or offset are not parallel to the centerline)
+        d1 = float(track.lane_d(lane, s, 1)) if hasattr(track, "legs") else 0.0
+        k = float(track.curvature(s))
+        lane_heading = float(track.heading(s)) + math.atan2(d1, 1.0 - k * dc)
         return LaneGroundTruth(
             s_m=s,
             lane=lane,
             offset_m=d - dc,
-            heading_rad=float(wrap_angle(row[YAW] - float(track.heading(s)))),
-            curvature_1pm=float(track.curvature_at(s, dc)),
-            lane_width_m=track.lane_width_m,
+            heading_rad=float(wrap_angle(row[YAW] - lane_heading)),
+            curvature_1pm=float(track.lane_curvature(lane, s)),
+            lane_width_m=float(track.lane_width(lane, s)),
         )
 
     def state_array(self) -> np.ndarray:

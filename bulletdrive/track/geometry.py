@@ -334,6 +334,19 @@ class Track:
             return bool(self.lane_usable(lane, s))
         return bool(np.all(self.lane_usable(lane, np.linspace(s, end, max(2, int((end - s) / 2.0) + 1)))))
 
+    def host_lines_d(self, s: Any) -> np.ndarray:
+        """Lateral offsets (len(s), n_lanes + 1) of the host's lines 0..n at stations s [m]."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        row = np.array([self.line_d(j) for j in range(self.n_lanes + 1)])
+        return np.broadcast_to(row, (len(s), len(row))).copy()
+
+    def lane_end_distance(self, lane: int, s: float, horizon_m: float, step_m: float = 5.0) -> float:
+        """Distance from s to where ``lane`` stops being usable within ``horizon_m`` [m] (inf: it goes on;
+        the end of an open road does not count)."""
+        if not 0 <= lane < self.n_lanes:
+            return 0.0
+        return math.inf
+
     def host_edges_d(self, s: Any = 0.0) -> tuple[Any, Any]:
         """Lateral offsets of the right and left edges of the host's carriageway at s [m]."""
         return self.line_d_at(0, s), self.line_d_at(self.n_lanes, s)

@@ -3,8 +3,11 @@ line, and procedural textures (numpy noise, written as PNG). Nothing is download
 
 The road is a strip of quads whose stations along s are spaced adaptively (<= 5 mm chord error at the road
 edge, between 0.5 m and 4 m apart). Lane paint is thin quads 5 mm above the road: solid edge lines as one
-strip, dashed separators only where painted (:meth:`Track.dash_intervals`). Each lane line is a single mesh
-so that one PyBullet body per line identifies it in the segmentation mask.
+strip, dashed separators only where painted (:meth:`Track.mark_pieces`: every stripe of every mark record,
+double lines as two stripes). Each lane line is one mesh per paint colour (``line_<j>`` white,
+``line_<j>_yellow``) so that the PyBullet bodies of a line identify it in the segmentation mask. On imported
+roads everything follows s: the road strip is meshed per lane section (:meth:`Track.surface_sections`), the
+paint follows :meth:`Track.line_d_at`.
 
 :func:`write_meshes` writes OBJ + MTL + PNG files whose bytes depend only on the track (fixed digits, seeded
 noise); :func:`mesh_cache_dir` keeps them under ``$BULLETDRIVE_CACHE/tracks/<sha>`` (default
@@ -30,7 +33,7 @@ from trimesh.exchange.obj import export_obj
 from bulletdrive.io import atomic_write_bytes, atomic_write_text
 from bulletdrive.track.geometry import Track
 
-MESH_VERSION = 1  # bump when the mesher's output changes (invalidates caches)
+MESH_VERSION = 2  # bump when the mesher's output changes (invalidates caches)
 PAINT_LIFT_M = 0.005  # lane paint above the road surface [m]
 GROUND_DROP_M = 0.03  # ground plane below the lowest road point [m]
 EDGE_CHORD_TOL_M = 0.005  # max chord error at the road edge [m]
@@ -50,7 +53,16 @@ class TrackMeshes:
     road: trimesh.Trimesh
     ground: trimesh.Trimesh
     lines: dict[int, trimesh.Trimesh]
+    """White paint of line j (every line that has white paint)."""
     textures: dict[str, np.ndarray] = field(default_factory=dict)
+    yellow_lines: dict[int, trimesh.Trimesh] = field(default_factory=dict)
+    """Yellow paint of line j (imported roads)."""
+
+    def named_lines(self) -> dict[str, trimesh.Trimesh]:
+        """Line meshes by file stem: "line_<j>" (white) and "line_<j>_yellow"."""
+        out = {f"line_{j}": m for j, m in self.lines.items()}
+        out.update({f"line_{j}_yellow": m for j, m in self.yellow_lines.items()})
+        return out
 
 
 # ------------------------------------------------------------------ procedural textures
@@ -73,11 +85,13 @@ def asphalt_texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
     return np.clip(tint, 0, 255).astype(np.uint8)
 
 
-def paint_texture(rng: np.random.Generator, size: int = 64) -> np.ndarray:
-    """White road paint, worn in patches (greyer where worn), tileable."""
+def paint_texture(rng: np.random.Generator, size: int = 64, colour: str = "white") -> np.ndarray:
+    """Road paint (white, or yellow), worn in patches (greyer where worn), tileable."""
     wear = _tileable_noise(rng, size, (4, 8, 32), (0.5, 0.3, 0.2))
     speck = rng.random((size, size))
     v = 238 - 60 * np.clip((wear - 0.55) * 4, 0, 1) - 14 * speck
+    if colour == "yellow":
+        return np.clip(np.stack([v, v * 0.78, v * 0.18], axis=-1), 0, 255).astype(np.uint8)
     return np.clip(np.stack([v, v, v * 0.97], axis=-1), 0, 255).astype(np.uint8)
 
 
@@ -91,28 +105,34 @@ def ground_texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ geometry
-def stations(track: Track) -> np.ndarray:
-    """Arc lengths of the mesh stations [m]: adaptive on curvature, 0 and length included."""
+def stations(track: Track, s0: float = 0.0, s1: float | None = None) -> np.ndarray:
+    """Arc lengths of the mesh stations in [s0, s1] [m]: adaptive on curvature, both ends included."""
+    s1 = track.length_m if s1 is None else s1
     g = track.grid_s
-    edge = track.road_half_width_m + track.spec.shoulder_m
-    k = np.abs(track.curvature(g))
+    g = np.concatenate([[s0], g[(g > s0) & (g < s1)], [s1]])
+    lo, hi = track.host_edges_d(g)
+    edge = np.nanmax(np.abs(np.stack([np.asarray(lo, float), np.asarray(hi, float)])), axis=0) + track.spec.shoulder_m
+    k = np.abs(np.asarray(track.curvature(g)))
     k_edge = k / np.maximum(1.0 - k * edge, 0.1)
     step = np.clip(np.sqrt(8.0 * EDGE_CHORD_TOL_M / np.maximum(k_edge, 1e-12)), MIN_STEP_M, MAX_STEP_M)
     n_cum = np.concatenate([[0.0], np.cumsum(0.5 * (1 / step[1:] + 1 / step[:-1]) * np.diff(g))])
     n = max(2, int(np.ceil(n_cum[-1])))
     s = np.interp(np.linspace(0.0, n_cum[-1], n + 1), n_cum, g)
-    s[0], s[-1] = 0.0, track.length_m
+    s[0], s[-1] = s0, s1
     return s
 
 
 def _strip(track: Track, s: np.ndarray, d: np.ndarray, lift: float, v_tile: float, u_width: float,
            u0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vertices (len(s)*len(d), 3), faces and UVs of a grid of quads over stations s and offsets d."""
-    ns, nd = len(s), len(d)
-    p = track.pose(s[:, None], d[None, :])
+    """Vertices (len(s)*K, 3), faces and UVs of a grid of quads over stations s and offsets d: (K,) constant
+    or (len(s), K) per station [m]."""
+    d = np.asarray(d, dtype=float)
+    d2 = np.broadcast_to(d if d.ndim == 2 else d[None, :], (len(s), d.shape[-1]))
+    ns, nd = d2.shape
+    p = track.pose(np.broadcast_to(s[:, None], d2.shape), d2)
     verts = p[..., :3].reshape(-1, 3).copy()
     verts[:, 2] += lift
-    uv = np.stack(np.broadcast_arrays((d[None, :] - u0) / u_width, s[:, None] / v_tile), axis=-1).reshape(-1, 2)
+    uv = np.stack(np.broadcast_arrays((d2 - u0) / u_width, s[:, None] / v_tile), axis=-1).reshape(-1, 2)
     i, c = np.meshgrid(np.arange(ns - 1), np.arange(nd - 1), indexing="ij")
     a = (i * nd + c).ravel()
     b, cc, dd = a + nd, a + nd + 1, a + 1  # (i+1,c), (i+1,c+1), (i,c+1): counter-clockwise seen from above
@@ -135,28 +155,41 @@ def _merge(parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.n
     return np.concatenate(verts), np.concatenate(faces), np.concatenate(uvs)
 
 
-def track_meshes(track: Track, rng_seed: int = 0) -> TrackMeshes:
-    """Road, ground and lane-line meshes of ``track`` with their textures (deterministic in rng_seed)."""
-    rng = np.random.default_rng([track.spec.seed, rng_seed, MESH_VERSION])
-    tex = {"asphalt.png": asphalt_texture(rng), "paint.png": paint_texture(rng), "ground.png": ground_texture(rng)}
-    s = stations(track)
-    edge = track.road_half_width_m + track.spec.shoulder_m
-    cols = np.array([-edge] + [track.line_d(j) for j in range(track.n_lanes + 1)] + [edge])
+def road_mesh(track: Track, tex: dict[str, np.ndarray]) -> trimesh.Trimesh:
+    """The road surface: one strip of quads per lane section, columns at every line and edge."""
     v_tile = track.length_m / max(1, round(track.length_m / ASPHALT_TILE_M)) if track.closed else ASPHALT_TILE_M
-    road = _textured(*_strip(track, s, cols, 0.0, v_tile, ASPHALT_TILE_M, -edge), "asphalt", tex["asphalt.png"])
+    parts = []
+    for a, b, cols in track.surface_sections():
+        s = stations(track, a, b)
+        parts.append(_strip(track, s, cols(s), 0.0, v_tile, ASPHALT_TILE_M, 0.0))
+    return _textured(*_merge(parts), "asphalt", tex["asphalt.png"])
 
-    half = 0.5 * track.spec.line_width_m
-    lines: dict[int, trimesh.Trimesh] = {}
-    for j in range(track.n_lanes + 1):
-        dj = track.line_d(j)
-        across = np.array([dj - half, dj + half])
-        parts = []
-        for a, b in track.dash_intervals(j, 0.0, track.length_m):
-            inner = s[(s > a + 0.05) & (s < b - 0.05)]
+
+def line_meshes(track: Track, tex: dict[str, np.ndarray]) -> dict[str, dict[int, trimesh.Trimesh]]:
+    """Paint of every lane line j by colour: {"white": {j: mesh}, "yellow": {j: mesh}}."""
+    s_all = stations(track)
+    out: dict[str, dict[int, trimesh.Trimesh]] = {"white": {}, "yellow": {}}
+    for j in track.line_ids:
+        by_colour: dict[str, list] = {}
+        for pc in track.mark_pieces(j):
+            a, b = pc.s0, pc.s1
+            inner = s_all[(s_all > a + 0.05) & (s_all < b - 0.05)]
             sj = np.concatenate([[a], inner, [b]])
-            parts.append(_strip(track, sj, across, PAINT_LIFT_M, PAINT_TILE_M, 2 * half, dj - half))
-        lines[j] = _textured(*_merge(parts), "paint", tex["paint.png"])
+            dj = np.asarray(track.line_d_at(j, sj), dtype=float) + pc.offset_m
+            if not np.all(np.isfinite(dj)):
+                continue
+            half = 0.5 * pc.width_m
+            across = np.stack([dj - half, dj + half], axis=1)
+            by_colour.setdefault(pc.colour, []).append(
+                _strip(track, sj, across, PAINT_LIFT_M, PAINT_TILE_M, 2 * half, 0.0))
+        for colour, parts in sorted(by_colour.items()):
+            png = "paint.png" if colour == "white" else f"paint_{colour}.png"
+            out[colour][j] = _textured(*_merge(parts), "paint", tex[png])
+    return out
 
+
+def ground_mesh(track: Track, road: trimesh.Trimesh, tex: dict[str, np.ndarray]) -> trimesh.Trimesh:
+    """A flat grass plane under the whole road, GROUND_DROP_M below its lowest point."""
     xy = track.centerline_xy
     lo = np.floor((xy.min(0) - GROUND_MARGIN_M) / GROUND_CELL_M) * GROUND_CELL_M
     hi = np.ceil((xy.max(0) + GROUND_MARGIN_M) / GROUND_CELL_M) * GROUND_CELL_M
@@ -169,8 +202,24 @@ def track_meshes(track: Track, rng_seed: int = 0) -> TrackMeshes:
     i, c = np.meshgrid(np.arange(len(gx) - 1), np.arange(len(gy) - 1), indexing="ij")
     a = (i * len(gy) + c).ravel()
     gfaces = np.concatenate([np.stack([a, a + len(gy), a + len(gy) + 1], 1), np.stack([a, a + len(gy) + 1, a + 1], 1)])
-    ground = _textured(gverts, gfaces, guv, "ground", tex["ground.png"])
-    return TrackMeshes(road=road, ground=ground, lines=lines, textures=tex)
+    return _textured(gverts, gfaces, guv, "ground", tex["ground.png"])
+
+
+def track_meshes(track: Track, rng_seed: int = 0) -> TrackMeshes:
+    """Road, ground and lane-line meshes of ``track`` with their textures (deterministic in rng_seed).
+    A line with no paint anywhere has no mesh."""
+    rng = np.random.default_rng([track.spec.seed, rng_seed, MESH_VERSION])
+    tex = {"asphalt.png": asphalt_texture(rng), "paint.png": paint_texture(rng), "ground.png": ground_texture(rng)}
+    tex["paint_yellow.png"] = paint_texture(rng, colour="yellow")
+    road = road_mesh(track, tex)
+    lines = line_meshes(track, tex)
+    ground = ground_mesh(track, road, tex)
+    return TrackMeshes(road=road, ground=ground, lines=lines["white"], textures=tex, yellow_lines=lines["yellow"])
+
+
+def line_of_mesh(name: str) -> int:
+    """Line index j of a line mesh name ("line_3", "line_-1_yellow" -> 3, -1)."""
+    return int(name.split("_")[1])
 
 
 # ------------------------------------------------------------------ files
@@ -192,14 +241,16 @@ def _obj_text(mesh: trimesh.Trimesh, stem: str, texture: str) -> tuple[str, str]
 def write_meshes(track: Track, out_dir: str | Path) -> dict[str, Path]:
     """Write road.obj, ground.obj, line_<j>.obj (+ .mtl) and the PNG textures into ``out_dir``.
 
-    Returns OBJ paths keyed "road", "ground", "line_0" .. "line_n". The bytes depend only on the track."""
+    Returns OBJ paths keyed "road", "ground", "line_<j>" (and "line_<j>_yellow"). The bytes depend only on the
+    track."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     meshes = track_meshes(track)
     for name, img in meshes.textures.items():
         atomic_write_bytes(out / name, _png_bytes(img))
     items = [("road", meshes.road, "asphalt.png"), ("ground", meshes.ground, "ground.png")]
-    items += [(f"line_{j}", m, "paint.png") for j, m in meshes.lines.items()]
+    items += [(name, m, "paint_yellow.png" if name.endswith("_yellow") else "paint.png")
+              for name, m in meshes.named_lines().items()]
     paths: dict[str, Path] = {}
     for stem, mesh, texture in items:
         obj, mtl = _obj_text(mesh, stem, texture)
@@ -208,7 +259,7 @@ def write_meshes(track: Track, out_dir: str | Path) -> dict[str, Path]:
         paths[stem] = out / f"{stem}.obj"
     manifest = {"track": track.name, "track_sha256": track_sha256(track), "mesh_version": MESH_VERSION,
                 "files": {k: v.name for k, v in paths.items()},
-                "lines": {str(j): f"line_{j}.obj" for j in meshes.lines},
+                "lines": {name: line_of_mesh(name) for name in meshes.named_lines()},
                 "triangles": {k: int(len(m.faces)) for k, m, _ in items}}
     atomic_write_text(out / "meshes.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return paths
@@ -247,7 +298,7 @@ def mesh_cache_dir(track: Track) -> Path:
 
 
 def mesh_files(track: Track) -> dict[str, Path]:
-    """OBJ paths of the cached meshes: "road", "ground", "line_0" .. "line_n" (builds them if needed)."""
+    """OBJ paths of the cached meshes: "road", "ground", "line_<j>[_yellow]" (builds them if needed)."""
     d = mesh_cache_dir(track)
     manifest = json.loads((d / "meshes.json").read_text())
     return {k: d / v for k, v in manifest["files"].items()}

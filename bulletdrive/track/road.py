@@ -523,6 +523,22 @@ class RoadTrack(Track):
         out = out.reshape(np.shape(s))
         return int(out) if out.ndim == 0 else out
 
+    def host_lines_d(self, s: Any) -> np.ndarray:
+        _, c = self._cross(np.atleast_1d(np.asarray(s, dtype=float)))
+        return np.stack([c[j] for j in range(self.n_lanes + 1)], axis=1)
+
+    def lane_end_distance(self, lane: int, s: float, horizon_m: float, step_m: float = 5.0) -> float:
+        if not 0 <= lane < self.n_lanes:
+            return 0.0
+        u = np.arange(0.0, horizon_m + 1e-9, step_m)
+        sq = s + u
+        if not self.closed:
+            keep = sq <= self.length_m
+            u, sq = u[keep], sq[keep]
+        ok = np.atleast_1d(self.lane_usable(lane, sq))
+        bad = np.flatnonzero(~ok)
+        return float(u[bad[0]]) if bad.size else math.inf
+
     def host_edges_d(self, s: Any = 0.0) -> tuple[Any, Any]:
         return self.line_d_at(0, s), self.line_d_at(self.n_lanes, s)
 
