@@ -1,4 +1,5 @@
-"""``bulletdrive track generate | list | show``: make a track folder, list the presets, draw a track map."""
+"""``bulletdrive track generate | import | list | show``: make a track folder (procedural or from an OpenDRIVE
+file), list the presets, draw a track map."""
 from __future__ import annotations
 
 import argparse
@@ -48,7 +49,15 @@ def run_generate(out: str | Path, preset: str | None = None, seed: int = 0, leng
                          elevation_m=elevation_m, banking_rad=banking_rad, closed=closed, name=name)
         track = generate_track(spec)
     gen_s = time.perf_counter() - t0
-    out = Path(out)
+    _write_folder(track, Path(out), meshes)
+    result = _summary(track)
+    result.update({"out": str(out), "generation_s": round(gen_s, 4), "total_s": round(time.perf_counter() - t0, 4),
+                   "meshes": meshes})
+    return result
+
+
+def _write_folder(track: Track, out: Path, meshes: bool) -> None:
+    """track.json (+ meshes/) into ``out``, built in a temporary folder first so a failure writes nothing."""
     if out.exists() and not out.is_dir():
         raise BadInput(f"{out}: --out must be a folder, not a file")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -70,10 +79,43 @@ def run_generate(out: str | Path, preset: str | None = None, seed: int = 0, leng
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ import
+def run_import(xodr: str | Path, out: str | Path | None, route: str | None = None, min_radius_m: float = 50.0,
+               name: str = "", meshes: bool = True) -> dict[str, Any]:
+    """Import an OpenDRIVE file: the explicit ``route`` (comma-separated road ids) or, without one, the --auto
+    route (longest, closed first, no road tighter than ``min_radius_m``). Writes ``out/track.json`` (+ meshes)
+    unless ``out`` is None; bad input raises BadInput and writes nothing."""
+    from bulletdrive.track.road import road_from_xodr
+
+    t0 = time.perf_counter()
+    xodr = Path(xodr)
+    if xodr.suffix.lower() != ".xodr":
+        raise BadInput(f"{xodr}: expected an OpenDRIVE .xodr file")
+    track = road_from_xodr(xodr, route=route, min_radius_m=min_radius_m, name=name)
+    import_s = time.perf_counter() - t0
+    if out is not None:
+        _write_folder(track, Path(out), meshes)
     result = _summary(track)
-    result.update({"out": str(out), "generation_s": round(gen_s, 4), "total_s": round(time.perf_counter() - t0, 4),
-                   "meshes": meshes})
+    result.update({"out": None if out is None else str(out), "import_s": round(import_s, 4),
+                   "total_s": round(time.perf_counter() - t0, 4), "meshes": meshes and out is not None,
+                   "route": [f"{lg.road}{'+' if lg.sign > 0 else '-'}" for lg in track.legs],
+                   "ignored": list(track.od.ignored)})
     return result
+
+
+def _import(args: argparse.Namespace) -> int:
+    if args.route is not None and args.auto:
+        raise BadInput("track import: give --route ROAD_IDS or --auto, not both")
+    res = run_import(args.xodr, args.out, route=args.route, min_radius_m=args.min_radius, name=args.name,
+                     meshes=not args.no_meshes)
+    if args.json:
+        print(json.dumps(res, sort_keys=True))
+    elif not args.quiet:
+        print(f"{res['name']}: {res['length_m']:.1f} m, {len(res['route'])} roads "
+              f"({'closed' if res['closed'] else 'open'}), {res['lanes']} lanes -> {res['out']}", file=sys.stderr)
+    return 0
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -130,12 +172,16 @@ def run_show(track: str | Path, out: str | Path, dpi: int = 120) -> Path:
     s[-1] = tr.length_m
     fig = Figure(figsize=(14, 6), dpi=dpi)
     ax_map, ax_k = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
-    left, right = tr.pose(s, tr.road_half_width_m)[:, :2], tr.pose(s, -tr.road_half_width_m)[:, :2]
+    lo, hi = tr.host_edges_d(s)
+    left, right = tr.pose(s, hi)[:, :2], tr.pose(s, lo)[:, :2]
     ax_map.fill(np.concatenate([left[:, 0], right[::-1, 0]]), np.concatenate([left[:, 1], right[::-1, 1]]),
                 color="0.35", lw=0, zorder=1)
-    for j in range(tr.n_lanes + 1):
+    for j in tr.line_ids:  # imported roads: shoulders and the opposite carriageway too (NaN where absent)
         pts = tr.line_polyline(j, step_m=1.0)
-        ax_map.plot(pts[:, 0], pts[:, 1], color="w", lw=0.6, ls=(0, (1, 3)) if tr.is_dashed(j) else "-", zorder=2)
+        col = "y" if any(pc.colour == "yellow" for pc in tr.mark_pieces(j)) else "w"
+        host = 0 <= j <= tr.n_lanes
+        ax_map.plot(pts[:, 0], pts[:, 1], color=col if host else "0.7", lw=0.6 if host else 0.4,
+                    ls=(0, (1, 3)) if tr.is_dashed(j) else "-", zorder=2)
     c = tr.pose(s)[:, :2]
     k = np.asarray(tr.curvature(s))
     kmax = max(tr.max_abs_curvature, 1e-9)
@@ -144,7 +190,8 @@ def run_show(track: str | Path, out: str | Path, dpi: int = 120) -> Path:
     lc.set_array(0.5 * (k[1:] + k[:-1]))
     ax_map.add_collection(lc)
     fig.colorbar(lc, ax=ax_map, label="curvature [1/m] (> 0 left)", shrink=0.8)
-    a, b = tr.pose(0.0, -tr.road_half_width_m - 2), tr.pose(0.0, tr.road_half_width_m + 2)
+    e0, e1 = tr.host_edges_d(0.0)
+    a, b = tr.pose(0.0, float(e0) - 2), tr.pose(0.0, float(e1) + 2)
     ax_map.plot([a[0], b[0]], [a[1], b[1]], color="k", lw=2.5, zorder=4, label="start (s = 0)")
     p0 = tr.pose(0.0)
     arrow = 0.04 * float(np.ptp(c[:, 0]))
@@ -180,8 +227,9 @@ def _show(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------ parser
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``track generate|list|show`` to the bulletdrive command line."""
-    p = subparsers.add_parser("track", help="generate, list and draw tracks",
-                              description="Procedural tracks: generate a track folder, list presets, draw a map.")
+    p = subparsers.add_parser("track", help="generate, import, list and draw tracks",
+                              description="Tracks: generate a procedural track folder, import an OpenDRIVE road, "
+                              "list presets, draw a map.")
     sub = p.add_subparsers(dest="track_command", metavar="SUBCOMMAND", required=True)
 
     g = sub.add_parser("generate", help="write track.json + meshes for a preset or a new random track",
@@ -207,6 +255,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--quiet", action="store_true", help="no summary line")
     g.set_defaults(func=_generate)
 
+    im = sub.add_parser("import", help="import an OpenDRIVE (.xodr) road as a track folder",
+                        description="Read an ASAM OpenDRIVE file, chain roads into a route (--route ROAD_IDS, or "
+                        "--auto: the longest route along driving lanes, closed loops first, no road tighter than "
+                        "--min-radius) and write OUT/track.json + OUT/meshes/. Unsupported elements are reported "
+                        "once and ignored; bad input exits 2 and writes nothing.")
+    im.add_argument("xodr", metavar="FILE.xodr", help="OpenDRIVE file")
+    rt = im.add_mutually_exclusive_group()
+    rt.add_argument("--route", metavar="ROAD_IDS", help="comma-separated road ids in driving order")
+    rt.add_argument("--auto", action="store_true", help="find the route automatically (the default)")
+    im.add_argument("--min-radius", type=float, default=50.0, metavar="R",
+                    help="--auto: smallest reference-line radius a road may have [m] (default 50)")
+    im.add_argument("--name", default="", help="track name (default: the file name)")
+    im.add_argument("--no-meshes", action="store_true", help="write track.json only")
+    im.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    im.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    im.add_argument("--quiet", action="store_true", help="no summary line")
+    im.set_defaults(func=_import)
+
     ls = sub.add_parser("list", help="list the shipped track presets",
                         description="Table of the shipped presets: name, length, lanes, width, min radius.")
     ls.add_argument("--json", action="store_true", help="print JSON on stdout instead of a table")
@@ -215,7 +281,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sh = sub.add_parser("show", help="draw a track map (PNG)",
                         description="Draw road, lane lines, start line and the centerline coloured by curvature, "
                         "with curvature against arc length beside it.")
-    sh.add_argument("track", metavar="TRACK", help="preset name or track folder / track.json")
+    sh.add_argument("track", metavar="TRACK", help="preset name, track folder / track.json, or an .xodr file")
     sh.add_argument("--out", required=True, metavar="PNG", help="output image (.png)")
     sh.add_argument("--dpi", type=int, default=120, help="resolution (default 120)")
     sh.add_argument("--quiet", action="store_true", help="no confirmation line")

@@ -47,6 +47,22 @@ _GL_W = 0.5 * _GL_W
 _ROAD_CHILDREN = {"link", "planView", "elevationProfile", "lateralProfile", "lanes", "type"}
 _LANE_CHILDREN = {"link", "width", "roadMark"}
 _TOP_CHILDREN = {"header", "road", "junction"}
+_REPORTED: set[str] = set()
+
+
+def supported_copy(road_el: ET.Element) -> ET.Element:
+    """A copy of a <road> element without the children this importer ignores (kept in track.json)."""
+    import copy
+
+    el = copy.deepcopy(road_el)
+    for c in list(el):
+        if c.tag not in _ROAD_CHILDREN:
+            el.remove(c)
+    for lane in el.iter("lane"):
+        for c in list(lane):
+            if c.tag not in _LANE_CHILDREN:
+                lane.remove(c)
+    return el
 
 
 # ------------------------------------------------------------------ data
@@ -460,7 +476,8 @@ def parse_xodr_bytes(data: bytes, where: str = "<xodr>") -> OpenDrive:
         junctions[jid] = conns
         jel[jid] = j
     ignored = list(ctx.ignored)
-    if ignored:
+    if ignored and where not in _REPORTED:  # reported once per file and process
+        _REPORTED.add(where)
         log.warning("%s: ignored (not supported): %s", where, "; ".join(ignored))
     return OpenDrive(roads, junctions, ignored, where, hashlib.sha256(data).hexdigest(), jel)
 

@@ -23,8 +23,13 @@ def preset_path(name: str) -> Path:
 
 
 def load_track(name_or_path: str | Path) -> Track:
-    """A track from a preset name (``track7``), a folder holding track.json, or a track.json path."""
+    """A track from a preset name (``track7``), a folder holding track.json, a track.json path, or an OpenDRIVE
+    ``.xodr`` file (imported with its --auto route; see :mod:`bulletdrive.track.opendrive`)."""
     p = Path(name_or_path)
+    if p.suffix.lower() == ".xodr":
+        if not p.is_file():
+            raise BadInput(f"{p}: no such OpenDRIVE file")
+        return Track.load(p)
     if p.suffix == ".json" or p.exists() or len(p.parts) > 1:
         if p.is_dir():
             p = p / "track.json"

@@ -45,6 +45,7 @@ from bulletdrive.track.opendrive import (
     parse_route,
     parse_xodr,
     parse_xodr_bytes,
+    supported_copy,
 )
 from bulletdrive.track.spec import TrackSpec
 
@@ -644,7 +645,7 @@ class RoadTrack(Track):
         for lg in self.legs:
             el = self.od.roads[lg.road].element
             if el is not None and lg.road in used:
-                root.append(el)
+                root.append(supported_copy(el))
                 used.discard(lg.road)
         names = {lg.road for lg in self.legs}
         for jid, jel in sorted(self.od.junction_elements.items()):
