@@ -87,6 +87,8 @@ class RoadTrack(Track):
         self.legs = list(legs)
         self.closed = bool(closed)
         self.name = name or Path(od.source).stem
+        self.source = {"file": Path(od.source).name, "sha256": od.sha256}
+        """The .xodr this route was imported from (file name, SHA-256)."""
         self._leg_s0 = np.concatenate([[0.0], np.cumsum([od.roads[lg.road].length for lg in legs])])
         self.length_m = float(self._leg_s0[-1])
         self._build_pieces()
@@ -663,7 +665,7 @@ class RoadTrack(Track):
             "closed": self.closed,
             "length_m": self.length_m,
             "route": [{"road": lg.road, "sign": lg.sign} for lg in self.legs],
-            "source": {"file": Path(self.od.source).name, "sha256": self.od.sha256},
+            "source": dict(self.source),
             "xodr": ET.tostring(root, encoding="unicode"),
             "spec": self.spec.to_dict(),
         }
@@ -682,6 +684,9 @@ class RoadTrack(Track):
             if lg.road not in od.roads or lg.sign not in (1, -1):
                 raise BadInput(f"{where}: route road {lg.road!r} (sign {lg.sign}) is not in its xodr")
         track = cls(od, legs, closed, name)
+        src = data.get("source")
+        if isinstance(src, dict) and {"file", "sha256"} <= set(src):
+            track.source = {"file": str(src["file"]), "sha256": str(src["sha256"])}
         if abs(track.length_m - length) > 1e-6:
             raise BadInput(f"{where}: length_m {length} does not match the route ({track.length_m})")
         return track
