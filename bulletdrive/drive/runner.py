@@ -135,7 +135,12 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
     except FileNotFoundError as e:
         raise BadInput(f"--track: {e}") from None
     preset = load_preset(setup.controller)
-    distance = setup.distance_m if setup.distance_m is not None else setup.laps * track.length_m
+    if setup.distance_m is not None:
+        distance = setup.distance_m
+    elif track.closed:
+        distance = setup.laps * track.length_m
+    else:  # an open road is driven to its end (less a car length)
+        distance = max(0.0, track.length_m - setup.start_s_m - 10.0)
     if not (distance > 0 and math.isfinite(distance)):
         raise BadInput(f"--laps/--distance: expected a positive distance, got {distance}")
     camera = Camera().scaled(setup.width, setup.height)
