@@ -466,3 +466,62 @@ def agent_summary(traffic: AgentTraffic) -> dict[str, Any]:
         "headway_s": traffic.headway.tolist(),
         "lane_changes": traffic.lane_changes,
     }
+
+
+class OncomingTraffic:
+    """Cars on the opposite carriageway of an imported road: each keeps the centre of its opposite lane driving
+    against s (pure pursuit), at its desired speed capped by the curve speed profile, with IDM behind the
+    nearest oncoming car ahead of it in its lane. On an open road a car that reaches the start re-enters at the
+    far end (``recycle``)."""
+
+    def __init__(self, track: Track, config: AgentConfig, max_speed_mps: float) -> None:
+        self.track = track
+        self.cfg = config
+        self.max_speed_mps = max_speed_mps
+        self.profile = SpeedProfile(track, config.lat_accel_max_mps2, config.comfort_decel_mps2,
+                                    v_max_mps=max_speed_mps)
+        self.vehicle_index = np.zeros(0, dtype=int)
+        self.lane = np.zeros(0, dtype=int)
+        self.v0 = np.zeros(0)
+
+    def __len__(self) -> int:
+        return len(self.vehicle_index)
+
+    def add(self, vehicle_index: int, lane: int, v0: float) -> None:
+        """Register oncoming car ``vehicle_index`` in opposite lane ``lane`` with desired speed v0 [m/s]."""
+        self.vehicle_index = np.append(self.vehicle_index, vehicle_index)
+        self.lane = np.append(self.lane, lane)
+        self.v0 = np.append(self.v0, v0)
+
+    def control(self, state: np.ndarray, params: ParamArrays, k_us: np.ndarray,
+                snap: TrafficSnapshot) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """(steer [rad], accel [m/s^2]) per oncoming car and the world indices of cars to re-enter."""
+        c, track = self.cfg, self.track
+        oi = self.vehicle_index
+        s, v = snap.s[oi], np.maximum(state[oi, VX], 0.0)
+        ld = c.lookahead_min_m + c.lookahead_time_s * v
+        s_t = s - ld
+        if not track.closed:
+            s_t = np.clip(s_t, 0.0, track.length_m)
+        d_t = np.array([float(track.opposite_lane_d(int(k), float(q))) for k, q in zip(self.lane, s_t)])
+        d_t = np.where(np.isfinite(d_t), d_t, snap.d[oi])
+        target = track.pose(s_t, d_t)[:, :2]
+        sub = ParamArrays(*(getattr(params, f)[oi] for f in ParamArrays.__dataclass_fields__))
+        steer = pursuit_steer(state[oi], target, sub, k_us[oi])
+        gap = np.full(len(oi), np.inf)
+        dv = np.zeros(len(oi))
+        for a in range(len(oi)):
+            same = np.flatnonzero((self.lane == self.lane[a]) & (np.arange(len(oi)) != a))
+            if same.size:
+                ahead = s[a] - s[same]  # they drive towards smaller s
+                if track.closed:
+                    ahead = np.mod(ahead, track.length_m)
+                ok = ahead > 0
+                if ok.any():
+                    b = same[ok][np.argmin(ahead[ok])]
+                    gap[a] = float(np.min(ahead[ok])) - 0.5 * (snap.length[oi[a]] + snap.length[oi[b]])
+                    dv[a] = v[a] - v[b]
+        v0 = np.minimum(self.v0, self.profile(s))
+        accel = idm_accel(v, v0, gap, dv, c.accel_mps2, c.comfort_decel_mps2, c.min_gap_m, np.full(len(oi), 1.5))
+        recycle = [int(i) for i, q in zip(oi, s) if not track.closed and q < 12.0]
+        return steer, accel, recycle

@@ -20,12 +20,14 @@ import pybullet as p
 
 from bulletdrive.errors import BadInput
 from bulletdrive.sim import render as _render
-from bulletdrive.sim.agents import AgentConfig, AgentTraffic, TrafficSnapshot
+from bulletdrive.sim.agents import AgentConfig, AgentTraffic, OncomingTraffic, TrafficSnapshot
 from bulletdrive.sim.camera import vehicle_pose_matrix
 from bulletdrive.sim.cars import CAR_COLORS, HOST_COLOR, CarFactory, Color, body_center_x
 from bulletdrive.sim.scenery import load_scenery
 from bulletdrive.sim.vehicle import (
     STEER,
+    VY,
+    R,
     VX,
     YAW,
     ParamArrays,
@@ -164,6 +166,9 @@ class World:
         self._reach = np.zeros(0)
         self._claim = np.zeros(0, dtype=int)
         self._traffic = AgentTraffic(track, config.agents, config.agent_max_speed_mps)
+        self._oncoming = OncomingTraffic(track, config.agents, config.agent_max_speed_mps)
+        self.oncoming: list[Vehicle] = []
+        """Cars on the opposite carriageway (imported roads, :meth:`spawn_oncoming`)."""
         self._control_every = max(1, round(config.agents.control_period_s / config.dt_s))
         self._touching: set[tuple[int, int]] = set()
         self._contact_free_steps = 0
@@ -190,10 +195,13 @@ class World:
 
     # ------------------------------------------------------------------ spawning
     def _add_vehicle(
-        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool
+        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool,
+        reverse: bool = False,
     ) -> Vehicle:
         params = self.config.vehicle
         pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
+        if reverse:  # driving against s (the opposite carriageway)
+            pose[3] += math.pi
         body = self._cars.create(params, color, visible=visible)
         index = len(self.vehicles)
         vehicle = Vehicle(self, index, body, params, color, is_host)
@@ -300,6 +308,42 @@ class World:
         self.agents.append(vehicle)
         return vehicle
 
+    def spawn_oncoming(self, n: int, rng: np.random.Generator | None = None, speed_mps: float | None = None
+                       ) -> list[Vehicle]:
+        """Spawn ``n`` cars on the opposite carriageway of an imported road, driving against s, on free slots
+        every ``spawn_spacing_m`` ahead of the host (or of s = 0), in the opposite driving lanes."""
+        rng = self.rng if rng is None else rng
+        track = self.track
+        if n <= 0:
+            return []
+        if track.n_opposite == 0:
+            raise BadInput(f"oncoming agents: track {track.name!r} has no opposite carriageway")
+        spacing = self.config.spawn_spacing_m
+        s_ref = self._s[self.host.index] if self.host is not None else 0.0
+        slots = [(float(o), k) for o in np.arange(2 * spacing, 2 * spacing * (n + 3), spacing)
+                 for k in range(track.n_opposite)]
+        new: list[Vehicle] = []
+        for idx in rng.permutation(len(slots)):
+            if len(new) == n:
+                break
+            off, k = slots[idx]
+            s = s_ref + off
+            if not track.closed and not (20.0 <= s <= track.length_m - 10.0):
+                continue
+            s = float(track._wrap(s))
+            d = float(track.opposite_lane_d(k, s))
+            if not math.isfinite(d) or self._slot_taken(s, d, spacing):
+                continue
+            v0 = float(rng.uniform(0.6, 0.9) * self.config.agent_max_speed_mps) if speed_mps is None else speed_mps
+            color = CAR_COLORS[(len(self.agents) + len(self.oncoming)) % len(CAR_COLORS)]
+            vehicle = self._add_vehicle(s, d, v0, color, False, True, reverse=True)
+            self._oncoming.add(vehicle.index, k, v0)
+            self.oncoming.append(vehicle)
+            new.append(vehicle)
+        if len(new) < n:
+            raise BadInput(f"oncoming agents: only {len(new)} of {n} fit on track {track.name!r}")
+        return new
+
     def _slot_taken(self, s: float, d: float, spacing: float) -> bool:
         if not self.vehicles:
             return False
@@ -316,7 +360,7 @@ class World:
         ``agents.control_period_s``, the host keeps its last command, all cars move by the single-track
         model; contacts between cars are detected at every step."""
         dt = self.config.dt_s
-        n_agents = len(self._traffic)
+        n_agents = len(self._traffic) + len(self._oncoming)
         for _ in range(int(n)):
             if n_agents and self._k % self._control_every == 0:
                 self._control_agents()
@@ -329,10 +373,27 @@ class World:
 
     def _control_agents(self) -> None:
         snap = self.snapshot()
-        steer, accel = self._traffic.control(self._X, self._P, self._k_us, snap, self.t, self.rng)
-        ai = self._traffic.vehicle_index
-        self._steer_cmd[ai] = steer
-        self._accel_cmd[ai] = accel
+        if len(self._traffic):
+            steer, accel = self._traffic.control(self._X, self._P, self._k_us, snap, self.t, self.rng)
+            ai = self._traffic.vehicle_index
+            self._steer_cmd[ai] = steer
+            self._accel_cmd[ai] = accel
+        if len(self._oncoming):
+            steer, accel, recycle = self._oncoming.control(self._X, self._P, self._k_us, snap)
+            oi = self._oncoming.vehicle_index
+            self._steer_cmd[oi] = steer
+            self._accel_cmd[oi] = accel
+            for i in recycle:  # open road: re-enter at the far end, same lane and speed
+                k = int(self._oncoming.lane[list(oi).index(i)])
+                s = self.track.length_m - 12.0
+                d = float(self.track.opposite_lane_d(k, s))
+                if not math.isfinite(d) or self._slot_taken(s, d, self.config.spawn_spacing_m):
+                    continue
+                pose = np.asarray(self.track.pose(s, d), dtype=float)
+                self._X[i, [X, Y, YAW]] = pose[0], pose[1], pose[3] + math.pi
+                self._X[i, VY] = 0.0
+                self._X[i, R] = 0.0
+                self._relocate(i)
 
     def snapshot(self) -> TrafficSnapshot:
         """Lane coordinates, speeds and sizes of all cars now (index = vehicle id)."""
@@ -371,7 +432,8 @@ class World:
             track = self.track
             s0 = self._s[idx]
             k0 = np.asarray(track.curvature(s0))
-            s = s0 + self._X[idx, VX] * (self.t - self._s_t[idx]) / np.maximum(1.0 - k0 * self._d[idx], 0.05)
+            along_s = np.cos(self._X[idx, YAW] - np.asarray(track.heading(s0)))  # -1 for oncoming cars
+            s = s0 + along_s * self._X[idx, VX] * (self.t - self._s_t[idx]) / np.maximum(1.0 - k0 * self._d[idx], 0.05)
             for _ in range(8):
                 pose = track.pose(s)
                 rx, ry = xy[:, 0] - pose[:, 0], xy[:, 1] - pose[:, 1]

@@ -347,6 +347,15 @@ class Track:
             return 0.0
         return math.inf
 
+    @property
+    def n_opposite(self) -> int:
+        """Number of driving lanes of the opposite carriageway (0: none, as on procedural tracks)."""
+        return 0
+
+    def opposite_lane_d(self, k: int, s: Any) -> float | np.ndarray:
+        """Centre offset of opposite driving lane k (0 = nearest the centre line) at s [m], NaN where absent."""
+        raise ValueError(f"{self.name} has no opposite carriageway")
+
     def host_edges_d(self, s: Any = 0.0) -> tuple[Any, Any]:
         """Lateral offsets of the right and left edges of the host's carriageway at s [m]."""
         return self.line_d_at(0, s), self.line_d_at(self.n_lanes, s)

@@ -542,6 +542,31 @@ class RoadTrack(Track):
         bad = np.flatnonzero(~ok)
         return float(u[bad[0]]) if bad.size else math.inf
 
+    @property
+    def n_opposite(self) -> int:
+        return max((sum(1 for ln in sec.opp if ln.drivable) for sec in self._sections), default=0)
+
+    def opposite_lane_d(self, k: int, s: Any) -> float | np.ndarray:
+        """Centre of the k-th driving lane (counted from the centre line) of the opposite carriageway [m]."""
+        shape = np.shape(s)
+        sw = np.atleast_1d(self._wrap(s)).astype(float)
+        _, c = self._cross(sw)
+        out = np.full(sw.shape, np.nan)
+        si = self._sec_index(sw)
+        n = self.n_lanes
+        for i in np.unique(si):
+            sec = self._sections[int(i)]
+            drv = [q for q, ln in enumerate(sec.opp) if ln.drivable]
+            if k >= len(drv):
+                continue
+            q = drv[k]
+            j_centre = n + len(sec.e_in)
+            inner, outer = (j_centre if q == 0 else j_centre + q), j_centre + 1 + q
+            m = si == i
+            out[m] = 0.5 * (c[inner][m] + c[outer][m])
+        out = out.reshape(shape)
+        return float(out) if out.ndim == 0 else out
+
     def host_edges_d(self, s: Any = 0.0) -> tuple[Any, Any]:
         return self.line_d_at(0, s), self.line_d_at(self.n_lanes, s)
 
