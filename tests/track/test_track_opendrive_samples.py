@@ -240,3 +240,20 @@ def test_town04_auto_finds_the_closed_highway_loop(samples) -> None:
     assert tr.max_abs_curvature <= 1.0 / 50.0 + 1e-12
     # a lane present along the whole loop (the host's default lane)
     assert bool(np.all(tr.lane_usable(tr.default_lane, np.arange(0.0, tr.length_m, 2.0))))
+
+
+@pytest.mark.slow
+def test_collect_on_an_imported_road(samples, tmp_path) -> None:
+    """`collect --tracks road.xodr`: labelled frames on an imported road with agents (the 2+1 road)."""
+    import json
+
+    from bulletdrive.data.collect import run_collect
+
+    out = run_collect(out=tmp_path / "ds", tracks=str(samples / "two_plus_one.xodr"), frames=4,
+                      resolution=(160, 120), agents=2, frames_per_unit=2, renderer="tiny", seed=3, progress=False)
+    recs = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    assert len(recs) == 4
+    tr = road_from_xodr(samples / "two_plus_one.xodr")
+    for r in recs:
+        assert tr.lane_usable(int(r["lane"]), float(r["s"]))
+        assert abs(r["lane_width_m"] - float(tr.lane_width(int(r["lane"]), float(r["s"])))) < 1e-9
