@@ -73,6 +73,8 @@ class WorldConfig:
     """Agent behaviour."""
     spawn_spacing_m: float = 30.0
     """Longitudinal spacing of the spawn slots and the minimum gap to a car in the same lane [m]."""
+    recycle_agents: bool = True
+    """Open roads: agents near the end re-enter at the start (oncoming ones at the far end)."""
 
     def __post_init__(self) -> None:
         if not (self.dt_s > 0 and math.isfinite(self.dt_s)):
@@ -378,6 +380,8 @@ class World:
             ai = self._traffic.vehicle_index
             self._steer_cmd[ai] = steer
             self._accel_cmd[ai] = accel
+            if not self.track.closed and self.config.recycle_agents:
+                self._recycle_agents(snap)
         if len(self._oncoming):
             steer, accel, recycle = self._oncoming.control(self._X, self._P, self._k_us, snap)
             oi = self._oncoming.vehicle_index
@@ -394,6 +398,30 @@ class World:
                 self._X[i, VY] = 0.0
                 self._X[i, R] = 0.0
                 self._relocate(i)
+
+    def _recycle_agents(self, snap: TrafficSnapshot) -> None:
+        """Open road: an agent within 25 m of the end re-enters at s = 12 m (a free slot in a lane that goes
+        on), so traffic does not pile up at the end of the road."""
+        tr = self._traffic
+        for a, i in enumerate(tr.vehicle_index):
+            if snap.s[i] < self.track.length_m - 25.0:
+                continue
+            s = 12.0
+            for lane in sorted(range(self.track.n_lanes), key=lambda k: abs(k - int(tr.lane[a]))):
+                if not self.track.lane_usable_ahead(lane, s, 60.0):
+                    continue
+                d = float(self.track.lane_d(lane, s))
+                if self._slot_taken(s, d, self.config.spawn_spacing_m):
+                    continue
+                pose = np.asarray(self.track.pose(s, d), dtype=float)
+                self._X[i, [X, Y, YAW]] = pose[0], pose[1], pose[3]
+                self._X[i, VY] = 0.0
+                self._X[i, R] = 0.0
+                tr.lane[a] = lane
+                tr.lc_from_d[a] = 0.0
+                tr.lc_t0[a] = -math.inf
+                self._relocate(int(i))
+                break
 
     def snapshot(self) -> TrafficSnapshot:
         """Lane coordinates, speeds and sizes of all cars now (index = vehicle id)."""
