@@ -46,7 +46,7 @@ def bench_render(
                 out[f"{kind}_{w}x{h}"] = {"render_ms_median": float("nan")}
             continue
         with world:
-            host = world.spawn_host(0.3 * tr.length_m, tr.n_lanes // 2, 0.0, 15.0)
+            host = world.spawn_host(0.3 * tr.length_m, tr.default_lane, 0.0, 15.0)
             world.spawn_agents(agents, rng=np.random.default_rng(seed))
             world.step(50)
             for w, h in sizes:
