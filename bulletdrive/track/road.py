@@ -69,8 +69,10 @@ class _Section:
     run: list[Lane]
     slot_lane: list[Lane | None]  # per slot g (0 = rightmost)
     lines: list[tuple[int, Lane | None]]  # (j, lane whose outer edge it is; None = centre), right to left
+    s0_leg: float = 0.0  # route s where the leg starts
 
     def road_s(self, s: np.ndarray) -> np.ndarray:
+        """Road s [m] of route s [m] within this section's leg."""
         return self.road_s0 + self.sign * (s - self.s0_leg)
 
 
@@ -259,8 +261,7 @@ class RoadTrack(Track):
                 lo, hi = (drv[0], drv[-1] + 1) if drv else (0, 0)
                 sec = _Section(self._leg_s0[i] + a, self._leg_s0[i] + b, i, road, lg.sign,
                                0.0 if lg.sign > 0 else road.length, ls, host, ls.side(-hs), host[:lo], host[hi:],
-                               host[lo:hi], [], [])
-                sec.s0_leg = self._leg_s0[i]  # type: ignore[attr-defined]
+                               host[lo:hi], [], [], float(self._leg_s0[i]))
                 secs.append(sec)
         self._sections = secs
         self._sec_s0 = np.array([x.s0 for x in secs])
@@ -369,10 +370,6 @@ class RoadTrack(Track):
                 lines.append((n + k1 + 1 + k, ln))
             sec.lines = lines
         self._line_ids = sorted({j for sec in secs for j, _ in sec.lines})
-        # slots whose lane never exists in a section are phantoms there (zero width)
-        for i, sec in enumerate(secs):
-            sec.phantom = [ln is None for ln in sec.slot_lane]  # type: ignore[attr-defined]
-        self._slot_usable_cache: dict[int, np.ndarray] = {}
 
     def _sec_index(self, s: np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(self._sec_s0, s, side="right") - 1, 0, len(self._sections) - 1)
@@ -386,7 +383,7 @@ class RoadTrack(Track):
         for i in np.unique(si):
             sec = self._sections[int(i)]
             m = si == i
-            rs = sec.road_s0 + sec.sign * (s[m] - sec.s0_leg)  # type: ignore[attr-defined]
+            rs = sec.road_s(s[m])
             f = sec.sign ** deriv
             dc = sec.sign * f * eval_polys(sec.road.lane_offset, rs, deriv)
             ds_sec = rs - sec.lanes.s
@@ -399,7 +396,6 @@ class RoadTrack(Track):
             b = dc.copy()
             for ln in sec.e_in:
                 b = b + hs * width(ln)
-            inner_run = b.copy()
             # slots from the innermost (n-1) to 0
             edges = {}
             for g in range(self.n_lanes - 1, -1, -1):
@@ -432,7 +428,6 @@ class RoadTrack(Track):
                 else:
                     v = oedges[j - n - k1 - 1]
                 out[j][m] = v
-            del inner_run
         return s, out
 
     # ---------------------------------------------------------------- lane queries (general interface)
@@ -574,9 +569,6 @@ class RoadTrack(Track):
         _, c = self._cross(np.array([s]))
         return [g for g in range(self.n_lanes) if float(c[g + 1][0] - c[g][0]) > 1e-6]
 
-    def lane_center_d_default(self, lane: int) -> float:
-        return float(self.lane_d(lane, 0.0))
-
     def is_dashed(self, j: int) -> bool:
         return any(p.type != "solid" for p in self.mark_pieces(j))
 
@@ -646,7 +638,7 @@ class RoadTrack(Track):
                 src = ln if ln is not None else sec.lanes.lanes.get(0)
                 if src is None or not src.marks:
                     return "none"
-                rs = sec.road_s0 + sec.sign * (float(s) - sec.s0_leg) - sec.lanes.s  # type: ignore[attr-defined]
+                rs = float(sec.road_s(np.array(float(s)))) - sec.lanes.s
                 offs = [m.s_offset for m in src.marks]
                 k = int(np.clip(np.searchsorted(offs, rs, side="right") - 1, 0, len(offs) - 1))
                 return src.marks[k].type if rs >= offs[0] - 1e-9 else "none"
