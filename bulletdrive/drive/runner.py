@@ -58,6 +58,9 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
+    camera: str | None = None
+    """Camera preset name or camera file (``--camera``); None: the default camera. It is scaled to ``width``
+    at its own aspect ratio."""
     runtime: str = "fast"
     """Segmenter runtime (see ``bulletdrive.models.segmenter``: torch, onnxruntime, openvino, ..., fast).
     ``fast`` (OpenVINO int8 where available) is the default: on the 2-core CPU machine it runs DSUNet about
@@ -105,6 +108,18 @@ class Frame:
     gt: LaneGroundTruth
     estimate: PathEstimate
     blank: bool
+
+
+def drive_camera(setup: DriveSetup) -> Camera:
+    """The host camera of a drive: ``setup.camera`` (preset/file) scaled to ``setup.width`` at its own aspect
+    ratio, else the default camera at ``setup.width`` x ``setup.height``."""
+    if not setup.camera:
+        return Camera().scaled(setup.width, setup.height)
+    from bulletdrive.cameras import load_camera
+
+    cam = load_camera(setup.camera)
+    h = max(2, int(round(setup.width * cam.height / cam.width / 2)) * 2)
+    return cam if (cam.width, cam.height) == (setup.width, h) else cam.scaled(setup.width, h)
 
 
 @dataclass
@@ -207,7 +222,7 @@ class ClosedLoop:
 
         self.model, self.setup, self.hooks = str(model), setup, tuple(hooks)
         self.track, self.preset, self.distance_m, self.lane = _resolve(setup)
-        self.camera = Camera().scaled(setup.width, setup.height)
+        self.camera = drive_camera(setup)
         if perception is None:
             perception = make_drive_perception(self.model, self.camera, setup)
         else:
@@ -402,6 +417,15 @@ class ClosedLoop:
         self._s_prev = s_now
         return s_now, d_now
 
+    def distance_now_m(self) -> float:
+        """Distance driven along the centerline up to now [m] (``driven_m`` counts to the last control
+        tick; the run ends at the first control tick where it reaches ``distance_m``)."""
+        track = self.track
+        ds = float(self.world.lane_coordinates()[0][self.host.index]) - self._s_prev
+        if track.closed:
+            ds = (ds + 0.5 * track.length_m) % track.length_m - 0.5 * track.length_m
+        return self.driven_m + ds
+
     def _end_reason(self, t: float, vx: float, d_now: float) -> str:
         if self.driven_m >= self.distance_m:
             return "distance reached"
@@ -486,6 +510,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         try:
             while loop.tick():
                 bar.advance(loop.driven_m)
+            bar.advance(loop.driven_m)  # the last control tick ended the run
         finally:
             bar.close()
         return loop.finish()
@@ -547,15 +572,15 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               record: str | Path | None = None, camera_hz: float = 10.0, renderer: str = "auto",
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
-              runtime: str = "fast", command: str = "") -> dict[str, Any]:
+              runtime: str = "fast", command: str = "", camera: str | None = None) -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
     writes the Fig. 2 panels as an MP4; ``record`` an MCAP log (bulletdrive.replay.record.McapRecorder)."""
     if report is not None:
-        rp = Path(report)
-        if rp.exists() and not rp.is_dir():
-            raise BadInput(f"--report {rp}: exists and is not a folder")
+        from bulletdrive.io import check_output_path
+
+        check_output_path(report, "--report", folder=True)
     for flag, target in (("--video", video), ("--record", record)):
         if target is not None and Path(target).is_dir():
             raise BadInput(f"{flag} {target}: is a folder, expected a file name")
@@ -568,8 +593,25 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        perception_latency_s=float(perception_latency_s), renderer=renderer,
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
-                       perception_config=perception_config, runtime=runtime)
-    result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+                       perception_config=perception_config, runtime=runtime, camera=camera)
+    if camera is not None:
+        drive_camera(setup)  # a bad --camera is a one-line error before anything runs
+    try:
+        result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    except BadInput:
+        raise  # rejected before the drive started: nothing was written
+    except Exception as e:
+        if report is not None:  # honest outputs: the report folder says the drive did not complete
+            from bulletdrive.drive.report import REPORT_FILES
+            from bulletdrive.io import write_incomplete
+
+            write_incomplete(report, e, REPORT_FILES, {"model": str(model), "track": str(track), "seed": int(seed),
+                                                       "controller": str(controller), "completed": False})
+        raise
+    result.metrics["camera"] = str(camera) if camera is not None else "default"
+    result.metrics["complete"] = bool(result.metrics.get("completed"))
+    if not result.metrics["complete"]:
+        result.metrics.setdefault("error", result.metrics.get("end_reason") or "the drive ended early")
     if video is not None:
         result.metrics["video"] = str(video)
     if record is not None:
