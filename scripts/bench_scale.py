@@ -53,7 +53,7 @@ def bench_sweep(tmp: Path) -> dict:
     return res
 
 
-def bench_ddp(tmp: Path, steps: int) -> dict:
+def bench_ddp(tmp: Path, steps: int, input_hw: tuple[int, int], batch: int) -> dict:
     from bulletdrive.models.training import run_train
     from tests.models.conftest import write_dataset
 
@@ -62,9 +62,9 @@ def bench_ddp(tmp: Path, steps: int) -> dict:
     for nproc in (1, 2):
         load0 = _load()
         t0 = time.perf_counter()
-        r = run_train(model="dsunet", data=data, out=tmp / f"ddp{nproc}" / "m.safetensors", batch=8, epochs=100,
-                      max_steps=steps, input_hw=(128, 256), precision="fp32", progress=False, nproc=nproc,
-                      max_val_frames=4)
+        r = run_train(model="dsunet", data=data, out=tmp / f"ddp{nproc}" / "m.safetensors", batch=batch,
+                      epochs=100, max_steps=steps, input_hw=input_hw, precision="fp32", progress=False,
+                      nproc=nproc, max_val_frames=4)
         wall = time.perf_counter() - t0
         res[f"nproc{nproc}"] = {"steps": r["steps"], "train_s": r["seconds"], "steps_per_s": r["steps"] / r["seconds"],
                                 "wall_s_with_startup": wall, "load_start": load0, "load_end": _load()}
@@ -76,6 +76,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--ddp-input", default="128x256", help="network input HxW of the DDP figure")
+    ap.add_argument("--ddp-batch", type=int, default=8, help="batch of one step over all processes")
     ap.add_argument("--sections", default="collect,sweep,ddp")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
@@ -96,7 +98,8 @@ def main() -> None:
         for s in args.sections.split(","):
             t0 = time.perf_counter()
             result[s] = {"collect": lambda: bench_collect(tmp, args.frames), "sweep": lambda: bench_sweep(tmp),
-                         "ddp": lambda: bench_ddp(tmp, args.steps)}[s]()
+                         "ddp": lambda: bench_ddp(tmp, args.steps, tuple(int(v) for v in args.ddp_input.split("x")),
+                                                  args.ddp_batch)}[s]()
             result[s]["section_s"] = time.perf_counter() - t0
             print(json.dumps({s: result[s]}), file=sys.stderr, flush=True)
     ray.shutdown()
