@@ -129,12 +129,10 @@ def plot_curve(history: dict, path: Path, title: str) -> None:
     """Training loss per step (raw and smoothed) and validation F1 per evaluation, as a PNG."""
     import io
 
-    import matplotlib
+    from matplotlib.figure import Figure  # an Agg-rendered figure: no pyplot, no process-wide backend
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    fig = Figure(figsize=(7, 4), dpi=100)
+    ax = fig.subplots()
     steps, loss = np.asarray(history["step"]), np.asarray(history["loss"])
     if len(loss):
         ax.plot(steps, loss, color="0.8", lw=0.6, label="loss (step)")
@@ -156,7 +154,6 @@ def plot_curve(history: dict, path: Path, title: str) -> None:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -285,6 +282,23 @@ class _Run:
         return len(self.frames)
 
 
+def _torch_threads_restored(fn):
+    """Run ``fn`` and put torch's intra-op thread count back afterwards (``train`` sets it from its
+    ``threads`` argument): a library call leaves no process-wide change behind."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        before = torch.get_num_threads()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            torch.set_num_threads(before)
+
+    return wrapper
+
+
+@_torch_threads_restored
 def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[int], str]],
           val_sources: Sequence[tuple[LaneFrames, Sequence[int], str]], out: str | Path,
           resume: bool = False, init: str | Path | None = None, threads: int | None = None,
@@ -352,10 +366,19 @@ def _load_state(path: Path, model: str) -> dict:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
         raise BadInput(f"{path}: corrupt training state ({' '.join(str(e).split())[:150]})") from None
-    if not isinstance(state, dict) or state.get("model") != model:
-        got = state.get("model") if isinstance(state, dict) else None
-        raise BadInput(f"{path}: training state is for model {got!r}, not {model!r}")
+    if not isinstance(state, dict):
+        raise BadInput(f"{path}: training state is a {type(state).__name__}, expected a dict")
+    if state.get("model") != model:
+        raise BadInput(f"{path}: training state is for model {state.get('model')!r}, not {model!r}")
+    for key, tp in _STATE_KEYS.items():
+        if not isinstance(state.get(key), tp) or isinstance(state.get(key), bool):
+            raise BadInput(f"{path}: training state field {key!r} is missing or of the wrong type")
     return state
+
+
+_STATE_KEYS = {"model": str, "weights": dict, "optimizer": dict, "step": int, "epoch": int,
+               "elapsed_s": (int, float), "history": dict, "best": dict, "torch_rng": torch.Tensor}
+"""The fields of a ``.state.pt`` and their types (checked before any is used)."""
 
 
 def _setup(cfg: TrainConfig, dist: _Dist, device: torch.device, train_sources, val_sources, out: Path,
@@ -366,7 +389,13 @@ def _setup(cfg: TrainConfig, dist: _Dist, device: torch.device, train_sources, v
     model = create_model(cfg.model, **cfg.model_kwargs)
     state = _load_state(paths["state"], cfg.model) if resume else None
     if state is not None:
-        model.load_state_dict(state["weights"])
+        try:
+            model.load_state_dict(state["weights"])
+        except (RuntimeError, TypeError, KeyError, AttributeError) as e:
+            raise BadInput(f"{paths['state']}: training state weights do not fit {cfg.model!r} "
+                           f"({' '.join(str(e).split())[:150]})") from None
+        if not all(bool(torch.isfinite(t).all()) for t in model.state_dict().values() if t.is_floating_point()):
+            raise BadInput(f"{paths['state']}: training state weights hold NaN or inf")
     elif init is not None:
         init_model, _ = load_checkpoint(init, architecture=cfg.model)
         model.load_state_dict(init_model.state_dict())
@@ -398,10 +427,14 @@ def _setup(cfg: TrainConfig, dist: _Dist, device: torch.device, train_sources, v
                frames=frames, val_list=val_list, total_steps=total_steps, steps_per_epoch=steps_per_epoch,
                base_meta=base_meta, data_info=data_info)
     if state is not None:
-        opt.load_state_dict(state["optimizer"])
-        run.step, run.epoch, run.elapsed = int(state["step"]), int(state["epoch"]), float(state["elapsed_s"])
-        run.history, run.best = state["history"], state["best"]
-        torch.set_rng_state(state["torch_rng"])
+        try:
+            opt.load_state_dict(state["optimizer"])
+            run.step, run.epoch, run.elapsed = int(state["step"]), int(state["epoch"]), float(state["elapsed_s"])
+            run.history, run.best = state["history"], state["best"]
+            torch.set_rng_state(state["torch_rng"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise BadInput(f"{paths['state']}: training state does not fit this run "
+                           f"({type(e).__name__}: {' '.join(str(e).split())[:150]})") from None
     return run
 
 
