@@ -62,7 +62,11 @@ def save_checkpoint(path: str | Path, model: nn.Module, meta: dict[str, Any], ha
         if half and v.is_floating_point():
             v = v.half()
         tensors[k] = v.contiguous()
-    data = save(tensors, metadata={_META_KEY: json.dumps(meta, sort_keys=True)})
+    # NaN / inf (e.g. the precision of a validation without a positive pixel) become null: read_metadata
+    # accepts standard JSON only
+    from bulletdrive.io import dumps_json
+
+    data = save(tensors, metadata={_META_KEY: json.dumps(json.loads(dumps_json(meta)), sort_keys=True)})
     atomic_write_bytes(path, data)
     return Path(path)
 
