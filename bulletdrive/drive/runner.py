@@ -185,10 +185,15 @@ def _resolve(setup: DriveSetup) -> tuple[Any, Any, float, int]:
     except FileNotFoundError as e:
         raise BadInput(f"--track: {e}") from None
     preset = load_preset(setup.controller)
-    distance = setup.distance_m if setup.distance_m is not None else setup.laps * track.length_m
+    if setup.distance_m is not None:
+        distance = setup.distance_m
+    elif track.closed:
+        distance = setup.laps * track.length_m
+    else:  # an open road is driven to its end (less a car length)
+        distance = max(0.0, track.length_m - setup.start_s_m - 10.0)
     if not (distance > 0 and math.isfinite(distance)):
         raise BadInput(f"--laps/--distance: expected a positive distance, got {distance}")
-    lane = track.n_lanes // 2 if setup.lane is None else int(setup.lane)
+    lane = track.default_lane if setup.lane is None else int(setup.lane)
     if not 0 <= lane < track.n_lanes:
         raise BadInput(f"lane {lane}: {track.name} has lanes 0..{track.n_lanes - 1}")
     return track, preset, float(distance), lane
@@ -267,7 +272,7 @@ class ClosedLoop:
 
     def _init_state(self) -> None:
         track = self.track
-        self.lane_center_d = track.lane_center_d(self.lane)
+        self.lane_center_d = float(track.lane_d(self.lane, self.setup.start_s_m))
         self.dlog = DriveLog(lane_width_m=track.lane_width_m, car_half_width_m=0.5 * self.host.params.width_m)
         self._queue: deque[_Queued] = deque()
         self._odo = _Odometry()
@@ -390,9 +395,10 @@ class ClosedLoop:
         ctrl_ms = 1e3 * (time.perf_counter() - t_c)
         self.host.command(steer, accel)
         s_now, d_now = self._advance_distance()
+        self.lane_center_d = float(self.track.lane_d(self.lane, s_now))  # lanes may vary along s
         lat_err = d_now - self.lane_center_d
         self.dlog.add_step(t, st, lat_err, s_now, steer, accel, rec, self.lon.last_record, ctrl_ms, gap,
-                           float(self.track.curvature_at(s_now, self.lane_center_d)))
+                           float(self.track.lane_curvature(self.lane, s_now)))
         if self._recorder is not None:
             self._recorder.write_odometry(t, st)
             self._recorder.write_vehicle(t, st.speed, st.steer)
