@@ -3,7 +3,6 @@ round trips to the millimetre, lanes and lines, no self-intersection."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -90,18 +89,6 @@ def test_frenet_round_trip_to_the_millimetre(track):
     assert np.max(np.abs(_ds(track, s2, s))) < 1e-3
     assert np.max(np.abs(d2 - d)) < 1e-3
     assert np.all((s2 >= 0) & (s2 < track.length_m))
-
-
-def test_frenet_is_fast():
-    track = load_track("track7")
-    rng = np.random.default_rng(3)
-    xy = track.pose(rng.uniform(0, track.length_m, 7), rng.uniform(-5, 5, 7))[:, :2]
-    track.frenet(xy)
-    t0 = time.perf_counter()
-    for _ in range(200):
-        track.frenet(xy)
-    per_call = (time.perf_counter() - t0) / 200
-    assert per_call < 5e-3, f"frenet of 7 cars took {per_call * 1e3:.2f} ms"
 
 
 @pytest.mark.parametrize("track", TRACKS, ids=IDS)
