@@ -23,6 +23,7 @@ from bulletdrive.sim import render as _render
 from bulletdrive.sim.agents import (
     AgentConfig,
     AgentTraffic,
+    OncomingTraffic,
     TrafficSnapshot,
     lane_occupancy,
     nearest_in_lanes,
@@ -33,6 +34,8 @@ from bulletdrive.sim.cars import CAR_COLORS, HOST_COLOR, CarFactory, Color, body
 from bulletdrive.sim.scenery import load_scenery
 from bulletdrive.sim.vehicle import (
     STEER,
+    VY,
+    R,
     VX,
     YAW,
     ParamArrays,
@@ -78,6 +81,8 @@ class WorldConfig:
     """Agent behaviour."""
     spawn_spacing_m: float = 30.0
     """Longitudinal spacing of the spawn slots and the minimum gap to a car in the same lane [m]."""
+    recycle_agents: bool = True
+    """Open roads: agents near the end re-enter at the start (oncoming ones at the far end)."""
 
     def __post_init__(self) -> None:
         if not (self.dt_s > 0 and math.isfinite(self.dt_s)):
@@ -183,14 +188,15 @@ class World:
         self._reach = np.zeros(0)
         self._claim = np.zeros(0, dtype=int)
         self._traffic = AgentTraffic(track, config.agents, config.agent_max_speed_mps)
+        self._oncoming = OncomingTraffic(track, config.agents, config.agent_max_speed_mps)
+        self.oncoming: list[Vehicle] = []
+        """Cars on the opposite carriageway (imported roads, :meth:`spawn_oncoming`)."""
         self._control_every = max(1, round(config.agents.control_period_s / config.dt_s))
         self._touching: set[tuple[int, int]] = set()
         self._contact_free_steps = 0
         self.contact_events: list[tuple[float, int, int]] = []
         """(t [s], vehicle id a, vehicle id b) each time two cars start touching (a < b)."""
-        self._has_relief = bool(
-            getattr(track.spec, "elevation_m", 0.0) or getattr(track.spec, "banking_rad", 0.0)
-        )
+        self._has_relief = bool(track.has_relief)
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
@@ -211,10 +217,13 @@ class World:
 
     # ------------------------------------------------------------------ spawning
     def _add_vehicle(
-        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool
+        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool,
+        reverse: bool = False,
     ) -> Vehicle:
         params = self.config.vehicle
         pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
+        if reverse:  # driving against s (the opposite carriageway)
+            pose[3] += math.pi
         body = self._cars.create(params, color, visible=visible)
         index = len(self.vehicles)
         vehicle = Vehicle(self, index, body, params, color, is_host)
@@ -255,7 +264,7 @@ class World:
         the lane centre [m], aligned with the lane, at ``speed_mps``."""
         if self.host is not None:
             raise RuntimeError("this world already has a host")
-        d = self.track.lane_center_d(lane) + offset_m
+        d = float(self.track.lane_d(lane, s_m)) + offset_m
         self.host = self._add_vehicle(s_m, d, speed_mps, HOST_COLOR, True, self.config.host_visible)
         return self.host
 
@@ -275,6 +284,7 @@ class World:
         offsets = np.arange(spacing, reach + 1e-9, spacing)
         offsets = np.concatenate([offsets, -offsets])
         slots = [(float(o), k) for o in offsets for k in range(track.n_lanes)]
+        ahead = 2.0 * spacing
         order = rng.permutation(len(slots))
         new: list[Vehicle] = []
         for idx in order:
@@ -284,7 +294,9 @@ class World:
             s = s_ref + off
             if not track.closed and not (10.0 <= s <= track.length_m - 10.0):
                 continue
-            d = track.lane_center_d(lane)
+            if not track.lane_usable_ahead(lane, float(track._wrap(s)), ahead):
+                continue  # never spawn into a lane that ends (or does not exist) here
+            d = float(track.lane_d(lane, s))
             if self._slot_taken(s, d, spacing):
                 continue
             speed = rng.uniform(0.6, 0.9) * self.config.agent_max_speed_mps
@@ -309,7 +321,7 @@ class World:
         ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
         rng = self.rng if rng is None else rng
         color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
-        vehicle = self._add_vehicle(s_m, self.track.lane_center_d(lane), speed_mps, color, False, True)
+        vehicle = self._add_vehicle(s_m, float(self.track.lane_d(lane, s_m)), speed_mps, color, False, True)
         self._traffic.add(vehicle.index, lane, rng, self.t)
         if desired_speed_mps is not None:  # a fixed desired speed (never re-drawn)
             self._traffic.v0[-1] = desired_speed_mps
@@ -318,6 +330,42 @@ class World:
         self.agents.append(vehicle)
         return vehicle
 
+    def spawn_oncoming(self, n: int, rng: np.random.Generator | None = None, speed_mps: float | None = None
+                       ) -> list[Vehicle]:
+        """Spawn ``n`` cars on the opposite carriageway of an imported road, driving against s, on free slots
+        every ``spawn_spacing_m`` ahead of the host (or of s = 0), in the opposite driving lanes."""
+        rng = self.rng if rng is None else rng
+        track = self.track
+        if n <= 0:
+            return []
+        if track.n_opposite == 0:
+            raise BadInput(f"oncoming agents: track {track.name!r} has no opposite carriageway")
+        spacing = self.config.spawn_spacing_m
+        s_ref = self._s[self.host.index] if self.host is not None else 0.0
+        slots = [(float(o), k) for o in np.arange(2 * spacing, 2 * spacing * (n + 3), spacing)
+                 for k in range(track.n_opposite)]
+        new: list[Vehicle] = []
+        for idx in rng.permutation(len(slots)):
+            if len(new) == n:
+                break
+            off, k = slots[idx]
+            s = s_ref + off
+            if not track.closed and not (20.0 <= s <= track.length_m - 10.0):
+                continue
+            s = float(track._wrap(s))
+            d = float(track.opposite_lane_d(k, s))
+            if not math.isfinite(d) or self._slot_taken(s, d, spacing):
+                continue
+            v0 = float(rng.uniform(0.6, 0.9) * self.config.agent_max_speed_mps) if speed_mps is None else speed_mps
+            color = CAR_COLORS[(len(self.agents) + len(self.oncoming)) % len(CAR_COLORS)]
+            vehicle = self._add_vehicle(s, d, v0, color, False, True, reverse=True)
+            self._oncoming.add(vehicle.index, k, v0)
+            self.oncoming.append(vehicle)
+            new.append(vehicle)
+        if len(new) < n:
+            raise BadInput(f"oncoming agents: only {len(new)} of {n} fit on track {track.name!r}")
+        return new
+
     def _slot_taken(self, s: float, d: float, spacing: float) -> bool:
         if not self.vehicles:
             return False
@@ -325,7 +373,7 @@ class World:
         if self.track.closed:
             L = self.track.length_m
             ds = np.mod(ds + 0.5 * L, L) - 0.5 * L
-        same_lane = np.abs(self._d - d) < 0.5 * self.track.lane_width_m
+        same_lane = np.abs(self._d - d) < 0.5 * float(self.track.lane_width_m)
         return bool(np.any(same_lane & (np.abs(ds) < spacing - 1e-6)))
 
     # ------------------------------------------------------------------ stepping
@@ -334,7 +382,7 @@ class World:
         ``agents.control_period_s``, the host keeps its last command, all cars move by the single-track
         model; contacts between cars are detected at every step."""
         dt = self.config.dt_s
-        n_agents = len(self._traffic)
+        n_agents = len(self._traffic) + len(self._oncoming)
         for _ in range(int(n)):
             if n_agents and self._k % self._control_every == 0:
                 self._control_agents()
@@ -347,10 +395,53 @@ class World:
 
     def _control_agents(self) -> None:
         snap = self.snapshot()
-        steer, accel = self._traffic.control(self._X, self._P, self._k_us, snap, self.t, self.rng)
-        ai = self._traffic.vehicle_index
-        self._steer_cmd[ai] = steer
-        self._accel_cmd[ai] = accel
+        if len(self._traffic):
+            steer, accel = self._traffic.control(self._X, self._P, self._k_us, snap, self.t, self.rng)
+            ai = self._traffic.vehicle_index
+            self._steer_cmd[ai] = steer
+            self._accel_cmd[ai] = accel
+            if not self.track.closed and self.config.recycle_agents:
+                self._recycle_agents(snap)
+        if len(self._oncoming):
+            steer, accel, recycle = self._oncoming.control(self._X, self._P, self._k_us, snap)
+            oi = self._oncoming.vehicle_index
+            self._steer_cmd[oi] = steer
+            self._accel_cmd[oi] = accel
+            for i in recycle:  # open road: re-enter at the far end, same lane and speed
+                k = int(self._oncoming.lane[list(oi).index(i)])
+                s = self.track.length_m - 12.0
+                d = float(self.track.opposite_lane_d(k, s))
+                if not math.isfinite(d) or self._slot_taken(s, d, self.config.spawn_spacing_m):
+                    continue
+                pose = np.asarray(self.track.pose(s, d), dtype=float)
+                self._X[i, [X, Y, YAW]] = pose[0], pose[1], pose[3] + math.pi
+                self._X[i, VY] = 0.0
+                self._X[i, R] = 0.0
+                self._relocate(i)
+
+    def _recycle_agents(self, snap: TrafficSnapshot) -> None:
+        """Open road: an agent within 25 m of the end re-enters at s = 12 m (a free slot in a lane that goes
+        on), so traffic does not pile up at the end of the road."""
+        tr = self._traffic
+        for a, i in enumerate(tr.vehicle_index):
+            if snap.s[i] < self.track.length_m - 25.0:
+                continue
+            s = 12.0
+            for lane in sorted(range(self.track.n_lanes), key=lambda k: abs(k - int(tr.lane[a]))):
+                if not self.track.lane_usable_ahead(lane, s, 60.0):
+                    continue
+                d = float(self.track.lane_d(lane, s))
+                if self._slot_taken(s, d, self.config.spawn_spacing_m):
+                    continue
+                pose = np.asarray(self.track.pose(s, d), dtype=float)
+                self._X[i, [X, Y, YAW]] = pose[0], pose[1], pose[3]
+                self._X[i, VY] = 0.0
+                self._X[i, R] = 0.0
+                tr.lane[a] = lane
+                tr.lc_from_d[a] = 0.0
+                tr.lc_t0[a] = -math.inf
+                self._relocate(int(i))
+                break
 
     def snapshot(self) -> TrafficSnapshot:
         """Lane coordinates, speeds and sizes of all cars now (index = vehicle id)."""
@@ -379,7 +470,8 @@ class World:
     def lane_occupancy(self, margin_m: float, claimed: bool = False) -> np.ndarray:
         """(N, n_lanes) bool: the lanes each car's body overlaps now, its half width widened by ``margin_m``
         per side [m]; with ``claimed`` every agent also counts in the lane it keeps or is moving into."""
-        occ = lane_occupancy(self.lane_coordinates()[1], self._half_width, self.track, margin_m)
+        s, d = self.lane_coordinates()
+        occ = lane_occupancy(d, self._half_width, self.track, margin_m, s)  # lanes along s (imported roads)
         if claimed:
             tr = self._traffic
             occ[tr.vehicle_index, tr.lane] = True
@@ -432,7 +524,8 @@ class World:
             track = self.track
             s0 = self._s[idx]
             k0 = np.asarray(track.curvature(s0))
-            s = s0 + self._X[idx, VX] * (self.t - self._s_t[idx]) / np.maximum(1.0 - k0 * self._d[idx], 0.05)
+            along_s = np.cos(self._X[idx, YAW] - np.asarray(track.heading(s0)))  # -1 for oncoming cars
+            s = s0 + along_s * self._X[idx, VX] * (self.t - self._s_t[idx]) / np.maximum(1.0 - k0 * self._d[idx], 0.05)
             for _ in range(8):
                 pose = track.pose(s)
                 rx, ry = xy[:, 0] - pose[:, 0], xy[:, 1] - pose[:, 1]
@@ -583,18 +676,21 @@ class World:
         s_arr, d_arr = track.frenet(np.array([[row[X], row[Y]]]))
         s, d = float(s_arr[0]), float(d_arr[0])
         lane = int(track.lane_at(s, d))
-        if lane < 0:
-            lane = int(
-                np.clip(math.floor((d + track.road_half_width_m) / track.lane_width_m), 0, track.n_lanes - 1)
-            )
-        dc = track.lane_center_d(lane)
+        if lane < 0:  # off the host's lanes: the nearest lane that exists here
+            present = track.present_lanes(s) or list(range(track.n_lanes))
+            lane = int(min(present, key=lambda g: abs(float(track.lane_d(g, s)) - d)))
+        dc = float(track.lane_d(lane, s))
+        # the lane centre's own direction (lanes of varying width or offset are not parallel to the centerline)
+        d1 = float(track.lane_d(lane, s, 1)) if hasattr(track, "legs") else 0.0
+        k = float(track.curvature(s))
+        lane_heading = float(track.heading(s)) + math.atan2(d1, 1.0 - k * dc)
         return LaneGroundTruth(
             s_m=s,
             lane=lane,
             offset_m=d - dc,
-            heading_rad=float(wrap_angle(row[YAW] - float(track.heading(s)))),
-            curvature_1pm=float(track.curvature_at(s, dc)),
-            lane_width_m=track.lane_width_m,
+            heading_rad=float(wrap_angle(row[YAW] - lane_heading)),
+            curvature_1pm=float(track.lane_curvature(lane, s)),
+            lane_width_m=float(track.lane_width(lane, s)),
         )
 
     def state_array(self) -> np.ndarray:
