@@ -272,6 +272,10 @@ CASES: list[Case] = [
     Case("track-profile-scalar", lambda e: ["track", "show", _track(e, profile={"s_m": 5, "kappa_1pm": 0}), "--out", str(e.out / "t.png")], "profile"),
     Case("track-deep", lambda e: ["track", "show", str(e.c.text("track.json", deep_json())), "--out", str(e.out / "t.png")], "nested 10000"),
     Case("track-binary", lambda e: ["track", "show", str(e.c.text("track.json", b"\xff\xd8\xff")), "--out", str(e.out / "t.png")], "UTF-8"),
+    Case("xodr-garbage", lambda e: ["track", "show", str(e.c.text("road.xodr", bytes(range(256)) * 4)), "--out", str(e.out / "t.png")], "road.xodr"),
+    Case("xodr-empty", lambda e: ["track", "show", str(e.c.text("road.xodr", b"")), "--out", str(e.out / "t.png")], "road.xodr"),
+    Case("xodr-no-roads", lambda e: ["track", "show", str(e.c.text("road.xodr", '<?xml version="1.0"?><OpenDRIVE><header/></OpenDRIVE>')), "--out", str(e.out / "t.png")], "road.xodr"),
+    Case("xodr-nan-length", lambda e: ["track", "show", str(e.c.text("road.xodr", '<?xml version="1.0"?><OpenDRIVE><header/><road id="1" length="nan" junction="-1"><planView><geometry s="0" x="0" y="0" hdg="0" length="nan"><line/></geometry></planView><lanes><laneSection s="0"><center><lane id="0" type="none"/></center><right><lane id="-1" type="driving"><width sOffset="0" a="3.5" b="0" c="0" d="0"/></lane></right></laneSection></lanes></road></OpenDRIVE>')), "--out", str(e.out / "t.png")], "road.xodr"),
     Case("track-elevation-1e300", lambda e: ["track", "generate", "--length", "1000", "--lanes", "2", "--elevation", "1e300", "--out", str(e.out)], "elevation_m"),
     # --- TOML configs: controller presets and perception configs
     Case("preset-target-speed-nan", lambda e: _drive(e, "--controller", _preset(e, longitudinal="target_speed_mps = nan")), "target_speed_mps"),
