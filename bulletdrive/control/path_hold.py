@@ -48,13 +48,23 @@ class PathHoldConfig:
     """Weight of a new measurement's offset and heading against the previous path moved by odometry into the
     new image's frame (1: no fusion). The road does not move, so this averages perception noise without
     lagging the car's own motion."""
+    fusion_huber_m: float = 0.15
+    """A measurement inside the outlier gate that deviates from the predicted path by more than this (the
+    larger deviation at the vehicle and ``outlier_gate_ahead_m`` ahead) is fused with the weight
+    ``fusion_gain × fusion_huber_m / deviation`` (a Huber weight): one frame moves the path by at most
+    ``fusion_gain × fusion_huber_m`` (6 cm), while ordinary noise (a few cm) is fused at the full gain; 0
+    disables [m]."""
     outlier_gate_m: float = 0.6
     """A measurement whose path differs from the predicted one by more than this, at the vehicle or
-    ``outlier_gate_ahead_m`` ahead, is ignored [m] ..."""
+    ``outlier_gate_ahead_m`` ahead, is ignored like a missing frame (the path is held) [m] ..."""
     outlier_gate_ahead_m: float = 10.0
     """Distance ahead of the image's vehicle position where the outlier gate is also checked [m]."""
-    outlier_reset: int = 3
-    """... unless this many come in a row: then the tracker starts over from the measurement."""
+    outlier_reset_s: float = 1.0
+    """... unless such measurements, each agreeing with the previous one moved by odometry (within the
+    gate), have come in for this long: then the held path was the wrong one and the tracker starts over from
+    the latest measurement. Measurements that disagree with the path and with each other (erratic
+    perception, e.g. a car beside the lane confusing the segmentation) never reset it; the path is then held
+    and, after ``hold_s``, lost [s]."""
     lost_steer_tau_s: float = 1.0
     """Once the path is lost, the steering command relaxes to zero with this time constant [s]."""
 
@@ -122,7 +132,8 @@ class PathTracker:
         self._path_t = math.nan
         self._last_input: PathEstimate | None = None
         self._input_ok = False
-        self._outlier_run = 0
+        self._candidate: tuple[tuple[float, float, float], tuple[float, float, float], float] | None = None
+        """Latest outlier: (quadratic, image pose, time of the first outlier of the consistent run)."""
         self.outliers = 0
         """Measurements ignored because they disagreed with the held path by more than the gate."""
         self.rejected = 0
@@ -181,33 +192,56 @@ class PathTracker:
         x_start = float(x_range[0]) if math.isfinite(x_range[0]) else 0.0
         a, b, c = quad
         w = cfg.fusion_gain
-        if w < 1.0 and self._quad is not None and t_img - self._path_t <= cfg.hold_s:
-            pred = self._moved(pose, max(0.0, min(x_start, 5.0)), max(x_end, 10.0))
-            # Disagreement at the vehicle and one gate distance ahead (catches heading outliers too).
-            xg = cfg.outlier_gate_ahead_m
-            dev = max(abs(pred[2] - c), abs((pred[0] - a) * xg * xg + (pred[1] - b) * xg + (pred[2] - c)))
+        if self._quad is not None and t_img - self._path_t <= cfg.hold_s:
+            x0, x1 = max(0.0, min(x_start, 5.0)), max(x_end, 10.0)
+            pred = self._moved(pose, x0, x1)
+            dev = self._deviation(pred, quad)
             if dev > cfg.outlier_gate_m:
                 self.outliers += 1
-                self._outlier_run += 1
-                if self._outlier_run < cfg.outlier_reset:
+                if not self._restart_on(quad, pose, t_img, x0, x1):
                     return  # an outlier: keep the held path
             else:
-                self._outlier_run = 0
-                b = w * b + (1.0 - w) * pred[1]
-                c = w * c + (1.0 - w) * pred[2]
-                if cfg.curvature_source == "quadratic":
-                    a = w * a + (1.0 - w) * pred[0]
-        self._outlier_run = 0
+                self._candidate = None
+                if w < 1.0:
+                    if cfg.fusion_huber_m > 0 and dev > cfg.fusion_huber_m:
+                        w *= cfg.fusion_huber_m / dev
+                    b = w * b + (1.0 - w) * pred[1]
+                    c = w * c + (1.0 - w) * pred[2]
+                    if cfg.curvature_source == "quadratic":
+                        a = w * a + (1.0 - w) * pred[0]
+        self._candidate = None
         self._quad = (a, b, c)
         self._kappa = kappa if cfg.curvature_source == "filtered" and math.isfinite(kappa) else math.nan
         self._x_end = x_end
         self._path_t = t_img
         self._pose = pose
 
-    def _moved(self, pose: tuple[float, float, float], x0: float, x1: float) -> tuple[float, float, float]:
-        """The held quadratic expressed in the frame of ``pose`` (least-squares refit over [x0, x1])."""
-        a, b, c = self._quad  # type: ignore[misc]
-        px, py, pyaw = self._pose
+    def _deviation(self, pred: tuple[float, float, float], quad: tuple[float, float, float]) -> float:
+        """Disagreement of two paths in one frame [m]: the larger lateral distance at the vehicle and
+        ``outlier_gate_ahead_m`` ahead (catches heading outliers too)."""
+        xg = self.config.outlier_gate_ahead_m
+        a, b, c = quad
+        return max(abs(pred[2] - c), abs((pred[0] - a) * xg * xg + (pred[1] - b) * xg + (pred[2] - c)))
+
+    def _restart_on(self, quad: tuple[float, float, float], pose: tuple[float, float, float], t_img: float,
+                    x0: float, x1: float) -> bool:
+        """Record an outlier; True when the outliers have agreed with each other for ``outlier_reset_s``."""
+        cand = self._candidate
+        t_first = t_img
+        if cand is not None:
+            prev = self._moved(pose, x0, x1, quad=cand[0], from_pose=cand[1])
+            if self._deviation(prev, quad) <= self.config.outlier_gate_m:
+                t_first = cand[2]
+        self._candidate = (quad, pose, t_first)
+        return t_img - t_first >= self.config.outlier_reset_s - 1e-9
+
+    def _moved(self, pose: tuple[float, float, float], x0: float, x1: float,
+               quad: tuple[float, float, float] | None = None,
+               from_pose: tuple[float, float, float] | None = None) -> tuple[float, float, float]:
+        """The held quadratic (or ``quad`` seen from ``from_pose``) expressed in the frame of ``pose``
+        (least-squares refit over [x0, x1])."""
+        a, b, c = self._quad if quad is None else quad  # type: ignore[misc]
+        px, py, pyaw = self._pose if from_pose is None else from_pose
         qx, qy, qyaw = pose
         cp, sp = math.cos(pyaw), math.sin(pyaw)
         dx = cp * (qx - px) + sp * (qy - py)

@@ -57,6 +57,10 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
+    scenario: Any = None
+    """A scripted situation (:class:`bulletdrive.drive.scenarios.Scenario`): its ``start(world, host)`` runs
+    after the spawn, ``step(world, host)`` before every physics step and ``perceive(t, estimate)`` may replace
+    each perception output (fault injection); None: none."""
     runtime: str = "fast"
     """Segmenter runtime (see ``bulletdrive.models.segmenter``: torch, onnxruntime, openvino, ..., fast).
     ``fast`` (OpenVINO int8 where available) is the default: on the 2-core CPU machine it runs DSUNet about
@@ -152,6 +156,9 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         host = world.spawn_host(setup.start_s_m, lane, speed_mps=setup.start_speed_mps)
         if setup.agents:
             world.spawn_agents(setup.agents, rng=np.random.default_rng([setup.seed, 1]))
+        scenario = setup.scenario
+        if scenario is not None:
+            scenario.start(world, host)
         renderer = Renderer(world, camera, setup.renderer)
         lat = make_controller(preset, host.params)
         lon = make_longitudinal(preset, host.params)
@@ -197,6 +204,8 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                         mask = np.zeros_like(mask) if mask is not None else None
                     est = perception.process(rgb, t=t, gt_mask=mask if oracle else None,
                                              odometry=odo.update(t, host.state))
+                    if scenario is not None:
+                        est = scenario.perceive(t, est)
                     dlog.add_frame(t, gt, est, render_ms, blank)
                     queue.append(_Queued(t + setup.perception_latency_s, est, frame))
                     if recorder is not None:
@@ -239,6 +248,8 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                             break
                     else:
                         still_since = None
+                if scenario is not None:
+                    scenario.step(world, host)
                 world.step(1)
                 k += 1
         except BaseException:
@@ -269,7 +280,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         control_hz=1.0 / dt_ctrl, perception_latency_s=setup.perception_latency_s,
         renderer=renderer.kind, runtime=setup.runtime if not oracle else "",
         mpc_fallbacks=int(getattr(lat, "fallbacks", 0)),
-        path_rejected=int(lat.tracker.rejected))
+        path_rejected=int(lat.tracker.rejected), path_outliers=int(lat.tracker.outliers))
     metrics["mean_speed_kph"] = 3.6 * driven / sim_t if sim_t > 0 else 0.0
     return DriveResult(metrics=metrics, log=dlog, extra={"collisions": collisions, "track": track,
                                                          "lane": lane})

@@ -192,9 +192,10 @@ class World:
 
     # ------------------------------------------------------------------ spawning
     def _add_vehicle(
-        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool
+        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool,
+        params: VehicleParams | None = None,
     ) -> Vehicle:
-        params = self.config.vehicle
+        params = self.config.vehicle if params is None else params
         pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
         body = self._cars.create(params, color, visible=visible)
         index = len(self.vehicles)
@@ -284,13 +285,16 @@ class World:
         speed_mps: float,
         desired_speed_mps: float | None = None,
         rng: np.random.Generator | None = None,
+        params: VehicleParams | None = None,
     ) -> Vehicle:
         """Place one agent at arc length s_m [m] on the centre of ``lane``; it starts at
         min(speed_mps, desired speed). The desired speed is drawn from ``rng`` (and re-drawn now and then, see
-        ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
+        ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]. ``params``: this
+        car's own body and dynamics (e.g. a long vehicle), default ``config.vehicle``."""
         rng = self.rng if rng is None else rng
         color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
-        vehicle = self._add_vehicle(s_m, self.track.lane_center_d(lane), speed_mps, color, False, True)
+        vehicle = self._add_vehicle(s_m, self.track.lane_center_d(lane), speed_mps, color, False, True,
+                                    params)
         self._traffic.add(vehicle.index, lane, rng, self.t)
         if desired_speed_mps is not None:  # a fixed desired speed (never re-drawn)
             self._traffic.v0[-1] = desired_speed_mps

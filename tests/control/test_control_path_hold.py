@@ -103,7 +103,8 @@ def test_control_path_fusion_averages_noise_without_motion_lag():
 
 
 def test_control_path_outlier_is_ignored_then_accepted():
-    tr = PathTracker(PathHoldConfig(outlier_gate_m=0.5, outlier_reset=3))
+    """A consistent jump (the held path was the wrong one) is taken once it has lasted ``outlier_reset_s``."""
+    tr = PathTracker(PathHoldConfig(outlier_gate_m=0.5, outlier_reset_s=0.2))
     for i in range(3):
         st = VehicleState(x=2.0 * i, t=0.1 * i)
         tr.update(st, PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
@@ -115,10 +116,27 @@ def test_control_path_outlier_is_ignored_then_accepted():
     assert ys[2] == pytest.approx(3.5, abs=1e-9) and tr.outliers == 3
 
 
+def test_control_path_erratic_outliers_never_reset_the_path():
+    """Seed 1618 on track7 (a car beside the lane): 1.6 s of frames off by -1.4..+1.0 m with wild headings,
+    disagreeing with each other. They are ignored (the path is held), never taken as a restart."""
+    tr = PathTracker(PathHoldConfig())
+    for i in range(5):
+        tr.update(VehicleState(x=2.0 * i, vx=20.0, t=0.1 * i),
+                  PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
+    wrong = [(-0.63, 0.175), (4.25, 0.0), (-1.43, -0.246), (0.98, -0.206), (-1.09, -0.636), (0.77, -0.37),
+             (-0.86, -0.18), (0.70, 0.25), (-1.2, 0.1), (0.9, -0.3), (-0.8, 0.2), (1.1, 0.0), (-0.7, -0.2)]
+    for k, (off, psi) in enumerate(wrong):
+        i = 5 + k
+        local = tr.update(VehicleState(x=2.0 * i, vx=20.0, t=0.1 * i),
+                          PathEstimate.from_ground_truth(off, psi, 0.0, t=0.1 * i))
+        assert abs(local.e_y) < 1e-9 and abs(local.e_psi) < 1e-9
+    assert tr.outliers == len(wrong) and local.status == "held"
+
+
 def test_control_path_heading_outlier_is_ignored():
     """A frame with the right offset but a wild heading (0.27 rad, seen with the CNN on track7) is gated
     by its disagreement 10 m ahead; ordinary heading noise is fused."""
-    tr = PathTracker(PathHoldConfig(outlier_gate_m=0.6, fusion_gain=0.4))
+    tr = PathTracker(PathHoldConfig(outlier_gate_m=0.6, fusion_gain=0.4, fusion_huber_m=0.0))
     for i in range(3):
         st = VehicleState(x=2.0 * i, t=0.1 * i)
         tr.update(st, PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
@@ -126,6 +144,19 @@ def test_control_path_heading_outlier_is_ignored():
     assert local.e_psi == pytest.approx(0.0, abs=1e-9) and tr.outliers == 1
     local = tr.update(VehicleState(x=8.0, t=0.4), PathEstimate.from_ground_truth(0.0, 0.03, 0.0, t=0.4))
     assert local.e_psi == pytest.approx(0.4 * 0.03, abs=1e-3) and tr.outliers == 1
+
+
+def test_control_path_huber_fusion_bounds_one_frames_pull():
+    """Inside the gate, a frame 0.5 m off moves the path by fusion_gain × fusion_huber_m, not 0.4 × 0.5 m;
+    noise below fusion_huber_m is fused at the full gain."""
+    cfg = PathHoldConfig(fusion_gain=0.4, fusion_huber_m=0.15, outlier_gate_m=0.6)
+    tr = PathTracker(cfg)
+    for i in range(3):
+        tr.update(VehicleState(x=2.0 * i, t=0.1 * i), PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
+    local = tr.update(VehicleState(x=6.0, t=0.3), PathEstimate.from_ground_truth(0.5, 0.0, 0.0, t=0.3))
+    assert local.e_y == pytest.approx(0.4 * 0.15, abs=1e-6) and tr.outliers == 0
+    local = tr.update(VehicleState(x=8.0, t=0.4), PathEstimate.from_ground_truth(0.06 + 0.05, 0.0, 0.0, t=0.4))
+    assert local.e_y == pytest.approx(0.06 + 0.4 * 0.05, abs=1e-6)
 
 
 @pytest.mark.parametrize("name", ["mpc", "pure_pursuit", "stanley"])
