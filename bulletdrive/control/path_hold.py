@@ -50,15 +50,16 @@ class PathHoldConfig:
     lagging the car's own motion."""
     fusion_huber_m: float = 0.15
     """A measurement inside the outlier gate that deviates from the predicted path by more than this (the
-    larger deviation at the vehicle and ``outlier_gate_ahead_m`` ahead) is fused with the weight
+    largest deviation up to ``outlier_gate_ahead_m`` ahead) is fused with the weight
     ``fusion_gain × fusion_huber_m / deviation`` (a Huber weight): one frame moves the path by at most
     ``fusion_gain × fusion_huber_m`` (6 cm), while ordinary noise (a few cm) is fused at the full gain; 0
     disables [m]."""
     outlier_gate_m: float = 0.6
-    """A measurement whose path differs from the predicted one by more than this, at the vehicle or
-    ``outlier_gate_ahead_m`` ahead, is ignored like a missing frame (the path is held) [m] ..."""
+    """A measurement whose path differs from the predicted one by more than this anywhere from the vehicle
+    to ``outlier_gate_ahead_m`` ahead is ignored like a missing frame (the path is held) [m] ..."""
     outlier_gate_ahead_m: float = 10.0
-    """Distance ahead of the image's vehicle position where the outlier gate is also checked [m]."""
+    """The outlier gate and the Huber weight compare the paths from the image's vehicle position to this far
+    ahead [m]."""
     outlier_reset_s: float = 1.0
     """... unless such measurements, each agreeing with the previous one moved by odometry (within the
     gate), have come in for this long: then the held path was the wrong one and the tracker starts over from
@@ -217,11 +218,12 @@ class PathTracker:
         self._pose = pose
 
     def _deviation(self, pred: tuple[float, float, float], quad: tuple[float, float, float]) -> float:
-        """Disagreement of two paths in one frame [m]: the larger lateral distance at the vehicle and
-        ``outlier_gate_ahead_m`` ahead (catches heading outliers too)."""
-        xg = self.config.outlier_gate_ahead_m
-        a, b, c = quad
-        return max(abs(pred[2] - c), abs((pred[0] - a) * xg * xg + (pred[1] - b) * xg + (pred[2] - c)))
+        """Disagreement of two paths in one frame [m]: the largest lateral distance between them from the
+        vehicle to ``outlier_gate_ahead_m`` ahead (five points; catches heading and curvature outliers, and
+        an offset error that a wrong heading and curvature cancel at one distance)."""
+        xs = np.linspace(0.0, self.config.outlier_gate_ahead_m, 5)
+        da, db, dc = (p - q for p, q in zip(pred, quad))
+        return float(np.max(np.abs(da * xs * xs + db * xs + dc)))
 
     def _restart_on(self, quad: tuple[float, float, float], pose: tuple[float, float, float], t_img: float,
                     x0: float, x1: float) -> bool:

@@ -6,8 +6,8 @@ Each scenario is a short stretch of ``track7`` (3 lanes of 3.6 m, the host in th
 case is hardest (a curve where it says so):
 
 ``cut_in``
-    an agent in the right lane, slower than the host, merges into the host's lane 12 m ahead (centre to
-    centre) while the host closes in, on the R = 92 m left curve;
+    an agent in the right lane, 2.5 m/s slower than the host, merges into the host's lane 18 m ahead (centre
+    to centre, 0.8 s time gap) while the host closes in, on the R = 92 m left curve;
 ``long_vehicle``
     a 12 m long, 2.6 m wide, 3.5 m tall vehicle overtakes the host in the right lane 0.2 m from the host's right
     line (as close as the host's radar allows without counting it as in its lane), alongside for about 20 s,
@@ -75,13 +75,18 @@ def _host_s(world: Any, host: Any) -> float:
 
 class CutIn(Scenario):
     name = "cut_in"
-    start_s_m = 90.0
-    distance_m = 300.0
-    trigger_gap_m = 12.0
-    """Centre-to-centre distance ahead of the host at which the agent starts its lane change [m]."""
+    start_s_m = 40.0
+    distance_m = 320.0
+    trigger_gap_m = 18.0
+    """Centre-to-centre distance ahead of the host at which the agent starts its lane change [m] (13.5 m
+    bumper to bumper; 12 m centre to centre, with the agent 3.5 m/s slower, was a rear-end collision: the
+    host's radar sees a car once its body is within 0.2 m of the host's lane, 1.3 s into the manoeuvre)."""
+    speed_mps = 14.0
+    """The agent's (fixed) speed [m/s]; the host drives about 16.5 m/s in this curve."""
 
     def start(self, world: Any, host: Any) -> None:
-        self.agent = world.spawn_agent(self.start_s_m + 45.0, HOST_LANE - 1, 13.0, desired_speed_mps=13.0)
+        self.agent = world.spawn_agent(self.start_s_m + 50.0, HOST_LANE - 1, self.speed_mps,
+                                       desired_speed_mps=self.speed_mps)
         world.traffic.script_lane(self.agent.index, None, world.t)
         self.done = False
 

@@ -182,3 +182,18 @@ def test_control_lost_path_relaxes_steering_to_zero():
     assert [r["path_status"] for r in tr.records][-1] == "lost"
     assert abs(u[-1]) < 0.2 * abs(u[(t > 2.5) & (t < 3.0)].mean())
     assert np.all(np.isfinite(u))
+
+
+def test_control_path_gate_sees_errors_that_cancel_at_one_distance():
+    """Seed 1618: a frame 0.37 m off with a 0.1 rad heading and doubled curvature agrees with the path 10 m
+    ahead (the errors cancel there) but is 0.65 m off 5 m ahead: an outlier, not fused."""
+    k = 0.0157
+    tr = PathTracker(PathHoldConfig())
+    for i in range(3):   # standing still: every frame sees the same path
+        tr.update(VehicleState(t=0.1 * i), PathEstimate.from_ground_truth(0.0, 0.0, k, t=0.1 * i))
+    wrong = PathEstimate.from_ground_truth(0.37, 0.1, k + 0.018, t=0.3)
+    a, b, c = wrong.center
+    assert abs(a * 100 + b * 10 + c - (0.5 * k * 100)) < 0.6          # within the gate 10 m ahead
+    before = tr.update(VehicleState(t=0.3), None)
+    local = tr.update(VehicleState(t=0.3), wrong)
+    assert tr.outliers == 1 and local.e_y == pytest.approx(before.e_y, abs=1e-9)

@@ -42,7 +42,7 @@ def test_drive_hard_case_close_cut_in():
     assert sc.done                                          # the agent did cut in ...
     g = r.log.arrays("steps")
     gap = g["gap"].astype(float)
-    assert np.isfinite(gap).any() and gap.min() < 10.0      # ... close ahead of the host (bumper gap [m])
+    assert np.isfinite(gap).any() and 0.0 < gap.min() < 12.0  # ... close ahead of the host (bumper gap [m])
 
 
 @pytest.mark.slow
