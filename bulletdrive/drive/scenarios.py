@@ -178,7 +178,7 @@ class BlackoutOnCurve(Scenario):
     name = "blackout_curve"
     start_s_m = 360.0
     distance_m = 250.0
-    blank_camera = ((4.0, 5.2),)
+    blank_camera = ((4.5, 5.7),)
 
 
 def wrong_estimate(est: PathEstimate, shift_m: float, heading_error_rad: float,

@@ -83,7 +83,7 @@ def test_drive_hard_case_camera_blackout_on_curve():
     assert f["blank"].astype(bool).sum() == 12
     k = np.abs(g["gt_kappa"].astype(float))
     t = g["t"].astype(float)
-    during = (t >= 4.0) & (t < 5.2)
+    during = (t >= 4.5) & (t < 5.7)
     assert k[during].min() > 1 / 70                         # blind in the tightest curve (R ≈ 62 m)
     assert set(g["path_status"][during][5:]) == {"held"}
 
