@@ -130,7 +130,7 @@ def write_tables(out: Path) -> str:
     show = ("seed", "completed", "departures", "collisions", "lat_rms_cm", "lat_max_cm", "dmae_cm", "avail_pct",
             "worst_lat_s_m", "worst_dmae_cm", "worst_dmae_s_m")
     head = ("seed", "completed", "departures", "collisions", "lat. err. RMS [cm]", "lat. err. max [cm]",
-            "dMAE Δ [cm]", "Avail Δ [%]", "worst step at s [m]", "worst frame |ΔΔ| [cm]", "worst frame at s [m]")
+            "dMAE Δ [cm]", "Avail Δ [%]", "worst step at s [m]", "worst frame error Δ [cm]", "worst frame at s [m]")
     lines: list[str] = []
     for model in sorted({r["model"] for r in rows}):
         rs = sorted((r for r in rows if r["model"] == model), key=lambda r: r["seed"])
