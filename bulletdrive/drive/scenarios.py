@@ -1,6 +1,7 @@
 """Scripted hard cases for the closed loop: situations that a lane keeper must survive without leaving its
 lane, set up and driven through the world's public API (``World.spawn_agent``, ``Vehicle.state``,
-``AgentTraffic.script_lane``) and the drive's scenario hook (:attr:`DriveSetup.scenario`).
+``AgentTraffic.script_lane``) as hooks of the steppable closed loop (:class:`~bulletdrive.drive.runner.ClosedLoop`
+calls ``start(loop)``, ``before_tick(loop)`` and ``estimate(loop, t, estimate)``).
 
 Each scenario is a short stretch of ``track7`` (3 lanes of 3.6 m, the host in the middle lane) chosen where the
 case is hardest (a curve where it says so):
@@ -40,7 +41,8 @@ HOST_LANE = 1
 
 
 class Scenario:
-    """Base: a drive setup plus hooks the closed loop calls (all no-ops here)."""
+    """Base: a drive setup plus the closed-loop hooks (``start``, ``before_tick``, ``estimate``), which call
+    :meth:`setup_world`, :meth:`step` and :meth:`perceive` (no-ops here)."""
 
     name = ""
     start_s_m = 0.0
@@ -55,10 +57,20 @@ class Scenario:
         from bulletdrive.drive.runner import DriveSetup
 
         return DriveSetup(track=TRACK, agents=0, distance_m=self.distance_m, start_s_m=self.start_s_m,
-                          lane=HOST_LANE, blank_camera=self.blank_camera, runtime=runtime, renderer=renderer,
-                          scenario=self)
+                          lane=HOST_LANE, blank_camera=self.blank_camera, runtime=runtime, renderer=renderer)
 
-    def start(self, world: Any, host: Any) -> None:
+    # -- ClosedLoop hooks
+    def start(self, loop: Any) -> None:
+        self.setup_world(loop.world, loop.host)
+
+    def before_tick(self, loop: Any) -> None:
+        self.step(loop.world, loop.host)
+
+    def estimate(self, loop: Any, t: float, estimate: PathEstimate) -> PathEstimate:
+        return self.perceive(t, estimate)
+
+    # -- what a scenario overrides
+    def setup_world(self, world: Any, host: Any) -> None:
         """Called once after the host is spawned: place the scripted cars."""
 
     def step(self, world: Any, host: Any) -> None:
@@ -84,7 +96,7 @@ class CutIn(Scenario):
     speed_mps = 14.0
     """The agent's (fixed) speed [m/s]; the host drives about 16.5 m/s in this curve."""
 
-    def start(self, world: Any, host: Any) -> None:
+    def setup_world(self, world: Any, host: Any) -> None:
         self.agent = world.spawn_agent(self.start_s_m + 50.0, HOST_LANE - 1, self.speed_mps,
                                        desired_speed_mps=self.speed_mps)
         world.traffic.script_lane(self.agent.index, None, world.t)
@@ -111,7 +123,7 @@ class LongVehicle(Scenario):
     rel_speed_mps = 1.5
     """How much faster it drives than the host [m/s]."""
 
-    def start(self, world: Any, host: Any) -> None:
+    def setup_world(self, world: Any, host: Any) -> None:
         track = world.track
         self.d = track.lane_center_d(HOST_LANE) - 0.5 * track.lane_width_m - self.line_gap_m \
             - 0.5 * self.params.width_m
@@ -140,7 +152,7 @@ class LeadLaneChangeOnCurve(Scenario):
     change_at_s_m = 740.0
     """The car ahead starts its lane change when it reaches this arc length (mid-curve) [m]."""
 
-    def start(self, world: Any, host: Any) -> None:
+    def setup_world(self, world: Any, host: Any) -> None:
         self.lead = world.spawn_agent(self.start_s_m + 25.0, HOST_LANE, 14.0, desired_speed_mps=14.0)
         world.traffic.script_lane(self.lead.index, None, world.t)
         self.done = False
@@ -208,11 +220,11 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 """The hard cases by name."""
 
 
-def run_scenario(name: str | Scenario, model: str = "oracle", runtime: str = "fast", renderer: str = "auto",
-                 progress: bool = False) -> Any:
+def run_scenario(name: str | Scenario, model: str = "oracle", runtime: str = "fast",
+                 renderer: str = "auto") -> Any:
     """Drive one scenario (a name of :data:`SCENARIOS` or an instance) with ``model`` perception and the MPC;
     returns the :class:`~bulletdrive.drive.runner.DriveResult` (metrics plus per-frame/per-step log)."""
-    from bulletdrive.drive.runner import run_drive_loop
+    from bulletdrive.drive.runner import ClosedLoop
 
     if isinstance(name, Scenario):
         scenario = name
@@ -220,6 +232,9 @@ def run_scenario(name: str | Scenario, model: str = "oracle", runtime: str = "fa
         scenario = SCENARIOS[name]()
     else:
         raise BadInput(f"scenario: expected one of {', '.join(SCENARIOS)}, got {name!r}")
-    result = run_drive_loop(model, scenario.drive_setup(runtime, renderer), progress=progress)
+    with ClosedLoop(model, scenario.drive_setup(runtime, renderer), hooks=[scenario]) as loop:
+        while loop.tick():
+            pass
+        result = loop.finish()
     result.extra["scenario"] = scenario
     return result

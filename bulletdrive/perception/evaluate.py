@@ -12,9 +12,7 @@ import csv
 import io
 import logging
 import math
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import replace
@@ -23,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from bulletdrive.errors import BadInput, WorkFailed
-from bulletdrive.io import atomic_write_bytes, atomic_write_text, dumps_json, write_json
+from bulletdrive.errors import BadInput, WorkFailed, one_line
+from bulletdrive.io import (atomic_write_bytes, atomic_write_text, check_output_path, dumps_json,
+                            write_incomplete, write_json)
 from bulletdrive.perception.config import PerceptionConfig, config_to_toml, load_perception_config
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.perception.pipeline import Perception, make_perception
@@ -60,6 +59,22 @@ def _camera(ds: Any) -> Camera:
     h, w = ds.image(0).shape[:2]
     log.info("dataset has no camera model: assuming an uncalibrated %dx%d camera with the default mount", w, h)
     return Camera(width=w, height=h)
+
+
+def _given_camera(ds: Any, spec: str | Path) -> Camera:
+    """The ``--camera`` preset/file for ``ds``'s frames (scaled to their size at the same aspect ratio); a
+    dataset that derives ground truth from labels (TuSimple, CULane) is told about it."""
+    from bulletdrive.cameras import load_camera
+
+    cam = load_camera(spec)
+    h, w = ds.image(0).shape[:2]
+    if (cam.width, cam.height) != (w, h):
+        if abs(cam.width / cam.height - w / h) > 0.01:
+            raise BadInput(f"--camera {spec}: a {cam.width}x{cam.height} camera cannot describe {w}x{h} frames")
+        cam = cam.scaled(w, h)
+    if hasattr(ds, "set_camera"):
+        ds.set_camera(cam)
+    return cam
 
 
 def _float(v: Any) -> float:
@@ -190,13 +205,11 @@ def moving_average(x: np.ndarray, n: int = 11) -> np.ndarray:
 
 def fig4_png(rows: list[dict[str, Any]], title: str, average: int = 11) -> bytes:
     """The paper's Fig. 4: κ and Δ per frame, ground truth red, estimate blue (dotted), ``average``-frame means."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # an Agg-rendered figure: no pyplot, no process-wide backend
 
     idx = np.array([r["index"] for r in rows])
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fig = Figure(figsize=(10, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     for ax, est_key, gt_key, label in ((axes[0], "curvature_1pm", "gt_curvature_1pm", "κ [1/m]"),
                                        (axes[1], "offset_m", "gt_offset_m", "Δ [m]")):
         gt = moving_average(np.array([_float(r[gt_key]) for r in rows]), average)
@@ -211,7 +224,6 @@ def fig4_png(rows: list[dict[str, Any]], title: str, average: int = 11) -> bytes
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
     return buf.getvalue()
 
 
@@ -235,45 +247,21 @@ def table3_text(m: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-class _VideoSink:
-    """MP4 (mp4v) writer to a temporary name, renamed on close so no half-written video looks complete."""
-
-    def __init__(self, path: Path, fps: float) -> None:
-        import cv2
-
-        self.path = path
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.mp4", dir=path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
-        self.fps = fps
-        self.writer: Any = None
-        self._cv2 = cv2
-
-    def write(self, rgb: np.ndarray) -> None:
-        cv2 = self._cv2
-        if self.writer is None:
-            h, w = rgb.shape[:2]
-            self.writer = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
-            if not self.writer.isOpened():
-                raise WorkFailed(f"{self.path}: OpenCV cannot write MP4 (mp4v)")
-        self.writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-
-    def close(self, keep: bool = True) -> None:
-        if self.writer is not None:
-            self.writer.release()
-        if keep and self.writer is not None:
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
+EVAL_FILES = ["frames.csv", "fig4.png", "config.toml", "report.html", "metrics.json"]
+"""Files :func:`run_eval` writes into ``out``."""
 
 
 def run_eval(model: str, data: str | Path, out: str | Path | None = None,
              config: PerceptionConfig | str | Path | None = None, runtime: str = "torch",
              panels: str | Path | None = None, video: str | Path | None = None, limit: int | None = None,
              frame_camera: bool = True, odometry: bool = True, progress: bool = True,
-             print_table: bool = True) -> dict[str, Any]:
+             print_table: bool = True, camera: str | Path | None = None,
+             command: str = "") -> dict[str, Any]:
     """Static CNN-PP evaluation of ``model`` (dsunet|unet|oracle|checkpoint) on the dataset ``data``.
+
+    ``camera`` (preset name or camera file) describes frames without a camera model (TuSimple, CULane): the
+    perception uses it, and the labelled ego pair gives the ground-truth offset Δ through it (flat ground),
+    so ``mae_offset_m`` is the ego-lane offset error [m] on real frames.
 
     Writes ``metrics.json``, ``frames.csv``, ``fig4.png`` and ``config.toml`` into ``out`` (default
     ``runs/eval-<model>-<data>``); ``panels`` a folder of Fig. 2 PNGs, ``video`` an MP4 of them. Returns the
@@ -285,18 +273,22 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
 
     from bulletdrive.perception.render import render_panels
 
-    cfg = _config(config)
-    ds = _open(data)
-    camera = _camera(ds)
-    perception = make_perception(str(model), camera, cfg, runtime)
     model_name = Path(str(model)).stem if str(model) not in ("dsunet", "unet", "oracle") else str(model)
     out = Path(out) if out else Path("runs") / f"eval-{model_name}-{Path(str(data)).resolve().name}"
+    check_output_path(out, "--out", folder=True)
+    cfg = _config(config)
+    ds = _open(data)
+    camera_spec = camera
+    camera = _camera(ds) if camera_spec is None else _given_camera(ds, camera_spec)
+    perception = make_perception(str(model), camera, cfg, runtime)
     panels_dir = Path(panels) if panels else None
     sink = None
     if video:
         dt = np.diff([_float(f.get("t")) for f in ds.frames[:50]])
         dt = dt[np.isfinite(dt) & (dt > 0)]
-        sink = _VideoSink(Path(video), float(np.clip(1.0 / np.median(dt), 1, 60)) if len(dt) else 10.0)
+        from bulletdrive.video import VideoSink
+
+        sink = VideoSink(Path(video), float(np.clip(1.0 / np.median(dt), 1, 60)) if len(dt) else 10.0)
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
@@ -314,22 +306,30 @@ def run_eval(model: str, data: str | Path, out: str | Path | None = None,
                                        else panels_dir / f"{i:06d}.png", buf.tobytes())
                 if sink is not None:
                     sink.write(img)
-    except BaseException:
+    except BaseException as e:
         if sink is not None:
-            sink.close(keep=False)
+            sink.abort()
+        if isinstance(e, Exception) and not (isinstance(e, BadInput) and not rows):
+            write_incomplete(out, f"at frame {len(rows)}: {type(e).__name__}: {one_line(e)}", EVAL_FILES,
+                             {"model": model_name, "data": str(data), "frames": len(rows)})
         raise
     if sink is not None:
-        sink.close(keep=True)
+        sink.close()
     tracks = sorted({str(r["track"]) for r in rows if r["track"] != ""})
     track = ",".join(Path(t).stem if t.endswith(".json") else t for t in tracks) or Path(str(data)).name
     metrics = summarise(rows, model_name, track)
-    metrics.update({"data": str(data), "runtime": runtime if model != "oracle" else "",
+    metrics.update({"data": str(data), "complete": True, "runtime": runtime if model != "oracle" else "",
                     "frame_camera": frame_camera, "odometry": odometry, "wall_s": time.perf_counter() - t0,
-                    "camera": {"width": camera.width, "height": camera.height}})
+                    "camera": {"width": camera.width, "height": camera.height,
+                               "spec": str(camera_spec) if camera_spec is not None else None}})
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "frames.csv", csv_text(rows))
     atomic_write_bytes(out / "fig4.png", fig4_png(rows, f"{model_name}-PP on {track}"))
     atomic_write_text(out / "config.toml", config_to_toml(cfg, "perception config used by this eval"))
+    from bulletdrive.drive.report import metric_rows, write_html_report
+
+    write_html_report(out, f"Eval report: {model_name}-PP on {track}", command, metric_rows(metrics),
+                      [("Fig. 4: curvature κ and lateral offset Δ per frame", "fig4.png")], video)
     write_json(out / "metrics.json", metrics)
     if print_table:
         print(table3_text(metrics), file=sys.stderr)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,9 @@ examples:
   bulletdrive replay ../shared/data/real/mcap/comma2k19_rav4_seg40_ros2.mcap --out runs/replay-comma
   bulletdrive replay run.mcap --model dsunet --labels label_data.json --out runs/replay --json
   bulletdrive replay --record-dataset data/track7 --out runs/track7.mcap
+  bulletdrive replay replay/udacity_p4_seg0_3s.mcap --out runs/udacity      # a shipped sample log
+  bulletdrive replay dashcam.mp4 --camera udacity --speed-mps 25            # a plain video + camera
+  bulletdrive replay run.bag                                                # ROS 1 bag / ROS 2 bag folder
 """
 
 
@@ -33,7 +37,11 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("log", nargs="?", help="the MCAP log")
+    p.add_argument(
+        "log",
+        nargs="?",
+        help="the log: MCAP, ROS 1 .bag, ROS 2 bag folder (sqlite3/mcap) or a video file (with --camera)",
+    )
     p.add_argument(
         "--info", action="store_true", help="list topics, schemas, counts and time range, then exit"
     )
@@ -44,16 +52,16 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--image-format",
-        choices=("jpeg", "png"),
+        choices=("jpeg", "png", "h264"),
         default="jpeg",
-        help="image compression for --record-dataset (default jpeg)",
+        help="image compression for --record-dataset (default jpeg; h264: foxglove_msgs/CompressedVideo)",
     )
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
     p.add_argument(
         "--runtime",
-        choices=("torch", "torch-fused", "torch-bf16", "onnxruntime"),
-        default="torch",
-        help="CNN runtime",
+        default="fast",
+        help="CNN runtime: fast (default: the fastest installed, as for drive), torch, torch-fused, torch-bf16, "
+        "onnxruntime, openvino, openvino-bf16, openvino-int8, onnxruntime-nospin",
     )
     p.add_argument("--camera-topic", metavar="T", help="camera topic (default: found by schema)")
     p.add_argument(
@@ -64,7 +72,14 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--camera",
         metavar="FILE",
-        help="camera model JSON (Camera.to_dict form, as in dataset.json) overriding the log's",
+        help="camera overriding the log's: a preset (e.g. udacity) or a camera file (TOML/JSON/YAML, "
+        "docs/formats.md 'Camera files'; dataset.json's camera JSON too), distortion included",
+    )
+    p.add_argument(
+        "--speed-mps",
+        type=float,
+        metavar="V",
+        help="video files: constant speed [m/s] standing in for odometry",
     )
     p.add_argument("--camera-height-m", type=float, metavar="M", help="override the camera height [m]")
     p.add_argument(
@@ -97,19 +112,22 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=handle)
 
 
-def _load_camera(path: str):
-    from bulletdrive.sim.camera import Camera
+def _load_camera(spec: str):
+    """``--camera PRESET|FILE``: a camera preset or file (bulletdrive.cameras: TOML/JSON camera file, the
+    ``Camera.to_dict`` JSON of dataset.json, an OpenCV or ROS calibration), distortion included."""
+    from bulletdrive.cameras import load_camera
 
-    try:
-        d = json.loads(Path(path).read_text())
-        d = d.get("camera", d)
-        return Camera.from_dict(d)
-    except FileNotFoundError:
-        raise BadInput(f"--camera {path}: no such file") from None
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
-        raise BadInput(
-            f"--camera {path}: expected camera JSON with width, height, fov_y_deg, K, mount ({e})"
-        ) from None
+    return load_camera(spec, where="--camera")
+
+
+def _log_path(log: str) -> str:
+    """``log``, or the shipped sample log of that name (``replay/NAME``) when ``log`` does not exist."""
+    from bulletdrive.resources import resource_dir
+
+    if Path(log).exists():
+        return log
+    cand = resource_dir("replay") / Path(log).name
+    return str(cand) if cand.exists() and Path(log).parent.name in ("", "replay") else log
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -125,10 +143,11 @@ def handle(args: argparse.Namespace) -> int:
         return 0
     if not args.log:
         raise BadInput("replay: give a LOG.mcap (or --record-dataset DIR)")
+    args.log = _log_path(args.log)
     if args.info:
-        from bulletdrive.replay.reader import McapLog
+        from bulletdrive.replay.sources import open_log
 
-        info = McapLog(args.log).info()
+        info = open_log(args.log).info()
         print(dumps_json(info) if args.json else format_info(info))
         return 0
     from bulletdrive.replay.replay import run_replay
@@ -149,6 +168,8 @@ def handle(args: argparse.Namespace) -> int:
         camera_height_m=args.camera_height_m,
         camera_pitch_deg=args.camera_pitch_deg,
         odometry=not args.no_odometry,
+        speed_mps=args.speed_mps,
+        command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
     )
     if args.json:
         print(dumps_json(metrics))
@@ -246,6 +267,17 @@ def format_metrics(m: dict[str, Any]) -> str:
         f"write {f(m['write_ms_median'], '.2f')} ms (median); overhead "
         f"{f(m['overhead_pct_of_cnn'], '.1f')} % of CNN time"
     )
+    lf = m.get("label_free")
+    if lf:
+        lines.append(
+            f"label-free: ego lane {f(lf['ego_lane_pct'], '.1f')} % of frames (both lines seen "
+            f"{f(lf['two_lines_pct'], '.1f')} %), lane width {f(lf['lane_width_m_median'], '.2f')} m median, IQR "
+            f"{f(lf['lane_width_m_iqr'], '.3f')} m, {f(lf['lane_width_within_pct'], '.1f')} % within "
+            f"±{lf['lane_width_band_m']} m; Δ jitter {f(lf['offset_jitter_m_median'], '.3f')} m median, "
+            f"{f(lf['offset_jitter_m_p95'], '.3f')} m p95; line fit residual L/R "
+            f"{f(lf['line_residual_left_m_median'], '.3f')}/{f(lf['line_residual_right_m_median'], '.3f')} m; "
+            f"|Δ RoI − Δ fit| {f(lf['offset_roi_fit_diff_m_median'], '.3f')} m median"
+        )
     if m["frames_skipped"]:
         lines.append(f"skipped {m['frames_skipped']} frames: {'; '.join(m['skipped'][:3])}")
     return "\n".join(lines)
