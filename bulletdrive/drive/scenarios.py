@@ -107,7 +107,7 @@ class CutIn(Scenario):
             return
         s, _ = world.lane_coordinates()
         if float(s[self.agent.index] - s[host.index]) <= self.trigger_gap_m:
-            world.traffic.script_lane(self.agent.index, HOST_LANE, world.t)
+            world.traffic.script_lane(self.agent.index, HOST_LANE, world.t, float(s[self.agent.index]))
             self.done = True
 
 
@@ -158,8 +158,9 @@ class LeadLaneChangeOnCurve(Scenario):
         self.done = False
 
     def step(self, world: Any, host: Any) -> None:
-        if not self.done and float(world.lane_coordinates()[0][self.lead.index]) >= self.change_at_s_m:
-            world.traffic.script_lane(self.lead.index, HOST_LANE - 1, world.t)
+        s_lead = float(world.lane_coordinates()[0][self.lead.index])
+        if not self.done and s_lead >= self.change_at_s_m:
+            world.traffic.script_lane(self.lead.index, HOST_LANE - 1, world.t, s_lead)
             self.done = True
 
 

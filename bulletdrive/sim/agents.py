@@ -292,13 +292,15 @@ class AgentTraffic:
         """Bool per agent: a lane change is in progress at time t."""
         return (t - self.lc_t0) < self.cfg.lane_change_duration_s
 
-    def script_lane(self, vehicle_index: int, lane: int | None, t: float) -> None:
+    def script_lane(self, vehicle_index: int, lane: int | None, t: float, s_m: float = math.nan) -> None:
         """Scripted agent (scenarios): it makes no lane-change decisions of its own from now on; with ``lane``,
-        it starts a lane change to that lane at time ``t`` [s] (the usual quintic manoeuvre)."""
+        it starts a lane change to that lane at time ``t`` [s] from its arc length ``s_m`` [m] (the usual
+        quintic manoeuvre)."""
         a = int(np.flatnonzero(self.vehicle_index == vehicle_index)[0])
         self.next_decision_t[a] = np.inf
         if lane is not None and int(lane) != int(self.lane[a]):
-            self.lc_from_d[a] = float(self.reference_d(t)[a])
+            now = float(self.reference_d(t, np.full(len(self.vehicle_index), float(s_m)))[a])
+            self.lc_from_d[a] = now - float(self.track.lane_d(int(lane), float(s_m)))
             self.lc_t0[a] = t
             self.lane_change_log.append((t, int(vehicle_index), int(self.lane[a]), int(lane)))
             self.lane[a] = int(lane)

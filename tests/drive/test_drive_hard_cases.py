@@ -108,7 +108,7 @@ def test_drive_scenarios_world_hooks_scripted_lane_change_and_long_body():
         host = w.spawn_host(0.0, 1)
         truck = w.spawn_agent(30.0, 0, 15.0, desired_speed_mps=15.0, params=VehicleParams(length_m=12.0))
         assert truck.params.length_m == 12.0 and host.params.length_m == 4.5
-        w.traffic.script_lane(truck.index, 1, w.t)
+        w.traffic.script_lane(truck.index, 1, w.t, 30.0)
         assert w.traffic.lane_change_log[-1][1:] == (truck.index, 0, 1)
         w.step(500)                                          # 5 s: the 4 s manoeuvre is done
         _, d = w.lane_coordinates()
