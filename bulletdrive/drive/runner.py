@@ -209,8 +209,9 @@ class ClosedLoop:
     builds no lateral controller, then every :meth:`tick` must be given the steering; ``images``: render the
     camera image even when the perception needs none (model "exact"); ``video`` / ``record``: the Fig. 2 video
     and the MCAP log. ``hooks``: objects with any of ``start(loop)`` (before the first tick),
-    ``before_tick(loop)`` (every tick, before sensing: scripted scenarios) and ``image(loop, t, rgb, mask) ->
-    (rgb, mask)`` (every camera frame, after the blank-camera injection: perception fault injection).
+    ``before_tick(loop)`` (every tick, before sensing: scripted scenarios), ``image(loop, t, rgb, mask) ->
+    (rgb, mask)`` (every camera frame, after the blank-camera injection: perception fault injection) and
+    ``estimate(loop, t, estimate) -> estimate`` (every perception output: wrong-estimate injection).
 
     Use as a context manager; :meth:`finish` closes the outputs and returns the :class:`DriveResult`; leaving
     the context without it (or by an exception) removes the half-written outputs."""
@@ -341,6 +342,9 @@ class ClosedLoop:
             if hasattr(h, "image"):
                 rgb, mask = h.image(self, t, rgb, mask)
         est = self._perceive(t, rgb, gt, mask, blank)
+        for h in self.hooks:
+            if hasattr(h, "estimate"):
+                est = h.estimate(self, t, est)
         self.dlog.add_frame(t, gt, est, render_ms, blank)
         self._queue.append(_Queued(t + self.setup.perception_latency_s, est, self.frame))
         if self._recorder is not None:
@@ -476,7 +480,8 @@ class ClosedLoop:
             renderer=self.renderer.kind,
             runtime=setup.runtime if self.model not in ("oracle", "exact") else "",
             mpc_fallbacks=int(getattr(lat, "fallbacks", 0)),
-            path_rejected=int((lat.tracker if lat is not None else self.lon.tracker).rejected))
+            path_rejected=int((lat.tracker if lat is not None else self.lon.tracker).rejected),
+            path_outliers=int((lat.tracker if lat is not None else self.lon.tracker).outliers))
         metrics["mean_speed_kph"] = 3.6 * driven / sim_t if sim_t > 0 else 0.0
         return metrics
 

@@ -219,8 +219,9 @@ class World:
     def _add_vehicle(
         self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool,
         reverse: bool = False,
+        params: VehicleParams | None = None,
     ) -> Vehicle:
-        params = self.config.vehicle
+        params = self.config.vehicle if params is None else params
         pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
         if reverse:  # driving against s (the opposite carriageway)
             pose[3] += math.pi
@@ -315,13 +316,16 @@ class World:
         speed_mps: float,
         desired_speed_mps: float | None = None,
         rng: np.random.Generator | None = None,
+        params: VehicleParams | None = None,
     ) -> Vehicle:
         """Place one agent at arc length s_m [m] on the centre of ``lane``; it starts at
         min(speed_mps, desired speed). The desired speed is drawn from ``rng`` (and re-drawn now and then, see
-        ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
+        ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]. ``params``: this
+        car's own body and dynamics (e.g. a long vehicle), default ``config.vehicle``."""
         rng = self.rng if rng is None else rng
         color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
-        vehicle = self._add_vehicle(s_m, float(self.track.lane_d(lane, s_m)), speed_mps, color, False, True)
+        vehicle = self._add_vehicle(s_m, float(self.track.lane_d(lane, s_m)), speed_mps, color, False, True,
+                                    params=params)
         self._traffic.add(vehicle.index, lane, rng, self.t)
         if desired_speed_mps is not None:  # a fixed desired speed (never re-drawn)
             self._traffic.v0[-1] = desired_speed_mps
