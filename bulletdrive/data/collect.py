@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 from bulletdrive.data.dataset import DATASET_JSON, FORMAT_NAME, FORMAT_VERSION, FRAMES_JSONL, dumps_frame
-from bulletdrive.data.randomize import DomainRandomization
 from bulletdrive.data.units import (
     STATE_DIR,
     CollectConfig,
@@ -215,10 +214,13 @@ def run_collect(
     split: str = "train",
     contact_sheet: bool = True,
     randomize: bool = True,
+    scene: Any = "plain",
 ) -> Path:
     """Collect ``frames`` labelled frames from ``tracks`` into ``out`` (resumable; see module docstring).
 
-    Returns the output folder. Raises BadInput for user mistakes before writing anything, KeyboardInterrupt
+    ``scene``: a preset name (plain, realistic), a TOML scene profile path or a SceneProfile
+    (:mod:`bulletdrive.scene`); ``randomize=False`` turns its domain randomisation off. Returns the output
+    folder. Raises BadInput for user mistakes before writing anything, KeyboardInterrupt
     after a clean stop on SIGINT/SIGTERM (rerun the same call to finish)."""
     from bulletdrive.data.contact import write_contact_sheet
 
@@ -239,6 +241,9 @@ def run_collect(
     if image_format not in IMAGE_FORMATS:
         raise BadInput(f"--image-format: expected one of {', '.join(IMAGE_FORMATS)}, got {image_format!r}")
     w, h = parse_resolution(resolution)
+    from bulletdrive.scene import load_scene
+
+    profile = load_scene(scene)
     cfg = CollectConfig(
         tracks=tracks,
         frames=int(frames),
@@ -252,7 +257,7 @@ def run_collect(
         frames_per_unit=int(frames_per_unit),
         frame_interval_s=float(frame_interval_s),
         split=split,
-        randomization=DomainRandomization(enabled=bool(randomize)),
+        scene=profile if randomize else profile.without_randomization(),
     )
     track_objs = load_tracks(tracks)
     _check_agents_fit(track_objs, cfg.agents)

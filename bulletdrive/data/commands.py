@@ -48,6 +48,8 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="no domain randomisation (track colours and paint, default light, nominal camera)",
     )
+    p.add_argument("--scene", default="plain", metavar="plain|realistic|FILE.toml",
+                   help="scene profile: the plain preset, the realistic randomised scene or a TOML profile")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=handle_collect)
@@ -76,6 +78,7 @@ def handle_collect(args: argparse.Namespace) -> int:
         frame_interval_s=args.interval,
         split=args.split,
         randomize=not args.no_randomize,
+        scene=args.scene,
     )
     info = json.loads((out / STATE_DIR / "last_run.json").read_text())
     summary = {

@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 
 from bulletdrive.data.dataset import encode_image
-from bulletdrive.data.randomize import DomainRandomization, FrameRandomization
+from bulletdrive.data.randomize import FrameRandomization
 from bulletdrive.errors import BadInput, WorkFailed
 from bulletdrive.io import atomic_write_bytes, dumps_json, write_json
+from bulletdrive.scene.profile import SceneProfile
 from bulletdrive.sim.camera import Camera
 from bulletdrive.sim.labels import default_h_samples
 
@@ -57,7 +58,9 @@ class CollectConfig:
     """Split name written into every frame."""
     control_period_s: float = 0.05
     """Period of the host's ground-truth driver (and manoeuvre/steering-pulse updates) [s]."""
-    randomization: DomainRandomization = dataclasses.field(default_factory=DomainRandomization)
+    scene: SceneProfile = dataclasses.field(default_factory=SceneProfile)
+    """The scene profile (``--scene``): scenery, light, camera effects and the per-unit/per-frame domain
+    randomisation (``scene.randomization``; ``--no-randomize`` turns it off)."""
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -154,21 +157,22 @@ def run_unit(
     world_ss, agent_ss, drive_ss, dr_ss = ss.spawn(4)
     rng = np.random.default_rng(drive_ss)
     nominal = Camera().scaled(cfg.width, cfg.height)
-    h_samples = default_h_samples(nominal)
-    dr = cfg.randomization
-    unit_dr_ss, frame_dr_ss = dr_ss.spawn(2)
-    unit_dr = dr.draw_unit(np.random.default_rng(unit_dr_ss), track)
-    frame_rng = np.random.default_rng(frame_dr_ss)
-    world_cfg = WorldConfig(n_agents=cfg.agents, seed=int(world_ss.generate_state(1)[0]), renderer=renderer)
+    from bulletdrive.scene.session import SceneUnit
+
+    scene = SceneUnit.draw(cfg.scene, dr_ss, track, nominal)
+    h_samples = default_h_samples(scene.camera)
+    unit_dr = scene.unit_dr
+    world_cfg = scene.world_config(
+        WorldConfig(n_agents=cfg.agents, seed=int(world_ss.generate_state(1)[0]), renderer=renderer))
     records: list[dict[str, Any]] = []
-    with World(unit_dr.track_for(track), world_cfg) as world:
+    with World(scene.track_for(track), world_cfg) as world:
         if world.render_kind != renderer:
             raise WorkFailed(f"unit {unit.index}: renderer {renderer} unavailable in this worker")
-        unit_dr.apply(world)
         plan = HostManoeuvres(track, rng, cfg.frame_interval_s * unit.n_frames + cfg.warmup_s)
         host = world.spawn_host(plan.s0_m, plan.lane0, offset_m=plan.offset0_m, speed_mps=plan.speed0_mps)
         if cfg.agents > 0:
             world.spawn_agents(cfg.agents, rng=np.random.default_rng(agent_ss))
+        scene.dress(world)
         driver = GroundTruthDriver(
             track,
             host.params,
@@ -199,10 +203,12 @@ def run_unit(
                 advance(steps_per_frame)
             if should_stop():
                 raise Stopped()
-            fr: FrameRandomization = dr.draw_frame(frame_rng, nominal)
+            fr: FrameRandomization
+            fr, fx = scene.draw_frame()
             cam = fr.camera
             T = host.pose_matrix()
-            res = renderer_obj.render(T, camera=cam, lighting=fr.lighting)
+            res = renderer_obj.render(T, camera=cam, lighting=fr.lighting, depth=scene.needs_depth())
+            res = scene.finish(res, world, host, cam, T, fx)
             labels = make_labels(world, host, cam, res.seg, h_samples=h_samples)
             fid = unit.first_id + k
             files = _file_names(cfg, unit, fid)
@@ -224,7 +230,7 @@ def run_unit(
                         "ids": labels.tusimple_ids,
                     },
                     "camera_mount": dataclasses.asdict(cam.mount),
-                    "randomization": {**unit_dr.to_dict(), **fr.to_dict()},
+                    "randomization": {**unit_dr.to_dict(), **fr.to_dict(), **scene.to_dict()},
                     "manoeuvre": plan.state(world.t),
                     "agents_visible": int(sum(1 for v in world.agents if (res.seg == v.body_id).any())),
                 }
@@ -258,7 +264,7 @@ def worker_run(args: tuple[dict[str, Any], WorkUnit, str, str]) -> int:
 def config_from_dict(d: dict[str, Any]) -> CollectConfig:
     d = dict(d)
     d["tracks"] = tuple(d["tracks"])
-    d["randomization"] = DomainRandomization(**d["randomization"])
+    d["scene"] = SceneProfile.from_dict(d["scene"])
     return CollectConfig(**d)
 
 

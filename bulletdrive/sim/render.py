@@ -82,6 +82,8 @@ class RenderResult:
 
     rgb: np.ndarray
     seg: np.ndarray | None
+    depth: np.ndarray | None = None
+    """(H, W) float32 OpenGL depth buffer in [0, 1] (1: background), when the render was asked for it."""
 
 
 class RendererUnavailable(RuntimeError):
@@ -223,11 +225,12 @@ class Renderer:
 
     def render(
         self, T_world_vehicle: np.ndarray, camera: Camera | None = None, lighting: Lighting | None = None,
-        segmentation: bool = True,
+        segmentation: bool = True, depth: bool = False,
     ) -> RenderResult:
         """Render the view of ``camera`` (default: the renderer's) mounted on a vehicle at ``T_world_vehicle``
         (4x4). Returns RGB and body-id segmentation from the same render; ``segmentation=False`` skips the
-        segmentation pass (``seg`` None; EGL 14 % faster at 640x480 here, the same RGB)."""
+        segmentation pass (``seg`` None; EGL 14 % faster at 640x480 here, the same RGB); ``depth=True`` also returns
+        the depth buffer (the realistic scene's sky, shadows and haze use it)."""
         cam = camera or self.camera
         light = lighting or self.lighting
         w, h = cam.width, cam.height
@@ -236,7 +239,7 @@ class Renderer:
         proj_cam = replace(cam, cx=cam.cx - 0.5, cy=cam.cy + 0.5) if self.kind == "tiny" else cam
         quiet = _quiet_fds() if self.kind == "egl" else contextlib.nullcontext()
         with quiet:  # the EGL plugin prints its GL vendor on every render
-            _, _, rgba, _, seg = p.getCameraImage(
+            _, _, rgba, zbuf, seg = p.getCameraImage(
                 w,
                 h,
                 viewMatrix=cam.view_matrix(T_world_vehicle),
@@ -254,7 +257,8 @@ class Renderer:
             )
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
         ids = decode_segmentation(np.asarray(seg, dtype=np.int32).reshape(h, w)) if segmentation else None
-        return RenderResult(rgb=np.ascontiguousarray(rgba[:, :, :3]), seg=ids)
+        z = np.asarray(zbuf, dtype=np.float32).reshape(h, w) if depth else None
+        return RenderResult(rgb=np.ascontiguousarray(rgba[:, :, :3]), seg=ids, depth=z)
 
     def close(self) -> None:
         """Release the client's EGL plugin (a no-op for TinyRenderer)."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pybullet as p
@@ -65,6 +65,9 @@ class WorldConfig:
     """Rendering back end the client is prepared for ("auto", "egl", "tiny"); see sim.render.prepare_client."""
     scenery: bool = True
     """Load the road, ground and lane-line meshes (off only for dynamics-only tools)."""
+    scenery_loader: Any = None
+    """Callable (client, track) -> (bodies by name, line body id -> line index) that loads the scenery instead
+    of :func:`bulletdrive.sim.scenery.load_scenery` (the realistic scene's, :mod:`bulletdrive.scene`)."""
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     """Parameters of every car (host and agents)."""
     agents: AgentConfig = field(default_factory=AgentConfig)
@@ -146,7 +149,8 @@ class World:
         self.line_bodies: dict[int, int] = {}
         self.scenery_bodies: dict[str, int] = {}
         if config.scenery:
-            self.scenery_bodies, self.line_bodies = load_scenery(self.client, track)
+            loader = config.scenery_loader or load_scenery
+            self.scenery_bodies, self.line_bodies = loader(self.client, track)
         self._cars = CarFactory(self.client)
         self._X = np.zeros((0, 7))
         self._steer_cmd = np.zeros(0)

@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,6 +63,12 @@ def _tileable_noise(rng: np.random.Generator, size: int, scales: tuple[int, ...]
         g = rng.random((k, k))
         out += w * ndimage.zoom(g, size / k, order=1, mode="grid-wrap", grid_mode=True)[:size, :size]
     return out / sum(weights)
+
+
+def tileable_noise(rng: np.random.Generator, size: int, scales: tuple[int, ...],
+                   weights: tuple[float, ...]) -> np.ndarray:
+    """Public name of the periodic value noise (used by the realistic scene, :mod:`bulletdrive.scene`)."""
+    return _tileable_noise(rng, size, scales, weights)
 
 
 def asphalt_texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
@@ -189,6 +196,22 @@ def _obj_text(mesh: trimesh.Trimesh, stem: str, texture: str) -> tuple[str, str]
     return text, mtl
 
 
+def textured_strip(track: Track, s: np.ndarray, d: np.ndarray, lift: float, v_tile: float, u_width: float,
+                   u0: float, name: str, image: np.ndarray) -> trimesh.Trimesh:
+    """A textured grid of quads over stations ``s`` [m] and offsets ``d`` [m] ``lift`` [m] above the road
+    surface; texture u = (d - u0) / u_width, v = s / v_tile (used by :mod:`bulletdrive.scene`)."""
+    return _textured(*_strip(track, s, d, lift, v_tile, u_width, u0), name, image)
+
+
+def write_textured_obj(mesh: trimesh.Trimesh, stem: str, texture: str, out_dir: str | Path) -> Path:
+    """Write ``stem``.obj + .mtl (diffuse map ``texture``, a file name in ``out_dir``) with fixed digits."""
+    out = Path(out_dir)
+    obj, mtl = _obj_text(mesh, stem, texture)
+    atomic_write_text(out / f"{stem}.mtl", mtl)
+    atomic_write_text(out / f"{stem}.obj", obj)
+    return out / f"{stem}.obj"
+
+
 def write_meshes(track: Track, out_dir: str | Path) -> dict[str, Path]:
     """Write road.obj, ground.obj, line_<j>.obj (+ .mtl) and the PNG textures into ``out_dir``.
 
@@ -227,17 +250,23 @@ def cache_root() -> Path:
 
 def mesh_cache_dir(track: Track) -> Path:
     """Folder with the meshes of ``track`` (built on first use; safe when several processes race)."""
-    final = cache_root() / "tracks" / track_sha256(track)[:20]
-    if (final / "meshes.json").is_file():
+    return cached_build(cache_root() / "tracks" / track_sha256(track)[:20], "meshes.json",
+                        lambda tmp: write_meshes(track, tmp))
+
+
+def cached_build(final: Path, marker: str, build: Callable[[Path], object]) -> Path:
+    """Folder ``final``, built by ``build(tmp_dir)`` on first use (complete when it holds ``marker``); safe
+    when several processes race (each builds into a temporary folder, the first rename wins)."""
+    if (final / marker).is_file():
         return final
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=final.parent))
     try:
-        write_meshes(track, tmp)
+        build(tmp)
         try:
             os.rename(tmp, final)
         except OSError:  # another process finished first (or a stale partial folder is in the way)
-            if not (final / "meshes.json").is_file():
+            if not (final / marker).is_file():
                 shutil.rmtree(final, ignore_errors=True)
                 os.rename(tmp, final)
     finally:
