@@ -115,7 +115,9 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
     vq, uq = np.mgrid[Q // 2:h:Q, Q // 2:w:Q]
     size = (w, h)
     if bg.any():
-        sky = cv2.resize(_sky_image(uq, vq, camera, T_wc[:3, :3], look), size, interpolation=cv2.INTER_LINEAR)
+        vs, us = np.mgrid[0:h:2, 0:w:2]  # the sky's horizon silhouette needs a finer grid
+        sky = cv2.resize(_sky_image(us + 0.5, vs + 0.5, camera, T_wc[:3, :3], look), size,
+                         interpolation=cv2.INTER_LINEAR)
         np.copyto(img, sky, where=bg[..., None])
     if look.shadows or look.haze > 0:
         dq = depth[Q // 2::Q, Q // 2::Q]

@@ -197,7 +197,7 @@ class SceneProfile:
     """A scene: presets ``plain`` and ``realistic``, or a TOML file of these sections."""
 
     name: str = "plain"
-    variants: int = 6
+    variants: int = 4
     """Scenery variants per track (textures + roadside layouts; built once, cached)."""
     randomization: DomainRandomization = field(default_factory=DomainRandomization)
     camera: CameraRanges = field(default_factory=CameraRanges)

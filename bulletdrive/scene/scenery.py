@@ -30,7 +30,6 @@ from bulletdrive.track.mesh import (
     mesh_cache_dir,
     stations,
     textured_strip,
-    track_sha256,
     write_textured_obj,
 )
 
@@ -169,7 +168,7 @@ def build_variant(track: Track, prof: SceneProfile, variant: int, out: Path) -> 
     s = stations(track)
     L = track.length_m
     files: dict[str, str] = {}
-    meta: dict[str, object] = {"variant": variant, "track_sha256": track_sha256(track)}
+    meta: dict[str, object] = {"variant": variant, "track_geometry": _geometry_key(track)[:20]}
 
     def tile(length: float) -> float:
         return L / max(1, round(L / length)) if track.closed else length
@@ -333,9 +332,17 @@ def _png(path: Path, img: np.ndarray) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def _geometry_key(track: Track) -> str:
+    """Hash of the track without its paint width (the scenery beside the paint does not depend on it)."""
+    data = track.to_json()
+    data["spec"] = {k: v for k, v in data["spec"].items() if k != "line_width_m"}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
 def variant_dir(track: Track, prof: SceneProfile, variant: int) -> Path:
-    """Cached folder of ``variant`` (built on first use, shared safely between processes)."""
-    key = hashlib.sha256(f"{track_sha256(track)}:{prof.scenery_digest()}:{variant}".encode()).hexdigest()[:20]
+    """Cached folder of ``variant`` (built on first use, shared safely between processes); one folder serves
+    every paint width of the track (the line files inside are per width)."""
+    key = hashlib.sha256(f"{_geometry_key(track)}:{prof.scenery_digest()}:{variant}".encode()).hexdigest()[:20]
     return cached_build(cache_root() / "scenes" / key, MARKER, lambda tmp: build_variant(track, prof, variant, tmp))
 
 
