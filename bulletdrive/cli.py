@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "bulletdrive.track.commands",
     "bulletdrive.data.commands",
     "bulletdrive.models.commands",
+    "bulletdrive.models.adapt",
     "bulletdrive.perception.commands",
     "bulletdrive.drive.commands",
     "bulletdrive.replay.commands",

@@ -42,6 +42,8 @@ def register(subparsers: Any) -> None:
                    help="write metrics.json, CSV logs, Fig. 4, the trajectory map and report.md here")
     p.add_argument("--video", default=None, metavar="FILE", help="write the Fig. 2 panels per frame (.mp4)")
     p.add_argument("--record", default=None, metavar="FILE.mcap", help="record an MCAP log (ROS 2 messages)")
+    p.add_argument("--scene", default="plain", metavar="plain|realistic|FILE.toml",
+                   help="scene profile (default: plain, the original scene)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no table")
     p.set_defaults(func=handler)
@@ -63,7 +65,7 @@ def handler(args: argparse.Namespace) -> int:
                         controller=args.controller, seed=args.seed, report=args.report, video=args.video,
                         record=args.record, camera_hz=args.camera_hz, renderer=args.renderer,
                         progress=not args.quiet, perception_config=args.perception_config,
-                        runtime=args.runtime,
+                        runtime=args.runtime, scene=args.scene,
                         command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     if args.json:
         print(dumps_json(metrics))

@@ -57,6 +57,9 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
+    scene: Any = "plain"
+    """Scene profile (``--scene``): plain, realistic or a TOML path (:mod:`bulletdrive.scene`); the camera
+    stays the one perception is calibrated to, the light is drawn once per drive."""
     runtime: str = "fast"
     """Segmenter runtime (see ``bulletdrive.models.segmenter``: torch, onnxruntime, openvino, ..., fast).
     ``fast`` (OpenVINO int8 where available) is the default: on the 2-core CPU machine it runs DSUNet about
@@ -146,13 +149,18 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
     if not 0 <= lane < track.n_lanes:
         raise BadInput(f"lane {lane}: {track.name} has lanes 0..{track.n_lanes - 1}")
 
-    wcfg = WorldConfig(n_agents=setup.agents, seed=setup.seed, renderer=setup.renderer)
+    from bulletdrive.scene import load_scene
+    from bulletdrive.scene.session import SceneUnit
+
+    scene = SceneUnit.for_drive(load_scene(setup.scene), setup.seed, track, camera)
+    wcfg = scene.world_config(WorldConfig(n_agents=setup.agents, seed=setup.seed, renderer=setup.renderer))
     wall0 = time.perf_counter()
-    with World(track, wcfg) as world:
+    with World(scene.track_for(track), wcfg) as world:
         host = world.spawn_host(setup.start_s_m, lane, speed_mps=setup.start_speed_mps)
         if setup.agents:
             world.spawn_agents(setup.agents, rng=np.random.default_rng([setup.seed, 1]))
-        renderer = Renderer(world, camera, setup.renderer)
+        scene.dress(world)
+        renderer = Renderer(world, camera, setup.renderer, lighting=scene.drive_lighting())
         lat = make_controller(preset, host.params)
         lon = make_longitudinal(preset, host.params)
         dt = world.config.dt_s
@@ -181,7 +189,9 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
                 if k % cam_every == 0:
                     t_r = time.perf_counter()
                     T = host.pose_matrix()
-                    res = renderer.render(T, segmentation=oracle)  # only the oracle's labels need it
+                    res = renderer.render(T, segmentation=oracle,  # only the oracle's labels need it
+                                          depth=scene.needs_depth())
+                    res = scene.finish(res, world, host, camera, T, scene.draw_fx())
                     render_ms = 1e3 * (time.perf_counter() - t_r)
                     rgb = res.rgb
                     blank = any(a <= t < b for a, b in setup.blank_camera)
@@ -349,7 +359,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               record: str | Path | None = None, camera_hz: float = 10.0, renderer: str = "auto",
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
-              runtime: str = "fast", command: str = "") -> dict[str, Any]:
+              runtime: str = "fast", command: str = "", scene: Any = "plain") -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
@@ -370,7 +380,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        perception_latency_s=float(perception_latency_s), renderer=renderer,
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
-                       perception_config=perception_config, runtime=runtime)
+                       perception_config=perception_config, runtime=runtime, scene=scene)
     result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
     if video is not None:
         result.metrics["video"] = str(video)

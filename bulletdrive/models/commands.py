@@ -65,7 +65,8 @@ def _train(args: argparse.Namespace) -> int:
                     max_val_frames=args.val_frames, crop_top=args.crop_top, precision=args.precision,
                     device=args.device, seed=args.seed, half_weights=args.half, threads=args.threads,
                     augment=not args.no_augment, max_frames=args.max_frames,
-                    prior_correction=not args.no_prior_correction, progress=not args.quiet)
+                    prior_correction=not args.no_prior_correction, progress=not args.quiet,
+                    augment_profile=args.augment)
     brief = {k: v for k, v in res.items() if k != "history"}
     if args.json:
         print(dumps_json(brief))
@@ -153,6 +154,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
     p.add_argument("--half", action="store_true", help="store float16 weights")
     p.add_argument("--no-augment", action="store_true", help="no photometric/mirror augmentation")
+    p.add_argument("--augment", default="basic", choices=("basic", "transfer"),
+                   help="augmentation profile: basic (photometric + mirror) or transfer (also affine warps, "
+                        "colour style, gamma, blur, JPEG; for real cameras)")
     p.add_argument("--no-prior-correction", action="store_true",
                    help="store logit_offset 0 (raw eq.-1 output) instead of log(N/P) of the training data")
     p.add_argument("--seed", type=int, default=0)

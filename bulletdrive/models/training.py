@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from bulletdrive.errors import BadInput
 from bulletdrive.io import atomic_write_bytes, write_json
-from bulletdrive.models.augment import AugmentConfig, augment_batch
+from bulletdrive.models.augment import augment_batch, augment_profile
 from bulletdrive.models.checkpoint import load_checkpoint, save_checkpoint
 from bulletdrive.models.evaluation import evaluate
 from bulletdrive.models.frames import LaneFrames, SmallFrames, cache_small, open_lane_data, split_blocks
@@ -62,6 +62,8 @@ class TrainConfig:
     checkpoint_every_s: float = 300.0
     """Write the last checkpoint and the resume state at least this often [s]."""
     augment: bool = True
+    augment_profile: str = "basic"
+    """Augmentation profile (``bulletdrive.models.augment.AUGMENT_PROFILES``: basic, transfer)."""
     precision: str = "auto"
     """"fp32", "bf16" (autocast) or "auto" (bf16 on CUDA and on CPUs with AMX/AVX512-BF16)."""
     device: str = "auto"
@@ -278,6 +280,7 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
 
     model.train()
     last_save = time.monotonic()
+    aug_cfg = augment_profile(cfg.augment_profile)
     bar = tqdm(total=total_steps, initial=step, desc=f"train {cfg.model}", unit="step", disable=not progress)
     last_val = history["val"][-1] if history["val"] else None
     try:
@@ -290,7 +293,7 @@ def train(cfg: TrainConfig, train_sources: Sequence[tuple[LaneFrames, Sequence[i
                 idx = np.sort(perm[b0:b0 + cfg.batch])
                 imgs, tgts = train_frames.images[idx], train_frames.targets[idx]
                 if cfg.augment:
-                    imgs, tgts = augment_batch(imgs, tgts, rng, AugmentConfig())
+                    imgs, tgts = augment_batch(imgs, tgts, rng, aug_cfg)
                 x = torch.from_numpy(np.stack([transform.normalise(im) for im in imgs])).to(device)
                 y = torch.from_numpy(tgts.astype(np.float32)).to(device)
                 if device.type == "cpu":
@@ -356,7 +359,8 @@ def run_train(model: str = "dsunet", data: str | Path | Sequence[str | Path] = (
               init: str | Path | None = None, val_every: int | None = None, max_val_frames: int = 120,
               crop_top: float = 0.40, precision: str = "auto", device: str = "auto", seed: int = 0,
               half_weights: bool = False, threads: int | None = None, augment: bool = True,
-              max_frames: int | None = None, prior_correction: bool = True, progress: bool = True) -> dict:
+              max_frames: int | None = None, prior_correction: bool = True, progress: bool = True,
+              augment_profile: str = "basic") -> dict:
     """``bulletdrive train``: open the dataset folders (bulletdrive or TuSimple format), hold out
     validation frames (``val`` folders, else 10% of the data in blocks) and :func:`train`."""
     model_info(model)
@@ -367,9 +371,12 @@ def run_train(model: str = "dsunet", data: str | Path | Sequence[str | Path] = (
     cfg = TrainConfig(model=model, epochs=epochs, batch=batch, lr=lr, input_hw=tuple(input_hw),
                       crop_top=crop_top, max_steps=max_steps, time_budget_s=time_budget_s,
                       max_val_frames=max_val_frames, val_every=val_every, augment=augment,
-                      precision=precision, device=device, seed=seed, half_weights=half_weights,
+                      augment_profile=augment_profile, precision=precision, device=device, seed=seed, half_weights=half_weights,
                       prior_correction=prior_correction)
     cfg.transform()  # validates the input size and crop
+    from bulletdrive.models.augment import augment_profile as _check_augment
+
+    _check_augment(augment_profile)
     train_sources, val_sources = [], []
     for d in dirs:
         ds = open_lane_data(d)

@@ -103,6 +103,29 @@ class SceneUnit:
                 for _ in range(32))
         return cls(profile, variant, camera, unit_dr, look, colors, frame_rng, np.random.default_rng(fx_ss))
 
+    @classmethod
+    def for_drive(cls, profile: SceneProfile, seed: int, track: Any, camera: Camera) -> SceneUnit:
+        """The scene of a closed-loop drive: drawn from ``seed`` with the drive's own camera (perception is
+        calibrated to it). The plain scene draws nothing (the drive's bytes and figures stay as before)."""
+        if profile.is_plain:
+            return cls(profile.without_randomization(), 0, camera,
+                       profile.without_randomization().randomization.draw_unit(np.random.default_rng(0), track),
+                       None, (), np.random.default_rng(0), np.random.default_rng(0))
+        return cls.draw(profile, np.random.SeedSequence([int(seed), 9173]), track, camera, vary_camera=False)
+
+    def drive_lighting(self) -> Any:
+        """One light for a whole drive: the default light on the plain scene, else one domain-randomisation
+        draw (the mount jitter of that draw is not used)."""
+        from bulletdrive.sim.render import Lighting
+
+        if self.look is None:
+            return Lighting()
+        return self.profile.randomization.draw_frame(self.frame_rng, self.camera).lighting
+
+    def draw_fx(self) -> FrameFx:
+        """The next frame's camera effects (none on the plain scene)."""
+        return self._draw_fx()
+
     # ------------------------------------------------------------------ world
     def track_for(self, track: Any) -> Any:
         """The track with the unit's paint width."""

@@ -1,0 +1,102 @@
+"""Scene profiles: presets, strict TOML (unknown keys, bad ranges -> BadInput, CLI exit 2 with one line) and
+seeded per-unit draws that leave the plain scene's random streams as they were."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bulletdrive.data.randomize import DomainRandomization
+from bulletdrive.errors import BadInput
+from bulletdrive.scene import PRESETS, SceneProfile, load_scene
+from bulletdrive.scene.session import SceneUnit
+from bulletdrive.sim.camera import Camera
+
+
+class _Track:
+    class spec:
+        line_width_m = 0.15
+
+
+def test_presets_and_plain_is_plain() -> None:
+    assert load_scene("plain") is PRESETS["plain"] and load_scene(None).is_plain
+    real = load_scene("realistic")
+    assert not real.is_plain and real.builds_scenery and real.effects.enabled
+    assert real.randomization == DomainRandomization()  # the per-frame randomisation lives in the profile
+
+
+def test_toml_overrides_a_base(tmp_path) -> None:
+    f = tmp_path / "mine.toml"
+    f.write_text('base = "realistic"\nvariants = 2\n[road]\nconcrete_p = 1.0\n[randomization]\nenabled = false\n')
+    prof = load_scene(f)
+    assert prof.name == "mine" and prof.variants == 2 and prof.road.concrete_p == 1.0
+    assert prof.road.enabled and prof.roadside.enabled and not prof.randomization.enabled
+    assert SceneProfile.from_dict(prof.to_dict()) == prof  # round trip through plain dicts
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[road]\nconcrte_p = 0.5\n", "unknown key 'concrte_p'"),
+    ("[road]\ntone = [1.2, 0.8]\n", "low <= high"),
+    ("[effects]\nhood_p = 1.5\n", "probability"),
+    ("variants = 0\n", "variants"),
+    ('base = "fancy"\n', "base"),
+    ("[light\n", "not valid TOML"),
+])
+def test_bad_profiles_are_bad_input(tmp_path, text, words) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(BadInput, match=words.replace("[", r"\[")):
+        load_scene(f)
+
+
+def test_unknown_name_is_bad_input() -> None:
+    with pytest.raises(BadInput, match="plain, realistic"):
+        load_scene("fancy")
+
+
+def test_cli_bad_scene_exits_2_with_one_line(tmp_path, repo_root) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text("[roadside]\nbarrier_p = -1\n")
+    env = {**os.environ, "PYTHONPATH": str(repo_root)}
+    r = subprocess.run([sys.executable, "-m", "bulletdrive", "collect", "--frames", "2", "--out",
+                        str(tmp_path / "out"), "--scene", str(f)], capture_output=True, text=True, env=env,
+                       cwd=repo_root, timeout=120)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build")]
+    assert len(lines) == 1 and "barrier_p" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_plain_draws_keep_the_original_streams() -> None:
+    """SceneUnit.draw on the plain scene draws exactly what DomainRandomization drew before scenes existed."""
+    ss = np.random.SeedSequence(entropy=7, spawn_key=(1, 2))
+    su = SceneUnit.draw(PRESETS["plain"], ss, _Track(), Camera())
+    a, b = np.random.SeedSequence(entropy=7, spawn_key=(1, 2)).spawn(2)
+    dr = DomainRandomization()
+    assert su.unit_dr == dr.draw_unit(np.random.default_rng(a), _Track())
+    fr, fx = su.draw_frame()
+    assert fr == dr.draw_frame(np.random.default_rng(b), Camera())
+    assert fx.noise_std == 0 and fx.jpeg_quality == 0 and su.look is None and su.to_dict() == {}
+
+
+def test_realistic_draws_are_seeded_and_in_range() -> None:
+    prof = PRESETS["realistic"]
+    units = [SceneUnit.draw(prof, np.random.SeedSequence(3), _Track(), Camera()) for _ in range(2)]
+    assert units[0].to_dict() == units[1].to_dict() and units[0].draw_frame() == units[1].draw_frame()
+    seen_fov = set()
+    for k in range(30):
+        su = SceneUnit.draw(prof, np.random.SeedSequence(k), _Track(), Camera())
+        c = su.camera
+        assert prof.camera.fov_y_deg[0] <= c.fov_y_deg <= prof.camera.fov_y_deg[1]
+        assert prof.camera.height_m[0] <= c.mount.z_m <= prof.camera.height_m[1]
+        assert 0 <= su.variant < prof.variants
+        _, fx = su.draw_frame()
+        assert prof.effects.noise_std[0] <= fx.noise_std <= prof.effects.noise_std[1]
+        assert fx.jpeg_quality == 0 or 35 <= fx.jpeg_quality <= 90
+        seen_fov.add(round(c.fov_y_deg, 3))
+    assert len(seen_fov) == 30
+    drive = SceneUnit.for_drive(prof, 5, _Track(), Camera())
+    assert drive.camera == Camera()  # a drive keeps the camera its perception is calibrated to
