@@ -1,0 +1,84 @@
+"""The realistic scene in a World and in collect: new objects are never paint and hide the paint behind
+them (labels from the same segmentation), nothing stands on the road, and datasets are byte-identical for a
+seed whatever the worker count."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from bulletdrive.scene import PRESETS
+from bulletdrive.scene.session import SceneUnit
+from bulletdrive.sim.camera import Camera
+
+SMALL_SCENE = dataclasses.replace(PRESETS["realistic"], name="test-small", variants=1)
+
+
+@pytest.fixture(scope="module")
+def track():
+    from bulletdrive.track import load_track
+
+    return load_track("train-1")
+
+
+def test_scenery_bodies_labels_and_hood(track) -> None:
+    import pybullet as p
+
+    from bulletdrive.scene.scenery import MARKER, variant_dir
+    from bulletdrive.sim.labels import make_labels
+    from bulletdrive.sim.render import Renderer
+    from bulletdrive.sim.world import World, WorldConfig
+
+    su = SceneUnit.draw(SMALL_SCENE, np.random.SeedSequence(4), track, Camera().scaled(160, 120))
+    with World(su.track_for(track), su.world_config(WorldConfig(renderer="auto", n_agents=2))) as w:
+        host = w.spawn_host(40.0, 0)
+        w.spawn_agents(2)
+        su.dress(w)
+        extra = {n: b for n, b in w.scenery_bodies.items() if not n.startswith("line_")}
+        assert {"road", "ground"} <= set(extra) and len(extra) >= 3  # verges, barriers, props ...
+        assert not set(extra.values()) & set(w.line_bodies)  # new objects are never paint
+        assert len(w.line_bodies) == track.n_lanes + 1
+        cam = su.camera
+        r = Renderer(w, cam, w.render_kind)
+        T = host.pose_matrix()
+        res = r.render(T, depth=True)
+        fr, fx = su.draw_frame()
+        done = su.finish(res, w, host, cam, T, fx)
+        for out in (res, done):
+            lab = make_labels(w, host, cam, out.seg)
+            on_line = np.isin(out.seg, list(w.line_bodies))
+            assert lab.mask.any() and (lab.lanes > 0).sum() == on_line.sum()  # exactly the visible paint
+        assert (done.seg == -1).sum() >= (res.seg == -1).sum()  # only the hood (if any) is cleared
+        r.close()
+        del p
+    # nothing of the scenery stands on the road (Frenet offset beyond the road edge)
+    files = json.loads((variant_dir(track, SMALL_SCENE, su.variant) / MARKER).read_text())["files"]
+    edge = track.road_half_width_m + track.spec.shoulder_m
+    import trimesh
+
+    for name, f in files.items():
+        if name in ("road", "ground") or name.startswith("verge"):
+            continue
+        v = trimesh.load(variant_dir(track, SMALL_SCENE, su.variant) / f, force="mesh", process=False).vertices
+        low = v[v[:, 2] < 2.5]  # gantry beams pass high over the road
+        if len(low):
+            _, d = track.frenet(low[::7, :2])
+            assert np.abs(d).min() >= edge - 0.02, name
+
+
+@pytest.mark.slow
+def test_realistic_collect_is_byte_identical_across_workers(tmp_path) -> None:
+    from bulletdrive.data.collect import run_collect
+
+    kw = dict(tracks="train-1", frames=4, resolution=(160, 120), agents=2, frames_per_unit=2, seed=5,
+              progress=False, contact_sheet=False, scene=SMALL_SCENE)
+    a = run_collect(out=tmp_path / "a", workers=1, **kw)
+    b = run_collect(out=tmp_path / "b", workers=2, **kw)
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file() and ".collect" not in p.parts)
+    assert len(files) >= 13
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    rec = [json.loads(x) for x in (a / "frames.jsonl").read_text().splitlines()]
+    assert all(r["randomization"]["scene"] == "test-small" for r in rec)
