@@ -5,7 +5,9 @@ Figures (medians; design §14 keys first):
 
 - ``render_ms``: one labelled render (RGB + segmentation) per renderer and resolution, keys ``egl_640x480``,
   ``tiny_320x240``, ... on a track scene with 6 agents (:func:`bulletdrive.data.benchmark.bench_render`);
-  ``render_rgb_ms``: the same without the segmentation pass (what a drive with a CNN renders).
+  ``render_rgb_ms``: the same without the segmentation pass (what a drive with a CNN renders). The realistic
+  scene (:mod:`bulletdrive.scene`) adds ``egl_640x480_realistic`` to both (its render with the depth buffer)
+  and ``render_scene_rgb_ms.egl_640x480_realistic``: RGB render + the scene's image effects.
 - ``cnn_fps`` / ``cnn_ms``: network latency per model and runtime at the shipped input size (network call
   only; pre/post-processing apart in ``cnn_prepost_ms``), keys ``dsunet_torch``, ``dsunet_onnxruntime``,
   ``unet_openvino_bf16``, ...; shipped weights where present, else freshly initialised weights of the same
@@ -279,8 +281,12 @@ def bench_render_section(plan: BenchPlan) -> dict[str, Any]:
     from bulletdrive.data.benchmark import bench_render
 
     detail = bench_render(kinds=plan.renderers, sizes=plan.sizes, n=plan.render_n)
+    if "egl" in plan.renderers and (640, 480) in plan.sizes:  # the realistic scene, same section, same minute
+        detail.update(bench_render(kinds=("egl",), sizes=((640, 480),), n=plan.render_n, scene="realistic"))
     return {"render_ms": {k: v.get("render_ms_median") for k, v in detail.items()},
-            "render_rgb_ms": {k: v.get("rgb_only_ms_median") for k, v in detail.items()}, "render_detail": detail}
+            "render_rgb_ms": {k: v.get("rgb_only_ms_median") for k, v in detail.items()},
+            "render_scene_rgb_ms": {k: v["rgb_scene_ms_median"] for k, v in detail.items()
+                                    if "rgb_scene_ms_median" in v}, "render_detail": detail}
 
 
 def bench_collect_section(plan: BenchPlan, work: Path) -> dict[str, Any]:

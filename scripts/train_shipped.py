@@ -2,11 +2,15 @@
 """Produce the shipped segmentation weights (assets/models/{dsunet,unet}.safetensors).
 
 Steps (each a `bulletdrive` command, printed before it runs, so the log is the recipe):
-1. collect training frames on train-1..train-6 (with agents, domain randomisation), once with each
-   renderer (EGL, what `auto` picks, and TinyRenderer) so the weights serve both -> WORK/train_{egl,tiny}
+1. collect training frames on train-1..train-6 (with agents): the realistic randomised scene
+   (`--scene realistic`: road textures, roadside distractors, light, camera effects, and per-unit camera
+   intrinsics/mounts) at 16:9 (640x360, real highway cameras) and 4:3 (640x480) -> WORK/train_real_{169,43},
+   plus the plain scene (domain randomisation only) once with each renderer (EGL, what `auto` picks, and
+   TinyRenderer) so the weights serve both -> WORK/train_{egl,tiny}
 2. collect held-out test frames on track7 with agents (other seeds): EGL -> WORK/track7 (the headline
    figure) and TinyRenderer -> WORK/track7_tiny
-3. for each model: train on both training sets (time budget, checkpoints every few minutes; rerunning
+3. for each model: train on all training sets with the `transfer` augmentation profile (photometric,
+   affine warps, colour style, blur, JPEG; optionally starting from --init-dir weights) (time budget, checkpoints every few minutes; rerunning
    resumes), evaluate the best checkpoint on track7 at 640x480, convert to float16, evaluate again, and
    write the float16 checkpoint (with the track7 figures in its metadata) to assets/models/<model>.safetensors.
 A summary goes to WORK/summary.json. Rerunning the same command continues where it stopped (collection
@@ -31,9 +35,12 @@ TRAIN_TRACKS = "train-1,train-2,train-3,train-4,train-5,train-6"
 
 
 def sh(cmd: list[str]) -> None:
+    """Run one `bulletdrive ...` command with this checkout's package (python -m bulletdrive in REPO)."""
     print("$ " + " ".join(cmd), flush=True)
     t0 = time.time()
-    subprocess.run(cmd, check=True)
+    if cmd[0] == "bulletdrive":
+        cmd = [sys.executable, "-m", "bulletdrive", *cmd[1:]]
+    subprocess.run(cmd, check=True, cwd=REPO)
     print(f"  ({time.time() - t0:.0f} s)", flush=True)
 
 
@@ -49,7 +56,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", type=Path, default=Path("/tmp/bulletdrive_shipped"))
     ap.add_argument("--models", default="dsunet,unet")
-    ap.add_argument("--train-frames", type=int, default=1800)
+    ap.add_argument("--train-frames", type=int, default=1800, help="plain-scene frames per renderer")
+    ap.add_argument("--real-frames", type=int, default=1800, help="realistic-scene frames at 16:9")
+    ap.add_argument("--real43-frames", type=int, default=600, help="realistic-scene frames at 4:3")
+    ap.add_argument("--scene", default="realistic", help="scene profile of the realistic sets")
+    ap.add_argument("--augment", default="transfer", choices=("basic", "transfer"))
+    ap.add_argument("--init-dir", type=Path, help="start each model from <init-dir>/<model>.safetensors")
     ap.add_argument("--test-frames", type=int, default=300)
     ap.add_argument("--test-tiny-frames", type=int, default=100)
     ap.add_argument("--workers", type=int, default=2)
@@ -76,6 +88,13 @@ def main() -> int:
         sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(args.train_frames), "--out",
             str(d), "--workers", str(args.workers), "--seed", seed, "--agents", "6", "--renderer", renderer,
             "--quiet"])
+    for name, res, seed, n in (("train_real_169", "640x360", "21", args.real_frames),
+                               ("train_real_43", "640x480", "22", args.real43_frames)):
+        if n > 0:
+            train_dirs.append(work / name)
+            sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(n), "--out", str(work / name),
+                "--workers", str(args.workers), "--seed", seed, "--agents", "6", "--renderer", "egl",
+                "--resolution", res, "--scene", args.scene, "--frames-per-unit", "25", "--quiet"])
     for d, renderer, seed, n in ((test_dir, "egl", "7", args.test_frames),
                                  (test_tiny, "tiny", "8", args.test_tiny_frames)):
         sh(["bulletdrive", "collect", "--tracks", "track7", "--frames", str(n), "--out", str(d), "--workers",
@@ -98,7 +117,9 @@ def main() -> int:
             cmd = ["bulletdrive", "train", "--model", name, "--data", *map(str, train_dirs), "--out", str(ckpt),
                    "--epochs", str(args.epochs), "--batch", str(args.batch), "--lr", str(args.lr),
                    "--input", args.input, "--time-budget", str(budget), "--val-every", str(args.val_every),
-                   "--quiet"]
+                   "--augment", args.augment, "--quiet"]
+            if args.init_dir is not None and not (state.is_file() and not args.retrain):
+                cmd += ["--init", str(args.init_dir / f"{name}.safetensors")]
             if state.is_file() and not args.retrain:
                 cmd.append("--resume")
             sh(cmd)
@@ -118,6 +139,8 @@ def main() -> int:
         meta["metrics"]["track7_tiny"] = {**{k: m16t[k] for k in keys}, "data": str(test_tiny),
                                           "renderer": "tiny"}
         meta.setdefault("training", {})["recipe"] = "scripts/train_shipped.py"
+        meta["training"]["scene"] = args.scene
+        meta["training"]["augment_profile"] = args.augment
         out = args.assets / f"{name}.safetensors"
         save_checkpoint(out, model, meta, half=True)
         m16_same = m16

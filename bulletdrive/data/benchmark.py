@@ -26,10 +26,16 @@ def bench_render(
     n: int = 10,
     agents: int = 6,
     seed: int = 0,
+    scene: str = "plain",
 ) -> dict[str, dict[str, float]]:
     """Median/min wall time [ms] of ``Renderer.render`` (RGB + segmentation, what collect needs; and RGB only,
     what a drive with a CNN needs) and of ``make_labels`` on a track scene with agents, per renderer and size.
-    Renderers that cannot load are reported as null."""
+    Renderers that cannot load are reported as null. A scene other than plain (:mod:`bulletdrive.scene`)
+    keys its figures ``<kind>_<W>x<H>_<scene>``, renders with the depth buffer the scene's effects need and
+    adds ``effects_ms_median`` (its image effects alone) and ``rgb_scene_ms_median`` (RGB-only render +
+    effects: what a drive on that scene spends per frame)."""
+    from bulletdrive.scene import load_scene
+    from bulletdrive.scene.session import SceneUnit
     from bulletdrive.sim.camera import Camera
     from bulletdrive.sim.labels import make_labels
     from bulletdrive.sim.render import Renderer
@@ -37,40 +43,53 @@ def bench_render(
     from bulletdrive.track import load_track
 
     tr = load_track(track)
+    profile = load_scene(scene)
+    suffix = "" if profile.is_plain else f"_{profile.name}"
     out: dict[str, dict[str, float]] = {}
     for kind in kinds:
+        su = SceneUnit.for_drive(profile, seed, tr, Camera())
         try:
-            world = World(tr, WorldConfig(renderer=kind, n_agents=agents, seed=seed))
+            world = World(su.track_for(tr), su.world_config(WorldConfig(renderer=kind, n_agents=agents,
+                                                                        seed=seed)))
         except Exception:  # noqa: BLE001 - an unavailable back end is reported, not fatal
             for w, h in sizes:
-                out[f"{kind}_{w}x{h}"] = {"render_ms_median": float("nan")}
+                out[f"{kind}_{w}x{h}{suffix}"] = {"render_ms_median": float("nan")}
             continue
         with world:
             host = world.spawn_host(0.3 * tr.length_m, tr.n_lanes // 2, 0.0, 15.0)
             world.spawn_agents(agents, rng=np.random.default_rng(seed))
+            su.dress(world)
             world.step(50)
+            depth = su.needs_depth()
             for w, h in sizes:
                 cam = Camera().scaled(w, h)
-                r = Renderer(world, cam, kind)
+                r = Renderer(world, cam, kind, lighting=su.drive_lighting())
                 T = host.pose_matrix()
-                r.render(T)
-                rt, lt, ct = [], [], []
+                r.render(T, depth=depth)
+                rt, lt, ct, ft = [], [], [], []
                 for _ in range(n):
                     t0 = time.perf_counter()
-                    res = r.render(T)
+                    res = r.render(T, depth=depth)
                     t1 = time.perf_counter()
                     make_labels(world, host, cam, res.seg)
                     t2 = time.perf_counter()
-                    r.render(T, segmentation=False)
-                    ct.append(time.perf_counter() - t2)
+                    rgb = r.render(T, segmentation=False, depth=depth)
+                    t3 = time.perf_counter()
+                    su.finish(rgb, world, host, cam, T, su.draw_fx())
+                    ft.append(time.perf_counter() - t3)
+                    ct.append(t3 - t2)
                     lt.append(t2 - t1)
                     rt.append(t1 - t0)
-                out[f"{kind}_{w}x{h}"] = {
+                out[f"{kind}_{w}x{h}{suffix}"] = {
                     "render_ms_median": 1e3 * statistics.median(rt),
                     "render_ms_min": 1e3 * min(rt),
                     "rgb_only_ms_median": 1e3 * statistics.median(ct),
                     "labels_ms_median": 1e3 * statistics.median(lt),
                 }
+                if suffix:
+                    out[f"{kind}_{w}x{h}{suffix}"].update({
+                        "effects_ms_median": 1e3 * statistics.median(ft),
+                        "rgb_scene_ms_median": 1e3 * statistics.median([a + b for a, b in zip(ct, ft)])})
     return out
 
 
