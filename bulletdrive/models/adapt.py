@@ -211,7 +211,7 @@ def run_adapt(model: str, frames: Sequence[str | Path], out: str | Path, method:
             opt.zero_grad()
             loss.backward()
             opt.step()
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
         net.eval()
         summary.update({"steps": steps, "lr": lr, "high": high, "low": low, "batch": batch,
                         "loss_first": losses[0] if losses else None, "loss_last": losses[-1] if losses else None})
