@@ -61,10 +61,23 @@ class CollectConfig:
     scene: SceneProfile = dataclasses.field(default_factory=SceneProfile)
     """The scene profile (``--scene``): scenery, light, camera effects and the per-unit/per-frame domain
     randomisation (``scene.randomization``; ``--no-randomize`` turns it off)."""
+    camera: dict[str, Any] | None = None
+    """Camera file table (``bulletdrive.cameras.camera_table``) of ``--camera``; None: the default camera."""
+
+    def base_camera(self) -> Camera:
+        """The nominal camera at the collection's resolution (``--camera`` scaled, or the default camera)."""
+        if self.camera is None:
+            return Camera().scaled(self.width, self.height)
+        from bulletdrive.cameras import camera_from_table
+
+        cam = camera_from_table(dict(self.camera), "collect --camera: ")
+        return cam if (cam.width, cam.height) == (self.width, self.height) else cam.scaled(self.width, self.height)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["tracks"] = list(self.tracks)
+        if d["camera"] is None:  # datasets collected with the default camera keep their identity
+            del d["camera"]
         return d
 
 
@@ -156,7 +169,7 @@ def run_unit(
     ss = unit_seed(cfg.seed, unit)
     world_ss, agent_ss, drive_ss, dr_ss = ss.spawn(4)
     rng = np.random.default_rng(drive_ss)
-    nominal = Camera().scaled(cfg.width, cfg.height)
+    nominal = cfg.base_camera()
     from bulletdrive.scene.session import SceneUnit
 
     scene = SceneUnit.draw(cfg.scene, dr_ss, track, nominal)

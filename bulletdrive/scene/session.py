@@ -33,8 +33,12 @@ def _draw_camera(rng: np.random.Generator, prof: SceneProfile, nominal: Camera) 
     m = nominal.mount
     mount = dataclasses.replace(m, z_m=_u(rng, c.height_m), pitch_rad=math.radians(_u(rng, c.pitch_deg)),
                                 roll_rad=math.radians(_u(rng, c.roll_deg)))
-    return Camera(width=nominal.width, height=nominal.height, fov_y_deg=_u(rng, c.fov_y_deg), mount=mount,
-                  near_m=nominal.near_m, far_m=nominal.far_m)
+    fov = _u(rng, c.fov_y_deg)
+    if c.fov_y_deg[0] == c.fov_y_deg[1] == 60.0:  # the default range: keep the base camera's intrinsics
+        return nominal.with_mount(mount)
+    f = 0.5 * nominal.height / math.tan(math.radians(fov) / 2)
+    # the base camera's principal point, aspect and distortion stay; the focal length follows the drawn fov
+    return dataclasses.replace(nominal, fov_y_deg=fov, fx=f * nominal.fx / nominal.fy, fy=f, mount=mount)
 
 
 def _draw_look(rng: np.random.Generator, prof: SceneProfile, width: int) -> UnitLook | None:
