@@ -161,6 +161,10 @@ class TrafficRanges:
     enabled: bool = False
     random_colors_p: float = 0.8
     """Probability that each agent gets a random paint colour (else the palette)."""
+    van_p: float = 0.15
+    """Share of vans (5.2 x 2.0 x 2.3 m, +-10 %) ..."""
+    truck_p: float = 0.15
+    """... and of trucks (9-16 x 2.5 x 3.2-4.0 m) among the agents; the rest are cars (4.0-5.0 m long)."""
 
     def __post_init__(self) -> None:
         _validate(self)

@@ -82,6 +82,8 @@ class SceneUnit:
     agent_colors: tuple[tuple[float, float, float, float], ...]
     frame_rng: np.random.Generator
     fx_rng: np.random.Generator
+    agent_shapes: tuple[tuple[float, float, float], ...] = ()
+    """Agent body (length, width, height) [m] in spawn order (vans, trucks); empty: the default car."""
 
     @classmethod
     def draw(cls, profile: SceneProfile, dr_ss: np.random.SeedSequence, track: Any, nominal: Camera,
@@ -105,7 +107,23 @@ class SceneUnit:
                                           float(rng.uniform(0.15, 0.95)))) + (1.0,)
                 if rng.random() < profile.traffic.random_colors_p else ()
                 for _ in range(32))
-        return cls(profile, variant, camera, unit_dr, look, colors, frame_rng, np.random.default_rng(fx_ss))
+        shapes: tuple = ()
+        if profile.traffic.enabled:
+            t = profile.traffic
+            out = []
+            for _ in range(16):
+                x = rng.random()
+                if x < t.truck_p:
+                    out.append((float(rng.uniform(9.0, 16.0)), 2.5, float(rng.uniform(3.2, 4.0))))
+                elif x < t.truck_p + t.van_p:
+                    k = float(rng.uniform(0.9, 1.1))
+                    out.append((5.2 * k, 2.0, 2.3 * k))
+                else:
+                    out.append((float(rng.uniform(4.0, 5.0)), float(rng.uniform(1.7, 1.9)),
+                                float(rng.uniform(1.35, 1.6))))
+            shapes = tuple(out)
+        return cls(profile, variant, camera, unit_dr, look, colors, frame_rng, np.random.default_rng(fx_ss),
+                   shapes)
 
     @classmethod
     def for_drive(cls, profile: SceneProfile, seed: int, track: Any, camera: Camera) -> SceneUnit:
@@ -137,6 +155,8 @@ class SceneUnit:
 
     def world_config(self, base: Any) -> Any:
         """``base`` (a WorldConfig) with this unit's scenery loader when the profile builds scenery."""
+        if self.agent_shapes:
+            base = dataclasses.replace(base, agent_shapes=self.agent_shapes)
         if not self.profile.builds_scenery:
             return base
         from bulletdrive.scene.scenery import SceneryLoader

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -72,6 +72,9 @@ class WorldConfig:
     """Rendering back end the client is prepared for ("auto", "egl", "tiny"); see sim.render.prepare_client."""
     scenery: bool = True
     """Load the road, ground and lane-line meshes (off only for dynamics-only tools)."""
+    agent_shapes: tuple[tuple[float, float, float], ...] = ()
+    """Body (length, width, height) [m] of the agents in spawn order, cycling (vans, trucks: the realistic
+    scene's traffic); empty: every agent has ``vehicle``'s body. The dynamics parameters stay ``vehicle``'s."""
     scenery_loader: Any = None
     """Callable (client, track) -> (bodies by name, line body id -> line index) that loads the scenery instead
     of :func:`bulletdrive.sim.scenery.load_scenery` (the realistic scene's, :mod:`bulletdrive.scene`)."""
@@ -215,9 +218,10 @@ class World:
 
     # ------------------------------------------------------------------ spawning
     def _add_vehicle(
-        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool
+        self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool,
+        params: VehicleParams | None = None,
     ) -> Vehicle:
-        params = self.config.vehicle
+        params = params or self.config.vehicle
         pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
         body = self._cars.create(params, color, visible=visible)
         index = len(self.vehicles)
@@ -313,7 +317,11 @@ class World:
         ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
         rng = self.rng if rng is None else rng
         color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
-        vehicle = self._add_vehicle(s_m, self.track.lane_center_d(lane), speed_mps, color, False, True)
+        params = None
+        if self.config.agent_shapes:
+            length, width, height = self.config.agent_shapes[len(self.agents) % len(self.config.agent_shapes)]
+            params = replace(self.config.vehicle, length_m=length, width_m=width, height_m=height)
+        vehicle = self._add_vehicle(s_m, self.track.lane_center_d(lane), speed_mps, color, False, True, params)
         self._traffic.add(vehicle.index, lane, rng, self.t)
         if desired_speed_mps is not None:  # a fixed desired speed (never re-drawn)
             self._traffic.v0[-1] = desired_speed_mps

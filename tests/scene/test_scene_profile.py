@@ -97,6 +97,10 @@ def test_realistic_draws_are_seeded_and_in_range() -> None:
         assert prof.effects.noise_std[0] <= fx.noise_std <= prof.effects.noise_std[1]
         assert fx.jpeg_quality == 0 or 35 <= fx.jpeg_quality <= 90
         seen_fov.add(round(c.fov_y_deg, 3))
+        assert su.agent_shapes and all(4.0 <= ln <= 16.0 and 1.7 <= w <= 2.5 for ln, w, _ in su.agent_shapes)
     assert len(seen_fov) == 30
+    lengths = [ln for k in range(10) for ln, _, _ in SceneUnit.draw(prof, np.random.SeedSequence(k), _Track(),
+                                                                   Camera()).agent_shapes]
+    assert min(lengths) < 5.0 and max(lengths) > 9.0  # cars, vans and trucks
     drive = SceneUnit.for_drive(prof, 5, _Track(), Camera())
     assert drive.camera == Camera()  # a drive keeps the camera its perception is calibrated to

@@ -35,6 +35,7 @@ def test_scenery_bodies_labels_and_hood(track) -> None:
     with World(su.track_for(track), su.world_config(WorldConfig(renderer="auto", n_agents=2))) as w:
         host = w.spawn_host(40.0, 0)
         w.spawn_agents(2)
+        assert [v.params.length_m for v in w.agents] == [ln for ln, _, _ in su.agent_shapes[:2]]
         su.dress(w)
         extra = {n: b for n, b in w.scenery_bodies.items() if not n.startswith("line_")}
         assert {"road", "ground"} <= set(extra) and len(extra) >= 3  # verges, barriers, props ...
