@@ -49,7 +49,8 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--no-randomize",
         action="store_true",
-        help="no domain randomisation (track colours and paint, default light, nominal camera)",
+        help="no domain randomisation: the scene profile's [randomization] section off (track colours and "
+        "paint, default light, nominal camera)",
     )
     p.add_argument("--scene", default="plain", metavar="plain|realistic|FILE.toml",
                    help="scene profile: the plain preset, the realistic randomised scene or a TOML profile")

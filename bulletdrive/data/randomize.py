@@ -1,6 +1,10 @@
 """Seeded domain randomisation for collection: per work unit (asphalt tone, paint width and wear) and per
 frame (light direction/colour/intensities, camera mount jitter). Every draw comes from a Generator seeded
-from the run seed, and what was drawn is recorded in each frame record."""
+from the run seed, and what was drawn is recorded in each frame record.
+
+These ranges are the ``[randomization]`` section of a scene profile (:mod:`bulletdrive.scene`;
+``SceneProfile.randomization``); ``--no-randomize`` turns that section off. The scene draws them through
+:class:`bulletdrive.scene.session.SceneUnit`, which keeps the plain scene's streams exactly as here."""
 
 from __future__ import annotations
 

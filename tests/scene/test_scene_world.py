@@ -83,3 +83,15 @@ def test_realistic_collect_is_byte_identical_across_workers(tmp_path) -> None:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
     rec = [json.loads(x) for x in (a / "frames.jsonl").read_text().splitlines()]
     assert all(r["randomization"]["scene"] == "test-small" for r in rec)
+
+
+@pytest.mark.slow
+def test_drive_on_the_realistic_scene(tmp_path) -> None:
+    """A short oracle drive on a realistic scene (from a TOML profile) completes, renders through the scene's
+    effects and keeps the camera its perception is calibrated to."""
+    from bulletdrive.drive.runner import run_drive
+
+    prof = tmp_path / "scene.toml"
+    prof.write_text('base = "realistic"\nvariants = 1\n')
+    m = run_drive(model="oracle", track="track7", agents=2, distance_m=20.0, progress=False, scene=str(prof))
+    assert m["completed"] and m["frames"] >= 5
