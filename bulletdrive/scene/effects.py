@@ -67,8 +67,10 @@ def pixel_points(depth: np.ndarray, camera: Camera, T_world_camera: np.ndarray, 
     return pw, z * np.sqrt(1.0 + x * x + y * y)
 
 
-def _sky_image(u: np.ndarray, v: np.ndarray, camera: Camera, R_wc: np.ndarray, look: UnitLook) -> np.ndarray:
-    """Sky gradient and horizon backdrop at pixels (u, v) (2-D grids) -> (..., 3) float32."""
+def _sky_image(u: np.ndarray, v: np.ndarray, camera: Camera, R_wc: np.ndarray, look: UnitLook,
+               step_px: float = 1.0) -> np.ndarray:
+    """Sky gradient and horizon backdrop at pixels (u, v) (2-D grids, ``step_px`` apart) -> (..., 3)
+    float32; the backdrop's outline is blended over one grid step (no stair steps once interpolated)."""
     rays = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones(u.shape)], -1) @ R_wc.T
     elev = np.arctan2(rays[..., 2], np.hypot(rays[..., 0], rays[..., 1]))
     t = np.clip(elev / 0.6, 0.0, 1.0)[..., None] ** 0.7
@@ -78,9 +80,9 @@ def _sky_image(u: np.ndarray, v: np.ndarray, camera: Camera, R_wc: np.ndarray, l
         sil = np.zeros_like(az)
         for a, k, ph in look.backdrop:
             sil += a * (1.0 + np.sin(k * az + ph))
-        hill = elev < sil
+        t_hill = np.clip((sil - elev) * camera.fy / step_px + 0.5, 0.0, 1.0)[..., None]
         shade = 0.85 + 0.3 * np.clip((sil - elev) / 0.05, 0, 1)[..., None]
-        col = np.where(hill[..., None], np.asarray(look.backdrop_color) * shade, col)
+        col = col * (1.0 - t_hill) + np.asarray(look.backdrop_color) * shade * t_hill
     return col.astype(np.float32)
 
 
@@ -110,20 +112,16 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
     rng = np.random.default_rng(fx.seed)
     h, w = depth.shape
     T_wc = T_world_vehicle @ camera.T_vehicle_camera
-    img = rgb.astype(np.float32)
-    bg = depth >= 1.0 - 1e-7
-    vq, uq = np.mgrid[Q // 2:h:Q, Q // 2:w:Q]
     size = (w, h)
-    if bg.any():
-        vs, us = np.mgrid[0:h:2, 0:w:2]  # the sky's horizon silhouette needs a finer grid
-        sky = cv2.resize(_sky_image(us + 0.5, vs + 0.5, camera, T_wc[:3, :3], look), size,
-                         interpolation=cv2.INTER_LINEAR)
-        np.copyto(img, sky, where=bg[..., None])
+    # Everything smooth is computed on every Q-th pixel, then interpolated: a gain G (shadows, haze
+    # transmission, vignetting), a haze share A and the sky; full-resolution work is a few passes.
+    vq, uq = np.mgrid[Q // 2:h:Q, Q // 2:w:Q]
+    dq = depth[Q // 2::Q, Q // 2::Q]
+    fgq = dq < 1.0 - 1e-7
+    G = np.ones(dq.shape, np.float32)
+    A = np.zeros(dq.shape, np.float32)
     if look.shadows or look.haze > 0:
-        dq = depth[Q // 2::Q, Q // 2::Q]
         pw, dist = pixel_points(dq, camera, T_wc, uq, vq)
-        fgq = dq < 1.0 - 1e-7
-        gain = np.ones(dq.shape, np.float32)
         if look.shadows:
             ground = fgq & (pw[..., 2] < T_world_vehicle[2, 3] + 0.12)
             gxy = pw[ground][:, :2]
@@ -136,23 +134,29 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
                 c, s = math.cos(yaw), math.sin(yaw)
                 lx, ly = c * dx + s * dy, -s * dx + c * dy
                 shade[(np.abs(lx) < 0.5 * length + 0.2) & (np.abs(ly) < 0.5 * width + 0.15)] = 1.0
-            gain[ground] = 1.0 - look.shadow_strength * shade
-        alpha = np.zeros(dq.shape, np.float32)
+            G[ground] = 1.0 - look.shadow_strength * shade
         if look.haze > 0:
-            alpha = (1.0 - np.exp(dist * np.float32(math.log(max(1e-3, 1.0 - look.haze)) / 150.0)))
-            alpha[~fgq] = 0.0
-        gain = cv2.resize(gain * (1.0 - alpha), size, interpolation=cv2.INTER_LINEAR)
-        alpha = cv2.resize(alpha, size, interpolation=cv2.INTER_LINEAR)
-        gain[bg] = 1.0
-        alpha[bg] = 0.0
-        img = cv2.multiply(img, cv2.merge([gain, gain, gain]))
-        img = cv2.add(img, cv2.merge([alpha * np.float32(c) for c in look.sky_horizon]))
-    # exposure, white balance and vignetting in one pass (cv2 element-wise ops run multi-threaded)
-    ch = (look.exposure * np.asarray(look.white_balance)).astype(np.float32)
+            A = (1.0 - np.exp(dist * np.float32(math.log(max(1e-3, 1.0 - look.haze)) / 150.0))).astype(np.float32)
+            A[~fgq] = 0.0
+            G *= 1.0 - A
+    V = None
     if fx.vignetting > 0:
-        img = cv2.multiply(img, _vignette(h, w, fx.vignetting) * ch[None, None, :])
-    else:
-        img = cv2.multiply(img, np.broadcast_to(ch, img.shape).astype(np.float32))
+        r2 = ((uq - 0.5 * w) / (0.5 * w)) ** 2 + ((vq - 0.5 * h) / (0.5 * h)) ** 2
+        V = (1.0 - fx.vignetting * 0.5 * r2).astype(np.float32)
+        G *= V
+        A *= V
+    ch = (look.exposure * np.asarray(look.white_balance)).astype(np.float32)  # exposure, white balance
+    img = cv2.multiply(rgb.astype(np.float32),
+                       cv2.resize(np.ascontiguousarray(G[..., None] * ch), size, interpolation=cv2.INTER_LINEAR))
+    if look.haze > 0:
+        add = np.ascontiguousarray(A[..., None] * (np.asarray(look.sky_horizon, np.float32) * ch))
+        img = cv2.add(img, cv2.resize(add, size, interpolation=cv2.INTER_LINEAR))
+    bg = depth >= 1.0 - 1e-7
+    if bg.any():
+        sky = _sky_image(uq.astype(float), vq.astype(float), camera, T_wc[:3, :3], look, Q) * ch
+        if V is not None:
+            sky *= V[..., None]
+        np.copyto(img, cv2.resize(sky, size, interpolation=cv2.INTER_LINEAR), where=bg[..., None])
     seg_out = seg
     if look.hood_rows > 0:
         xx = np.linspace(-1.0, 1.0, w)
@@ -162,7 +166,8 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
         hood = rows >= top[None, :]
         shine = np.clip(1.0 - (rows - top[None, :]) / (0.5 * look.hood_rows * h + 1), 0.0, 1.0)
         hc = np.asarray(look.hood_color, np.float32)
-        hood_img = hc[None, None, :] * (0.7 + 0.5 * shine[..., None]) + 0.25 * img[:r0].mean(0, keepdims=True)
+        above = img[max(0, r0 - 12):max(1, r0)].mean(0, keepdims=True)  # what the bonnet reflects
+        hood_img = hc[None, None, :] * (0.7 + 0.5 * shine[..., None]) + 0.25 * above
         img[r0:] = np.where(hood[..., None], hood_img, img[r0:])
         if seg is not None:
             seg_out = seg.copy()
@@ -187,7 +192,6 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
 
 _PAD = 64
 _BANKS: dict[tuple[int, int], np.ndarray] = {}
-_VIGNETTES: dict[tuple[int, int, float], np.ndarray] = {}
 
 
 def _noise_bank(h: int, w: int) -> np.ndarray:
@@ -200,14 +204,3 @@ def _noise_bank(h: int, w: int) -> np.ndarray:
         _BANKS[key] = np.ascontiguousarray(lum + r.standard_normal((h + _PAD, w + _PAD, 3), dtype=np.float32)
                                            * np.float32(0.8))
     return _BANKS[key]
-
-
-def _vignette(h: int, w: int, strength: float) -> np.ndarray:
-    key = (h, w, round(strength, 2))
-    if key not in _VIGNETTES:
-        if len(_VIGNETTES) > 64:
-            _VIGNETTES.clear()
-        yy, xx = np.ogrid[:h, :w]
-        r2 = ((xx - 0.5 * w) / (0.5 * w)) ** 2 + ((yy - 0.5 * h) / (0.5 * h)) ** 2
-        _VIGNETTES[key] = np.repeat((1.0 - key[2] * 0.5 * r2).astype(np.float32)[..., None], 3, axis=2)
-    return _VIGNETTES[key]
