@@ -26,6 +26,7 @@ from bulletdrive.errors import BadInput
 from bulletdrive.perception.memory import odometry_between
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import LaneGroundTruth, PathEstimate
+from bulletdrive.video import PanelVideo
 
 log = logging.getLogger(__name__)
 
@@ -214,7 +215,7 @@ class ClosedLoop:
         self.needs_rgb = bool(images or video is not None or record is not None
                               or getattr(perception, "needs_image", True))
         self._recorder: Any = None
-        self._writer: _VideoWriter | None = None
+        self._writer: PanelVideo | None = None
         self._open = True
         self._wall0 = time.perf_counter()
         from bulletdrive.scene import load_scene
@@ -254,8 +255,8 @@ class ClosedLoop:
         self.dt_ctrl = self.ctrl_every * dt
 
     def _open_sinks(self, video: str | Path | None, record: str | Path | None) -> None:
-        self._recorder = _open_recorder(record, self.camera) if record else None
-        self._writer = _VideoWriter(video, self.camera) if video else None
+        self._recorder = _open_recorder(record, self.camera, self.track) if record else None
+        self._writer = PanelVideo(video, self.camera) if video else None
 
     def _init_state(self) -> None:
         track = self.track
@@ -405,6 +406,15 @@ class ClosedLoop:
         self._s_prev = s_now
         return s_now, d_now
 
+    def distance_now_m(self) -> float:
+        """Distance driven along the centerline up to now [m] (``driven_m`` counts to the last control
+        tick; the run ends at the first control tick where it reaches ``distance_m``)."""
+        track = self.track
+        ds = float(self.world.lane_coordinates()[0][self.host.index]) - self._s_prev
+        if track.closed:
+            ds = (ds + 0.5 * track.length_m) % track.length_m - 0.5 * track.length_m
+        return self.driven_m + ds
+
     def _end_reason(self, t: float, vx: float, d_now: float) -> str:
         if self.driven_m >= self.distance_m:
             return "distance reached"
@@ -489,6 +499,7 @@ def run_drive_loop(model: str = "dsunet", setup: DriveSetup = DriveSetup(), prog
         try:
             while loop.tick():
                 bar.advance(loop.driven_m)
+            bar.advance(loop.driven_m)  # the last control tick ended the run
         finally:
             bar.close()
         return loop.finish()
@@ -526,12 +537,14 @@ class _Progress:
         self._bar.close()
 
 
-def _open_recorder(path: str | Path, camera: Camera) -> Any:
+def _open_recorder(path: str | Path, camera: Camera, track: Any) -> Any:
     try:
         from bulletdrive.replay.record import McapRecorder
     except ImportError as e:  # the replay subsystem is not part of this build
         raise BadInput(f"--record: MCAP recording is not available ({e})") from None
-    return McapRecorder(path, camera)
+    rec = McapRecorder(path, camera)
+    rec.write_lane_lines(0.0, track)
+    return rec
 
 
 def _record_frame(rec: Any, t: float, rgb: np.ndarray, gt: Any, est: PathEstimate, frame: int) -> None:
@@ -540,42 +553,6 @@ def _record_frame(rec: Any, t: float, rgb: np.ndarray, gt: Any, est: PathEstimat
     rec.write_image(t, rgb)
     rec.write_ground_truth(t, gt)
     rec.write_estimate(t, est)
-
-
-class _VideoWriter:
-    """The paper's Fig. 2 panels per perception frame into an MP4 (written to a temp name, then renamed)."""
-
-    def __init__(self, path: str | Path, camera: Camera, fps: float = 10.0, scale: float = 0.5) -> None:
-        import cv2
-
-        self.path = Path(path)
-        if self.path.suffix.lower() not in (".mp4", ".avi"):
-            raise BadInput(f"--video {self.path}: expected a .mp4 or .avi file name")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.camera = camera
-        self.size = (int(2 * camera.width * scale) // 2 * 2, int(2 * camera.height * scale) // 2 * 2)
-        self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
-        fourcc = cv2.VideoWriter_fourcc(*("mp4v" if self.path.suffix.lower() == ".mp4" else "MJPG"))
-        self._w = cv2.VideoWriter(str(self.tmp), fourcc, fps, self.size)
-        if not self._w.isOpened():
-            raise BadInput(f"--video {self.path}: OpenCV cannot write this file")
-
-    def write(self, rgb: np.ndarray, prob: np.ndarray | None, est: PathEstimate) -> None:
-        import cv2
-
-        from bulletdrive.perception import render_panels
-
-        img = render_panels(rgb, prob, est, self.camera)
-        img = cv2.resize(img, self.size, interpolation=cv2.INTER_AREA)
-        self._w.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-
-    def close(self) -> None:
-        self._w.release()
-        self.tmp.replace(self.path)
-
-    def abort(self) -> None:
-        self._w.release()
-        self.tmp.unlink(missing_ok=True)
 
 
 def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, laps: float = 1.0,
@@ -590,9 +567,9 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
     writes the Fig. 2 panels as an MP4; ``record`` an MCAP log (bulletdrive.replay.record.McapRecorder)."""
     if report is not None:
-        rp = Path(report)
-        if rp.exists() and not rp.is_dir():
-            raise BadInput(f"--report {rp}: exists and is not a folder")
+        from bulletdrive.io import check_output_path
+
+        check_output_path(report, "--report", folder=True)
     for flag, target in (("--video", video), ("--record", record)):
         if target is not None and Path(target).is_dir():
             raise BadInput(f"{flag} {target}: is a folder, expected a file name")
@@ -606,7 +583,21 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
                        perception_config=perception_config, runtime=runtime, scene=scene)
-    result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    try:
+        result = run_drive_loop(model, setup, progress=progress, video=video, record=record)
+    except BadInput:
+        raise  # rejected before the drive started: nothing was written
+    except Exception as e:
+        if report is not None:  # honest outputs: the report folder says the drive did not complete
+            from bulletdrive.drive.report import REPORT_FILES
+            from bulletdrive.io import write_incomplete
+
+            write_incomplete(report, e, REPORT_FILES, {"model": str(model), "track": str(track), "seed": int(seed),
+                                                       "controller": str(controller), "completed": False})
+        raise
+    result.metrics["complete"] = bool(result.metrics.get("completed"))
+    if not result.metrics["complete"]:
+        result.metrics.setdefault("error", result.metrics.get("end_reason") or "the drive ended early")
     if video is not None:
         result.metrics["video"] = str(video)
     if record is not None:

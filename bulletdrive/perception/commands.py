@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
 from bulletdrive.io import dumps_json
@@ -21,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--runtime", default="torch",
                    help="CNN runtime (torch, torch-fused, torch-bf16, onnxruntime, or an add-on one; see models)")
     p.add_argument("--panels", default=None, help="write the paper's Fig. 2 panels as PNGs into this folder")
-    p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (mp4v)")
+    p.add_argument("--video", default=None, help="write the Fig. 2 panels as an MP4 video (H.264)")
     p.add_argument("--limit", type=int, default=None, help="only the first N frames")
     p.add_argument("--camera", default=None, metavar="PRESET|FILE",
                    help="camera of frames without a camera model (TuSimple/CULane): perception and the labels' "
@@ -61,7 +62,8 @@ def _eval(args: argparse.Namespace) -> int:
     metrics = run_eval(model=args.model, data=args.data, out=args.out, config=args.config, runtime=args.runtime,
                        panels=args.panels, video=args.video, limit=args.limit, frame_camera=not args.nominal_camera,
                        odometry=not args.no_odometry,
-                       progress=not args.quiet, print_table=True, camera=args.camera)
+                       progress=not args.quiet, print_table=True, camera=args.camera,
+                       command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     if args.json:
         print(dumps_json(metrics))
     return 0

@@ -10,7 +10,6 @@ Problems that leave nothing usable (empty file, not an MCAP) raise :class:`~bull
 from __future__ import annotations
 
 import io
-import json
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,9 +21,17 @@ from mcap.stream_reader import StreamReader
 
 from bulletdrive.errors import BadInput
 from bulletdrive.replay import foxglove
-from bulletdrive.replay.cdr import CdrError, parse_schema
 
 MAGIC = b"\x89MCAP0\r\n"
+MAX_LOG_TIME_NS = (2**31 - 1) * 1_000_000_000
+"""Latest log time replay accepts [ns]: the largest ROS 2 header stamp (int32 seconds, year 2038)."""
+
+
+def _check_time(ch: "ChannelInfo", t: int, path: Path) -> int:
+    if not 0 <= t <= MAX_LOG_TIME_NS:
+        raise BadInput(f"{path}: {ch.topic}: log time {t} ns is beyond the largest ROS 2 stamp "
+                       f"({MAX_LOG_TIME_NS} ns, 2^31-1 s)")
+    return t
 
 
 class LogFault(Exception):
@@ -42,6 +49,8 @@ class ChannelInfo:
     count: int = 0
     start_ns: int | None = None
     end_ns: int | None = None
+    decoder: Callable[[bytes], dict[str, Any]] | None = field(repr=False, default=None)
+    """Set by sources that decode their own payloads (bags, video files); None: by encoding."""
 
     @property
     def label(self) -> str:
@@ -187,6 +196,8 @@ class McapLog:
     def contents(self) -> str:
         """One line naming what the log holds: ``topics: /a [type/enc, N], ...``."""
         if not self.channels:
+            if self.fault:
+                return f"the log holds no readable channel: it is truncated or corrupt before any ({self.fault})"
             return "the log holds no channels"
         return "log contains " + ", ".join(
             c.label for c in sorted(self.channels.values(), key=lambda c: c.topic)
@@ -233,7 +244,7 @@ class McapLog:
         if self._buffer is not None:
             for t, cid, data in self._buffer:
                 if cid in wanted:
-                    yield self.channels[cid], t, data
+                    yield self.channels[cid], _check_time(self.channels[cid], t, self.path), data
             if self.fault:
                 raise LogFault(self.fault)
             return
@@ -244,7 +255,9 @@ class McapLog:
                 names = [self.channels[c].topic for c in wanted]
                 for _, ch, msg in reader.iter_messages(topics=names, log_time_order=True):
                     n += 1
-                    yield self.channels[ch.id], msg.log_time, msg.data
+                    yield self.channels[ch.id], _check_time(self.channels[ch.id], msg.log_time, self.path), msg.data
+        except BadInput:
+            raise
         except Exception as e:  # noqa: BLE001 - any failure inside the data section is a fault of the log
             self.fault = f"log is corrupt after {n} messages of the selected topics ({type(e).__name__}: {e})"
             raise LogFault(self.fault) from None
@@ -261,12 +274,14 @@ def _norm_ros(name: str) -> str:
 
 
 def image_kind(ch: ChannelInfo) -> str | None:
-    """ "compressed" or "raw" when the channel carries camera images in a supported schema, else None."""
+    """ "compressed", "raw" or "video" when the channel carries camera images in a supported schema, else None."""
     name = _norm_ros(ch.schema_name) if "/" in ch.schema_name else ch.schema_name
     if name in ("sensor_msgs/msg/CompressedImage", foxglove.COMPRESSED_IMAGE):
         return "compressed"
     if name in ("sensor_msgs/msg/Image", foxglove.RAW_IMAGE):
         return "raw"
+    if name in ("foxglove_msgs/msg/CompressedVideo", foxglove.COMPRESSED_VIDEO):
+        return "video"
     return None
 
 
@@ -274,17 +289,19 @@ def make_decoder(ch: ChannelInfo) -> Callable[[bytes], dict[str, Any]]:
     """A payload -> dict decoder for the channel, chosen by its message encoding and schema.
     Raises :class:`BadInput` naming the channel when the encoding is not one bulletdrive reads."""
     enc = ch.message_encoding
+    if ch.decoder is not None:
+        return ch.decoder
     try:
         if enc == "cdr" and ch.schema_encoding == "ros2msg":
-            codec = parse_schema(ch.schema_name, ch.schema_data.decode("utf-8"))
-            return codec.decode
+            return foxglove.ros2_decoder(ch.schema_name, ch.schema_data.decode("utf-8"))
         if enc == "protobuf" and ch.schema_encoding == "protobuf":
             return foxglove.protobuf_decoder(ch.schema_name, ch.schema_data)
         if enc == "json":
             return foxglove.decode_json
-    except (CdrError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+    except Exception as e:  # noqa: BLE001 - whatever the reference decoders raise on a bad schema
+        msg = " ".join(str(e).split())[:200] or type(e).__name__
         raise BadInput(
-            f"{ch.topic}: cannot read schema {ch.schema_name!r} ({ch.schema_encoding}): {e}"
+            f"{ch.topic}: cannot read schema {ch.schema_name!r} ({ch.schema_encoding}): {msg}"
         ) from None
     raise BadInput(
         f"{ch.topic}: unsupported message encoding {enc!r} with schema encoding "
@@ -308,7 +325,10 @@ def camera_metadata(log: McapLog) -> dict[str, Any] | None:
     md = log.metadata.get("bulletdrive.camera")
     if not md or "camera" not in md:
         return None
-    try:
-        return json.loads(md["camera"])
-    except json.JSONDecodeError:
-        return None
+    from bulletdrive.io import loads_json
+
+    d = loads_json(md["camera"], f"{log.path}: log metadata bulletdrive.camera")
+    if not isinstance(d, dict):
+        raise BadInput(f"{log.path}: log metadata bulletdrive.camera: expected a JSON object, got "
+                       f"{type(d).__name__}")
+    return d
