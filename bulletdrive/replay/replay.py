@@ -104,13 +104,16 @@ def _camera_source(
                 src + f" + mount from profile {prof.name}",
             )
     elif aux.camera_info is not None and _int(aux.camera_info.get("width", 0)) > 0:
+        from bulletdrive.cameras import camera_from_camera_info
+
         ci = aux.camera_info
         where[0] = f"CameraInfo {aux.info_topic}"
         K = np.asarray(ci["k"], float)
         if K.size != 9:
             raise ValueError(f"k: expected 9 numbers, got {K.size}")
-        cam = Camera.from_intrinsics(
-            K.reshape(3, 3), _int(ci["width"]), _int(ci["height"]), mount=prof.camera.mount(base_mount)
+        _int(ci["height"])
+        cam = camera_from_camera_info(  # K and distortion (plumb_bob / rational_polynomial), validated
+            ci, mount=prof.camera.mount(base_mount), where=f"{mlog.path}: camera from CameraInfo {aux.info_topic}: "
         )
         src = f"CameraInfo {aux.info_topic}" + (
             f" + mount from profile {prof.name}" if prof.camera.has_mount else " + default mount"
