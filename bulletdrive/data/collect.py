@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 from bulletdrive.data.dataset import DATASET_JSON, FORMAT_NAME, FORMAT_VERSION, FRAMES_JSONL, dumps_frame
-from bulletdrive.data.randomize import DomainRandomization
 from bulletdrive.data.units import (
     STATE_DIR,
     CollectConfig,
@@ -223,6 +222,7 @@ def run_collect(
     camera: str | Path | None = None,
     backend: str = "local",
     address: str | None = None,
+    scene: Any = "plain",
 ) -> Path:
     """Collect ``frames`` labelled frames from ``tracks`` into ``out`` (resumable; see module docstring).
 
@@ -230,6 +230,8 @@ def run_collect(
     means the camera's own size. ``backend="local"`` runs the units in this process (``workers=1``) or on
     ``workers`` processes; ``backend="ray"`` runs each unit as a Ray task (on the cluster at ``address``, else
     a local Ray) that returns the unit's files, which this process writes: the same bytes as a local run.
+    ``scene``: a preset name (plain, realistic), a TOML scene profile path or a SceneProfile
+    (:mod:`bulletdrive.scene`); ``randomize=False`` turns its domain randomisation off.
 
     Returns the output folder. Raises BadInput for user mistakes before writing anything (another run
     holding ``out`` included), KeyboardInterrupt after a clean stop on SIGINT/SIGTERM (rerun the same call
@@ -241,7 +243,7 @@ def run_collect(
     if int(workers) < 1:
         raise BadInput(f"--workers: expected a positive number, got {workers}")
     cfg = make_config(tracks, frames, seed, renderer, resolution, agents, format, image_format,
-                      frames_per_unit, frame_interval_s, split, randomize, camera)
+                      frames_per_unit, frame_interval_s, split, randomize, camera, scene)
     track_objs = load_tracks(cfg.tracks)
     _check_agents_fit(track_objs, cfg.agents)
     kind = resolve_renderer(renderer)
@@ -292,6 +294,7 @@ def make_config(
     split: str = "train",
     randomize: bool = True,
     camera: str | Path | None = None,
+    scene: Any = "plain",
 ) -> CollectConfig:
     """The :class:`CollectConfig` of :func:`run_collect`'s arguments; BadInput (naming the flag) for a value
     that cannot make a dataset."""
@@ -318,6 +321,9 @@ def make_config(
         if resolution is None:
             resolution = (cam.width, cam.height)
     w, h = parse_resolution(resolution if resolution is not None else (640, 480))
+    from bulletdrive.scene import load_scene
+
+    profile = load_scene(scene)
     return CollectConfig(
         camera=cam_table,
         tracks=tracks,
@@ -332,7 +338,7 @@ def make_config(
         frames_per_unit=int(frames_per_unit),
         frame_interval_s=float(frame_interval_s),
         split=split,
-        randomization=DomainRandomization(enabled=bool(randomize)),
+        scene=profile if randomize else profile.without_randomization(),
     )
 
 

@@ -63,8 +63,11 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--no-randomize",
         action="store_true",
-        help="no domain randomisation (track colours and paint, default light, nominal camera)",
+        help="no domain randomisation: the scene profile's [randomization] section off (track colours and "
+        "paint, default light, nominal camera)",
     )
+    p.add_argument("--scene", default="plain", metavar="plain|realistic|FILE.toml",
+                   help="scene profile: the plain preset, the realistic randomised scene or a TOML profile")
     add_quiet(p)
     add_json(p, help="print a JSON summary on stdout")
     p.set_defaults(func=handle_collect)
@@ -92,6 +95,7 @@ def handle_collect(args: argparse.Namespace) -> int:
         randomize=not args.no_randomize,
         backend=args.backend,
         address=args.address,
+        scene=args.scene,
     )
     info = json.loads((out / STATE_DIR / "last_run.json").read_text())
     summary = {

@@ -58,6 +58,9 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
+    scene: Any = "plain"
+    """Scene profile (``--scene``): plain, realistic or a TOML path (:mod:`bulletdrive.scene`); the camera
+    stays the one perception is calibrated to, the light is drawn once per drive."""
     camera: str | None = None
     """Camera preset name or camera file (``--camera``); None: the default camera. It is scaled to ``width``
     at its own aspect ratio."""
@@ -236,8 +239,12 @@ class ClosedLoop:
         self._writer: PanelVideo | None = None
         self._open = True
         self._wall0 = time.perf_counter()
-        self.world = World(self.track, WorldConfig(n_agents=setup.agents, seed=setup.seed,
-                                                   renderer=setup.renderer))
+        from bulletdrive.scene import load_scene
+        from bulletdrive.scene.session import SceneUnit
+
+        self.scene = SceneUnit.for_drive(load_scene(setup.scene), setup.seed, self.track, self.camera)
+        self.world = World(self.scene.track_for(self.track), self.scene.world_config(
+            WorldConfig(n_agents=setup.agents, seed=setup.seed, renderer=setup.renderer)))
         try:
             self._spawn(lateral)
             self._open_sinks(video, record)
@@ -257,7 +264,8 @@ class ClosedLoop:
         self.host = world.spawn_host(setup.start_s_m, self.lane, speed_mps=setup.start_speed_mps)
         if setup.agents:
             world.spawn_agents(setup.agents, rng=np.random.default_rng([setup.seed, 1]))
-        self.renderer = Renderer(world, self.camera, setup.renderer)
+        self.scene.dress(world)
+        self.renderer = Renderer(world, self.camera, setup.renderer, lighting=self.scene.drive_lighting())
         self.lat = make_controller(self.preset, self.host.params) if lateral else None
         self.lon = make_longitudinal(self.preset, self.host.params)
         dt = world.config.dt_s
@@ -364,7 +372,9 @@ class ClosedLoop:
         if self.needs_rgb:
             t_r = time.perf_counter()
             # Only the oracle's labels need the segmentation buffer.
-            res = self.renderer.render(self.host.pose_matrix(), segmentation=self.oracle)
+            T = self.host.pose_matrix()
+            res = self.renderer.render(T, segmentation=self.oracle, depth=self.scene.needs_depth())
+            res = self.scene.finish(res, self.world, self.host, self.camera, T, self.scene.draw_fx())
             render_ms = 1e3 * (time.perf_counter() - t_r)
             rgb, seg = res.rgb, res.seg
         if self.oracle:  # the oracle needs the label mask; the other models only the ground truth
@@ -577,7 +587,8 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               record: str | Path | None = None, camera_hz: float = 10.0, renderer: str = "auto",
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
-              runtime: str = "fast", command: str = "", camera: str | None = None) -> dict[str, Any]:
+              runtime: str = "fast", command: str = "", camera: str | None = None,
+              scene: Any = "plain") -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
@@ -598,7 +609,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
                        perception_latency_s=float(perception_latency_s), renderer=renderer,
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
-                       perception_config=perception_config, runtime=runtime, camera=camera)
+                       perception_config=perception_config, runtime=runtime, camera=camera, scene=scene)
     if camera is not None:
         drive_camera(setup)  # a bad --camera is a one-line error before anything runs
     try:

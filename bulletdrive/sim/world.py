@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pybullet as p
@@ -75,6 +75,12 @@ class WorldConfig:
     """Rendering back end the client is prepared for ("auto", "egl", "tiny"); see sim.render.prepare_client."""
     scenery: bool = True
     """Load the road, ground and lane-line meshes (off only for dynamics-only tools)."""
+    agent_shapes: tuple[tuple[float, float, float], ...] = ()
+    """Body (length, width, height) [m] of the agents in spawn order, cycling (vans, trucks: the realistic
+    scene's traffic); empty: every agent has ``vehicle``'s body. The dynamics parameters stay ``vehicle``'s."""
+    scenery_loader: Any = None
+    """Callable (client, track) -> (bodies by name, line body id -> line index) that loads the scenery instead
+    of :func:`bulletdrive.sim.scenery.load_scenery` (the realistic scene's, :mod:`bulletdrive.scene`)."""
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     """Parameters of every car (host and agents)."""
     agents: AgentConfig = field(default_factory=AgentConfig)
@@ -170,7 +176,8 @@ class World:
         self.line_bodies: dict[int, int] = {}
         self.scenery_bodies: dict[str, int] = {}
         if config.scenery:
-            self.scenery_bodies, self.line_bodies = load_scenery(self.client, track)
+            loader = config.scenery_loader or load_scenery
+            self.scenery_bodies, self.line_bodies = loader(self.client, track)
         self._cars = CarFactory(self.client)
         self._X = np.zeros((0, 7))
         self._steer_cmd = np.zeros(0)
@@ -324,6 +331,9 @@ class World:
         car's own body and dynamics (e.g. a long vehicle), default ``config.vehicle``."""
         rng = self.rng if rng is None else rng
         color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
+        if params is None and self.config.agent_shapes:
+            length, width, height = self.config.agent_shapes[len(self.agents) % len(self.config.agent_shapes)]
+            params = replace(self.config.vehicle, length_m=length, width_m=width, height_m=height)
         vehicle = self._add_vehicle(s_m, float(self.track.lane_d(lane, s_m)), speed_mps, color, False, True,
                                     params=params)
         self._traffic.add(vehicle.index, lane, rng, self.t)
