@@ -45,6 +45,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--record", default=None, metavar="FILE.mcap", help="record an MCAP log (ROS 2 messages)")
     p.add_argument("--scene", default="plain", metavar="plain|realistic|FILE.toml",
                    help="scene profile (default: plain, the original scene)")
+    p.add_argument("--record-format", default="jpeg", choices=("jpeg", "png", "h264"),
+                   help="camera frames of --record: jpeg / png CompressedImage, or h264 CompressedVideo "
+                        "(about 4x smaller than JPEG 95; default: jpeg)")
     add_json(p, help="print the metrics as JSON on stdout")
     add_quiet(p, help="no progress bar and no table")
     p.set_defaults(func=handler)
@@ -64,7 +67,8 @@ def handler(args: argparse.Namespace) -> int:
     metrics = run_drive(model=args.model, track=args.track, agents=args.agents,
                         laps=1.0 if args.laps is None else args.laps, distance_m=args.distance,
                         controller=args.controller, seed=args.seed, report=args.report, video=args.video,
-                        record=args.record, camera_hz=args.camera_hz, renderer=args.renderer,
+                        record=args.record, record_format=args.record_format, camera_hz=args.camera_hz,
+                        renderer=args.renderer,
                         progress=not args.quiet, perception_config=args.perception_config,
                         runtime=args.runtime, camera=args.camera, scene=args.scene,
                         command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]))

@@ -64,6 +64,9 @@ class DriveSetup:
     camera: str | None = None
     """Camera preset name or camera file (``--camera``); None: the default camera. It is scaled to ``width``
     at its own aspect ratio."""
+    record_format: str = "jpeg"
+    """Camera frames of ``record``: "jpeg", "png" (sensor_msgs CompressedImage) or "h264"
+    (foxglove_msgs CompressedVideo, one Annex B frame per message)."""
     runtime: str = "fast"
     """Segmenter runtime (see ``bulletdrive.models.segmenter``: torch, onnxruntime, openvino, ..., fast).
     ``fast`` (OpenVINO int8 where available) is the default: on the 2-core CPU machine it runs DSUNet about
@@ -276,7 +279,8 @@ class ClosedLoop:
         self.dt_ctrl = self.ctrl_every * dt
 
     def _open_sinks(self, video: str | Path | None, record: str | Path | None) -> None:
-        self._recorder = _open_recorder(record, self.camera, self.track) if record else None
+        self._recorder = (_open_recorder(record, self.camera, self.track, self.setup.record_format,
+                                         self.setup.camera_hz) if record else None)
         self._writer = PanelVideo(video, self.camera) if video else None
 
     def _init_state(self) -> None:
@@ -563,12 +567,13 @@ class _Progress:
         self._bar.close()
 
 
-def _open_recorder(path: str | Path, camera: Camera, track: Any) -> Any:
+def _open_recorder(path: str | Path, camera: Camera, track: Any, image_format: str = "jpeg",
+                   fps: float = 10.0) -> Any:
     try:
         from bulletdrive.replay.record import McapRecorder
     except ImportError as e:  # the replay subsystem is not part of this build
         raise BadInput(f"--record: MCAP recording is not available ({e})") from None
-    rec = McapRecorder(path, camera)
+    rec = McapRecorder(path, camera, image_format=image_format, fps=fps)
     rec.write_lane_lines(0.0, track)
     return rec
 
@@ -588,7 +593,7 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
               runtime: str = "fast", command: str = "", camera: str | None = None,
-              scene: Any = "plain") -> dict[str, Any]:
+              scene: Any = "plain", record_format: str = "jpeg") -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
@@ -604,12 +609,15 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
         raise BadInput(f"--record {record}: expected a .mcap file name")
     if renderer not in ("auto", "egl", "tiny"):
         raise BadInput(f"--renderer: expected auto, egl or tiny, got {renderer!r}")
+    if record_format not in ("jpeg", "png", "h264"):
+        raise BadInput(f"--record-format: expected jpeg, png or h264, got {record_format!r}")
     setup = DriveSetup(track=str(track), agents=int(agents), distance_m=distance_m, laps=float(laps),
                        controller=str(controller), seed=int(seed), camera_hz=float(camera_hz),
                        perception_latency_s=float(perception_latency_s), renderer=renderer,
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
-                       perception_config=perception_config, runtime=runtime, camera=camera, scene=scene)
+                       perception_config=perception_config, runtime=runtime, camera=camera, scene=scene,
+                       record_format=record_format)
     if camera is not None:
         drive_camera(setup)  # a bad --camera is a one-line error before anything runs
     try:

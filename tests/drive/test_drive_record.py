@@ -24,6 +24,25 @@ def test_drive_record_writes_mcap_topics(tmp_path):
     assert topics["/vehicle/odometry"] >= 5 * frames - 5   # 50 Hz control vs 10 Hz camera
 
 
+def test_drive_record_h264_carries_one_compressed_video_frame_per_camera_frame(tmp_path):
+    from mcap.reader import make_reader
+
+    log = tmp_path / "run.mcap"
+    m = run_drive(model="oracle", agents=0, distance_m=15.0, record=log, record_format="h264", progress=False)
+    with open(log, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+        assert schemas["/camera/front/video"] == "foxglove_msgs/msg/CompressedVideo"
+        assert "/camera/front/image/compressed" not in schemas
+        n = sum(1 for _ in reader.iter_messages(topics=["/camera/front/video"]))
+    assert n == m["frames"] > 0
+    from bulletdrive.replay.replay import run_replay
+
+    out = run_replay(log, model="dsunet", runtime="fast", out=tmp_path / "replay", progress=False, annotate=False)
+    assert out["frames"] == m["frames"] and out["complete"]   # every H.264 frame decodes
+
+
 def test_drive_video_has_one_fig2_frame_per_camera_frame(tmp_path):
     import cv2
 
