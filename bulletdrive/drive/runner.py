@@ -58,9 +58,15 @@ class DriveSetup:
     height: int = 480
     perception_config: Any = None
     """A PerceptionConfig, a TOML path, or None for the perception defaults."""
+    scene: Any = "plain"
+    """Scene profile (``--scene``): plain, realistic or a TOML path (:mod:`bulletdrive.scene`); the camera
+    stays the one perception is calibrated to, the light is drawn once per drive."""
     camera: str | None = None
     """Camera preset name or camera file (``--camera``); None: the default camera. It is scaled to ``width``
     at its own aspect ratio."""
+    record_format: str = "jpeg"
+    """Camera frames of ``record``: "jpeg", "png" (sensor_msgs CompressedImage) or "h264"
+    (foxglove_msgs CompressedVideo, one Annex B frame per message)."""
     runtime: str = "fast"
     """Segmenter runtime (see ``bulletdrive.models.segmenter``: torch, onnxruntime, openvino, ..., fast).
     ``fast`` (OpenVINO int8 where available) is the default: on the 2-core CPU machine it runs DSUNet about
@@ -209,8 +215,9 @@ class ClosedLoop:
     builds no lateral controller, then every :meth:`tick` must be given the steering; ``images``: render the
     camera image even when the perception needs none (model "exact"); ``video`` / ``record``: the Fig. 2 video
     and the MCAP log. ``hooks``: objects with any of ``start(loop)`` (before the first tick),
-    ``before_tick(loop)`` (every tick, before sensing: scripted scenarios) and ``image(loop, t, rgb, mask) ->
-    (rgb, mask)`` (every camera frame, after the blank-camera injection: perception fault injection).
+    ``before_tick(loop)`` (every tick, before sensing: scripted scenarios), ``image(loop, t, rgb, mask) ->
+    (rgb, mask)`` (every camera frame, after the blank-camera injection: perception fault injection) and
+    ``estimate(loop, t, estimate) -> estimate`` (every perception output: wrong-estimate injection).
 
     Use as a context manager; :meth:`finish` closes the outputs and returns the :class:`DriveResult`; leaving
     the context without it (or by an exception) removes the half-written outputs."""
@@ -235,8 +242,12 @@ class ClosedLoop:
         self._writer: PanelVideo | None = None
         self._open = True
         self._wall0 = time.perf_counter()
-        self.world = World(self.track, WorldConfig(n_agents=setup.agents, seed=setup.seed,
-                                                   renderer=setup.renderer))
+        from bulletdrive.scene import load_scene
+        from bulletdrive.scene.session import SceneUnit
+
+        self.scene = SceneUnit.for_drive(load_scene(setup.scene), setup.seed, self.track, self.camera)
+        self.world = World(self.scene.track_for(self.track), self.scene.world_config(
+            WorldConfig(n_agents=setup.agents, seed=setup.seed, renderer=setup.renderer)))
         try:
             self._spawn(lateral)
             self._open_sinks(video, record)
@@ -256,7 +267,8 @@ class ClosedLoop:
         self.host = world.spawn_host(setup.start_s_m, self.lane, speed_mps=setup.start_speed_mps)
         if setup.agents:
             world.spawn_agents(setup.agents, rng=np.random.default_rng([setup.seed, 1]))
-        self.renderer = Renderer(world, self.camera, setup.renderer)
+        self.scene.dress(world)
+        self.renderer = Renderer(world, self.camera, setup.renderer, lighting=self.scene.drive_lighting())
         self.lat = make_controller(self.preset, self.host.params) if lateral else None
         self.lon = make_longitudinal(self.preset, self.host.params)
         dt = world.config.dt_s
@@ -267,7 +279,8 @@ class ClosedLoop:
         self.dt_ctrl = self.ctrl_every * dt
 
     def _open_sinks(self, video: str | Path | None, record: str | Path | None) -> None:
-        self._recorder = _open_recorder(record, self.camera, self.track) if record else None
+        self._recorder = (_open_recorder(record, self.camera, self.track, self.setup.record_format,
+                                         self.setup.camera_hz) if record else None)
         self._writer = PanelVideo(video, self.camera) if video else None
 
     def _init_state(self) -> None:
@@ -341,6 +354,9 @@ class ClosedLoop:
             if hasattr(h, "image"):
                 rgb, mask = h.image(self, t, rgb, mask)
         est = self._perceive(t, rgb, gt, mask, blank)
+        for h in self.hooks:
+            if hasattr(h, "estimate"):
+                est = h.estimate(self, t, est)
         self.dlog.add_frame(t, gt, est, render_ms, blank)
         self._queue.append(_Queued(t + self.setup.perception_latency_s, est, self.frame))
         if self._recorder is not None:
@@ -360,7 +376,9 @@ class ClosedLoop:
         if self.needs_rgb:
             t_r = time.perf_counter()
             # Only the oracle's labels need the segmentation buffer.
-            res = self.renderer.render(self.host.pose_matrix(), segmentation=self.oracle)
+            T = self.host.pose_matrix()
+            res = self.renderer.render(T, segmentation=self.oracle, depth=self.scene.needs_depth())
+            res = self.scene.finish(res, self.world, self.host, self.camera, T, self.scene.draw_fx())
             render_ms = 1e3 * (time.perf_counter() - t_r)
             rgb, seg = res.rgb, res.seg
         if self.oracle:  # the oracle needs the label mask; the other models only the ground truth
@@ -476,7 +494,8 @@ class ClosedLoop:
             renderer=self.renderer.kind,
             runtime=setup.runtime if self.model not in ("oracle", "exact") else "",
             mpc_fallbacks=int(getattr(lat, "fallbacks", 0)),
-            path_rejected=int((lat.tracker if lat is not None else self.lon.tracker).rejected))
+            path_rejected=int((lat.tracker if lat is not None else self.lon.tracker).rejected),
+            path_outliers=int((lat.tracker if lat is not None else self.lon.tracker).outliers))
         metrics["mean_speed_kph"] = 3.6 * driven / sim_t if sim_t > 0 else 0.0
         return metrics
 
@@ -548,12 +567,13 @@ class _Progress:
         self._bar.close()
 
 
-def _open_recorder(path: str | Path, camera: Camera, track: Any) -> Any:
+def _open_recorder(path: str | Path, camera: Camera, track: Any, image_format: str = "jpeg",
+                   fps: float = 10.0) -> Any:
     try:
         from bulletdrive.replay.record import McapRecorder
     except ImportError as e:  # the replay subsystem is not part of this build
         raise BadInput(f"--record: MCAP recording is not available ({e})") from None
-    rec = McapRecorder(path, camera)
+    rec = McapRecorder(path, camera, image_format=image_format, fps=fps)
     rec.write_lane_lines(0.0, track)
     return rec
 
@@ -572,7 +592,8 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
               record: str | Path | None = None, camera_hz: float = 10.0, renderer: str = "auto",
               progress: bool = True, perception_config: Any = None, perception_latency_s: float = 0.05,
               lane: int | None = None, start_s_m: float = 0.0, blank_camera: tuple = (),
-              runtime: str = "fast", command: str = "", camera: str | None = None) -> dict[str, Any]:
+              runtime: str = "fast", command: str = "", camera: str | None = None,
+              scene: Any = "plain", record_format: str = "jpeg") -> dict[str, Any]:
     """Drive ``distance_m`` (default ``laps`` laps) of ``track`` with ``model`` perception and ``controller``
     among ``agents`` agents; returns the metrics dict (design §14 keys). With ``report`` a folder gets
     metrics.json, per-frame/per-step CSVs, the Fig. 4 plot, the trajectory map and report.md; ``video``
@@ -588,12 +609,15 @@ def run_drive(model: str = "dsunet", track: str = "track7", agents: int = 6, lap
         raise BadInput(f"--record {record}: expected a .mcap file name")
     if renderer not in ("auto", "egl", "tiny"):
         raise BadInput(f"--renderer: expected auto, egl or tiny, got {renderer!r}")
+    if record_format not in ("jpeg", "png", "h264"):
+        raise BadInput(f"--record-format: expected jpeg, png or h264, got {record_format!r}")
     setup = DriveSetup(track=str(track), agents=int(agents), distance_m=distance_m, laps=float(laps),
                        controller=str(controller), seed=int(seed), camera_hz=float(camera_hz),
                        perception_latency_s=float(perception_latency_s), renderer=renderer,
                        start_s_m=float(start_s_m), lane=lane,
                        blank_camera=tuple((float(a), float(b)) for a, b in blank_camera),
-                       perception_config=perception_config, runtime=runtime, camera=camera)
+                       perception_config=perception_config, runtime=runtime, camera=camera, scene=scene,
+                       record_format=record_format)
     if camera is not None:
         drive_camera(setup)  # a bad --camera is a one-line error before anything runs
     try:

@@ -68,7 +68,7 @@ def _train(args: argparse.Namespace) -> int:
                     device=args.device, seed=args.seed, half_weights=args.half, threads=args.threads,
                     augment=not args.no_augment, max_frames=args.max_frames,
                     prior_correction=not args.no_prior_correction, progress=not args.quiet,
-                    accumulate=args.accumulate, nproc=args.nproc)
+                    accumulate=args.accumulate, nproc=args.nproc, augment_profile=args.augment)
     brief = {k: v for k, v in res.items() if k != "history"}
     if os.environ.get("RANK", "0") != "0":  # one of a torchrun group: rank 0 reports
         return 0
@@ -172,6 +172,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="gradient accumulation: each process's share of --batch in K micro-batches")
     p.add_argument("--half", action="store_true", help="store float16 weights")
     p.add_argument("--no-augment", action="store_true", help="no photometric/mirror augmentation")
+    p.add_argument("--augment", default="basic", choices=("basic", "transfer"),
+                   help="augmentation profile: basic (photometric + mirror) or transfer (also affine warps, "
+                        "colour style, gamma, blur, JPEG; for real cameras)")
     p.add_argument("--no-prior-correction", action="store_true",
                    help="store logit_offset 0 (raw eq.-1 output) instead of log(N/P) of the training data")
     p.add_argument("--seed", type=int, default=0)

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from bulletdrive.errors import BadInput, WorkFailed
 from bulletdrive.io import atomic_write_bytes, write_json
-from bulletdrive.models.augment import AugmentConfig, augment_batch
+from bulletdrive.models.augment import AugmentConfig, augment_batch, augment_profile
 from bulletdrive.models.checkpoint import load_checkpoint, save_checkpoint
 from bulletdrive.models.evaluation import evaluate
 from bulletdrive.models.frames import LaneFrames, SmallFrames, cache_small, open_lane_data, split_blocks
@@ -62,6 +62,8 @@ class TrainConfig:
     checkpoint_every_s: float = 300.0
     """Write the last checkpoint and the resume state at least this often [s]."""
     augment: bool = True
+    augment_profile: str = "basic"
+    """Augmentation profile (``bulletdrive.models.augment.AUGMENT_PROFILES``: basic, transfer)."""
     precision: str = "auto"
     """"fp32", "bf16" (autocast) or "auto" (bf16 on CUDA and on CPUs with AMX/AVX512-BF16)."""
     device: str = "auto"
@@ -518,7 +520,7 @@ def _train_step(run: _Run, batches: list[np.ndarray]) -> tuple[float, float]:
         torch.manual_seed(int(np.random.SeedSequence([cfg.seed, run.step, replica]).generate_state(1)[0]))
         imgs, tgts = run.frames.images[idx], run.frames.targets[idx]
         if cfg.augment:
-            imgs, tgts = augment_frames(imgs, tgts, idx, cfg.seed, run.epoch)
+            imgs, tgts = augment_frames(imgs, tgts, idx, cfg.seed, run.epoch, augment_profile(cfg.augment_profile))
         x = torch.from_numpy(np.stack([run.transform.normalise(im) for im in imgs])).to(device)
         y = torch.from_numpy(tgts.astype(np.float32)).to(device)
         if device.type == "cpu":
@@ -588,7 +590,7 @@ def run_train(model: str = "dsunet", data: str | Path | Sequence[str | Path] = (
               crop_top: float = 0.40, precision: str = "auto", device: str = "auto", seed: int = 0,
               half_weights: bool = False, threads: int | None = None, augment: bool = True,
               max_frames: int | None = None, prior_correction: bool = True, progress: bool = True,
-              accumulate: int = 1, nproc: int = 1) -> dict:
+              accumulate: int = 1, nproc: int = 1, augment_profile: str = "basic") -> dict:
     """``bulletdrive train``: open the dataset folders (bulletdrive or TuSimple format), hold out
     validation frames (``val`` folders, else 10% of the data in blocks) and :func:`train`.
 
@@ -625,8 +627,10 @@ def _prepare(kw: dict) -> tuple[TrainConfig, list, list, dict]:
                       time_budget_s=kw["time_budget_s"], max_val_frames=kw["max_val_frames"],
                       val_every=kw["val_every"], augment=kw["augment"], precision=kw["precision"],
                       device=kw["device"], seed=kw["seed"], half_weights=kw["half_weights"],
-                      prior_correction=kw["prior_correction"], accumulate=kw["accumulate"])
+                      prior_correction=kw["prior_correction"], accumulate=kw["accumulate"],
+                      augment_profile=kw.get("augment_profile", "basic"))
     cfg.transform()  # validates the input size and crop
+    augment_profile(cfg.augment_profile)  # BadInput for an unknown profile
     max_frames = kw["max_frames"]
     train_sources, val_sources = [], []
     for d in dirs:

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pybullet as p
@@ -75,6 +75,12 @@ class WorldConfig:
     """Rendering back end the client is prepared for ("auto", "egl", "tiny"); see sim.render.prepare_client."""
     scenery: bool = True
     """Load the road, ground and lane-line meshes (off only for dynamics-only tools)."""
+    agent_shapes: tuple[tuple[float, float, float], ...] = ()
+    """Body (length, width, height) [m] of the agents in spawn order, cycling (vans, trucks: the realistic
+    scene's traffic); empty: every agent has ``vehicle``'s body. The dynamics parameters stay ``vehicle``'s."""
+    scenery_loader: Any = None
+    """Callable (client, track) -> (bodies by name, line body id -> line index) that loads the scenery instead
+    of :func:`bulletdrive.sim.scenery.load_scenery` (the realistic scene's, :mod:`bulletdrive.scene`)."""
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     """Parameters of every car (host and agents)."""
     agents: AgentConfig = field(default_factory=AgentConfig)
@@ -170,7 +176,8 @@ class World:
         self.line_bodies: dict[int, int] = {}
         self.scenery_bodies: dict[str, int] = {}
         if config.scenery:
-            self.scenery_bodies, self.line_bodies = load_scenery(self.client, track)
+            loader = config.scenery_loader or load_scenery
+            self.scenery_bodies, self.line_bodies = loader(self.client, track)
         self._cars = CarFactory(self.client)
         self._X = np.zeros((0, 7))
         self._steer_cmd = np.zeros(0)
@@ -219,8 +226,9 @@ class World:
     def _add_vehicle(
         self, s_m: float, d_m: float, speed_mps: float, color: Color, is_host: bool, visible: bool,
         reverse: bool = False,
+        params: VehicleParams | None = None,
     ) -> Vehicle:
-        params = self.config.vehicle
+        params = self.config.vehicle if params is None else params
         pose = np.asarray(self.track.pose(s_m, d_m), dtype=float)
         if reverse:  # driving against s (the opposite carriageway)
             pose[3] += math.pi
@@ -315,13 +323,19 @@ class World:
         speed_mps: float,
         desired_speed_mps: float | None = None,
         rng: np.random.Generator | None = None,
+        params: VehicleParams | None = None,
     ) -> Vehicle:
         """Place one agent at arc length s_m [m] on the centre of ``lane``; it starts at
         min(speed_mps, desired speed). The desired speed is drawn from ``rng`` (and re-drawn now and then, see
-        ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]."""
+        ``AgentConfig.speed_change_period_s``) unless given, in which case it is fixed [m/s]. ``params``: this
+        car's own body and dynamics (e.g. a long vehicle), default ``config.vehicle``."""
         rng = self.rng if rng is None else rng
         color = CAR_COLORS[len(self.agents) % len(CAR_COLORS)]
-        vehicle = self._add_vehicle(s_m, float(self.track.lane_d(lane, s_m)), speed_mps, color, False, True)
+        if params is None and self.config.agent_shapes:
+            length, width, height = self.config.agent_shapes[len(self.agents) % len(self.config.agent_shapes)]
+            params = replace(self.config.vehicle, length_m=length, width_m=width, height_m=height)
+        vehicle = self._add_vehicle(s_m, float(self.track.lane_d(lane, s_m)), speed_mps, color, False, True,
+                                    params=params)
         self._traffic.add(vehicle.index, lane, rng, self.t)
         if desired_speed_mps is not None:  # a fixed desired speed (never re-drawn)
             self._traffic.v0[-1] = desired_speed_mps
