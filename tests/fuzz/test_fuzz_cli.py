@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tracemalloc
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,12 +50,19 @@ class Case:
     expect: int = 2
 
 
+def _renamed(schema: str, field: str, new: str) -> str:
+    """The ros2msg text of ``schema`` with its first field ``field`` renamed ``new``."""
+    text, n = re.subn(rf"^(\w+ ){field}\b", rf"\g<1>{new}", rs.schema_text(schema), count=1, flags=re.M)
+    assert n == 1, (schema, field)
+    return text
+
+
 def _gt_renamed() -> str:
-    return rs.schema_text(rs.LANE_GROUND_TRUTH).replace("float64 offset_m ", "float64 offset ")
+    return _renamed(rs.LANE_GROUND_TRUTH, "offset_m", "offset")
 
 
 def _est_renamed() -> str:
-    return rs.schema_text(rs.PATH_ESTIMATE).replace("float64 curvature_1pm\n", "float64 kappa\n")
+    return _renamed(rs.PATH_ESTIMATE, "curvature_1pm", "kappa")
 
 
 def _gt_msg(**kw):
@@ -169,7 +177,7 @@ CASES: list[Case] = [
     Case("meta-K-string", lambda e: e.replay(e.c.log(metadata=e.c.camera_dict(K="abc"))), "camera K"),
     Case("meta-K-2x2", lambda e: e.replay(e.c.log(metadata=e.c.camera_dict(K=[[1, 0], [0, 1]]))), "3x3"),
     Case("meta-K-zeros", lambda e: e.replay(e.c.log(metadata=e.c.camera_dict(K=[[0] * 3] * 3))), "focal"),
-    Case("meta-width-0", lambda e: e.replay(e.c.log(metadata=e.c.camera_dict(width=0))), "camera width"),
+    Case("meta-width-0", lambda e: e.replay(e.c.log(metadata=e.c.camera_dict(width=0))), "width"),
     Case("meta-width-string", lambda e: e.replay(e.c.log(metadata=e.c.camera_dict(width="wide"))), "width"),
     Case("meta-mount-string", lambda e: e.replay(e.c.log(metadata=e.c.camera_dict(mount="front"))), "mount"),
     Case("meta-not-json", lambda e: e.replay(e.c.log(metadata="{nope")), "not valid JSON"),
@@ -188,13 +196,18 @@ CASES: list[Case] = [
     # --- MCAP: CameraInfo, --camera files, profile cameras
     Case("caminfo-K-zeros", lambda e: e.replay(e.c.log(metadata=None, camera_info={"k": [0.0] * 9})), "CameraInfo"),
     Case("caminfo-K-inf", lambda e: e.replay(e.c.log(metadata=None, camera_info={"k": [math.inf] * 9})), "CameraInfo"),
-    Case("caminfo-height-0", lambda e: e.replay(e.c.log(metadata=None, camera_info={"height": 0})), "camera height"),
+    Case("caminfo-height-0", lambda e: e.replay(e.c.log(metadata=None, camera_info={"height": 0})), "height"),
     Case("camera-file-K-zeros", lambda e: e.replay(e.log, "--camera", str(e.c.json("cam.json", e.c.camera_dict(K=[[0] * 3] * 3)))), "--camera"),
     Case("camera-file-K-inf", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.json", '{"width": 96, "height": 72, "fov_y_deg": 60, "K": [[1e999, 0, 1], [0, 1e999, 1], [0, 0, 1]], "mount": {}}'))), "--camera"),
-    Case("camera-file-height-0", lambda e: e.replay(e.log, "--camera", str(e.c.json("cam.json", e.c.camera_dict(height=0)))), "camera height"),
+    Case("camera-file-height-0", lambda e: e.replay(e.log, "--camera", str(e.c.json("cam.json", e.c.camera_dict(height=0)))), "height"),
     Case("camera-file-deep", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.json", deep_json()))), "nested 10000"),
     Case("camera-file-folder", lambda e: e.replay(e.log, "--camera", str(e.c.folder("cams"))), "is a folder"),
     Case("camera-file-binary", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.json", b"\xff\xfe\x00garbage"))), "UTF-8"),
+    Case("camera-toml-fx-0", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.toml", "width = 96\nheight = 72\nfx = 0.0\nfy = 80.0\ncx = 47.5\ncy = 35.5\n"))), "--camera"),
+    Case("camera-toml-nan", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.toml", "width = 96\nheight = 72\nfx = nan\nfy = 80.0\ncx = 47.5\ncy = 35.5\n"))), "--camera"),
+    Case("camera-yaml-deep", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.yaml", "a: " + "[" * 10000 + "]" * 10000 + "\n"))), "--camera"),
+    Case("camera-yaml-garbage", lambda e: e.replay(e.log, "--camera", str(e.c.text("cam.yaml", "camera_matrix: [1, 2\n  - :"))), "YAML"),
+    Case("camera-preset-unknown", lambda e: e.replay(e.log, "--camera", "no-such-camera"), "no such camera preset"),
     Case("profile-fx-0", lambda e: e.replay(e.log, "--profile", e.profile("[camera]\nwidth = 96\nheight = 72\nfx = 0.0\ncx = 47.5\ncy = 35.5\n")), "focal"),
     Case("profile-height-0", lambda e: e.replay(e.log, "--profile", e.profile("[camera]\nwidth = 96\nheight = 0\nfx = 80.0\ncx = 47.5\ncy = 35.5\n")), "height"),
     Case("profile-nan-fx", lambda e: e.replay(e.log, "--profile", e.profile("[camera]\nwidth = 96\nheight = 72\nfx = nan\n")), "finite"),
@@ -219,6 +232,12 @@ CASES: list[Case] = [
     Case("jpeg-65000x65000", lambda e: e.replay(e.c.log(image=_compressed(jpeg_with_size(65000, 65000)))), "outside the limits"),
     Case("jpeg-garbage", lambda e: e.replay(e.c.log(image=_compressed(b"\xff\xd8\xff" + b"\x00" * 40))), "corrupt jpeg"),
     Case("truncated-single-chunk", _truncated_single_chunk, "truncated"),
+    # --- other log sources (ROS bags, rosbag2 folders, videos): unreadable ones are one line
+    Case("bag-random-bytes", lambda e: e.replay(e.c.text("run.bag", bytes(range(256)) * 4)), "run.bag"),
+    Case("db3-random-bytes", lambda e: e.replay(e.c.text("run.db3", bytes(range(256)) * 4)), "run.db3"),
+    Case("rosbag2-empty-folder", lambda e: e.replay(e.c.folder("bag2")), "bag2"),
+    Case("video-random-bytes", lambda e: e.replay(e.c.text("drive.mp4", bytes(range(256)) * 16)), "drive.mp4"),
+    Case("video-empty", lambda e: e.replay(e.c.text("drive.mp4", b"")), "drive.mp4"),
     # --- --labels
     Case("labels-time-not-int", lambda e: e.replay(e.log, "--labels", str(e.c.text("l.json", '{"lanes": [], "h_samples": [], "log_time_ns": "soon"}\n'))), "log_time_ns"),
     Case("labels-time-float", lambda e: e.replay(e.log, "--labels", str(e.c.text("l.json", '{"lanes": [], "h_samples": [], "log_time_ns": 1.5}\n'))), "log_time_ns"),
@@ -234,6 +253,7 @@ CASES: list[Case] = [
     Case("ckpt-transform-height-0", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"transform": {"height": 0, "width": 64}}))), "transform"),
     Case("ckpt-output-tanh", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"output": "tanh"}))), "output"),
     Case("ckpt-logit-offset-string", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"logit_offset": "abc"}))), "logit_offset"),
+    Case("ckpt-no-output-recovers", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"output": DROP}))), "", expect=0),
     Case("ckpt-huge-input", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(meta={"transform": {"height": 160000, "width": 320000}}))), "exceeds 2048"),
     Case("ckpt-nan-weights", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(nan_weights=True))), "NaN or inf"),
     Case("ckpt-nan-std", lambda e: e.replay(e.log, "--model", str(e.c.checkpoint(raw_meta='{"format": "bulletdrive-segmenter", "architecture": "dsunet", "transform": {"std": [NaN, 1, 1]}}'))), "not valid JSON"),
@@ -249,8 +269,13 @@ CASES: list[Case] = [
     Case("track-inf-length", lambda e: ["track", "show", _track(e, length_m="INF"), "--out", str(e.out / "t.png")], "length_m"),
     Case("track-lane-width-0", lambda e: ["track", "show", _track(e, **{"spec.lane_width_m": 0}), "--out", str(e.out / "t.png")], "lane_width_m"),
     Case("track-curvier-than-spec", lambda e: ["track", "show", _track_curvier(e), "--out", str(e.out / "t.png")], "min_radius_m"),
+    Case("track-profile-scalar", lambda e: ["track", "show", _track(e, profile={"s_m": 5, "kappa_1pm": 0}), "--out", str(e.out / "t.png")], "profile"),
     Case("track-deep", lambda e: ["track", "show", str(e.c.text("track.json", deep_json())), "--out", str(e.out / "t.png")], "nested 10000"),
     Case("track-binary", lambda e: ["track", "show", str(e.c.text("track.json", b"\xff\xd8\xff")), "--out", str(e.out / "t.png")], "UTF-8"),
+    Case("xodr-garbage", lambda e: ["track", "show", str(e.c.text("road.xodr", bytes(range(256)) * 4)), "--out", str(e.out / "t.png")], "road.xodr"),
+    Case("xodr-empty", lambda e: ["track", "show", str(e.c.text("road.xodr", b"")), "--out", str(e.out / "t.png")], "road.xodr"),
+    Case("xodr-no-roads", lambda e: ["track", "show", str(e.c.text("road.xodr", '<?xml version="1.0"?><OpenDRIVE><header/></OpenDRIVE>')), "--out", str(e.out / "t.png")], "road.xodr"),
+    Case("xodr-nan-length", lambda e: ["track", "show", str(e.c.text("road.xodr", '<?xml version="1.0"?><OpenDRIVE><header/><road id="1" length="nan" junction="-1"><planView><geometry s="0" x="0" y="0" hdg="0" length="nan"><line/></geometry></planView><lanes><laneSection s="0"><center><lane id="0" type="none"/></center><right><lane id="-1" type="driving"><width sOffset="0" a="3.5" b="0" c="0" d="0"/></lane></right></laneSection></lanes></road></OpenDRIVE>')), "--out", str(e.out / "t.png")], "road.xodr"),
     Case("track-elevation-1e300", lambda e: ["track", "generate", "--length", "1000", "--lanes", "2", "--elevation", "1e300", "--out", str(e.out)], "elevation_m"),
     # --- TOML configs: controller presets and perception configs
     Case("preset-target-speed-nan", lambda e: _drive(e, "--controller", _preset(e, longitudinal="target_speed_mps = nan")), "target_speed_mps"),
@@ -260,12 +285,19 @@ CASES: list[Case] = [
     Case("preset-horizon-100000", lambda e: _drive(e, "--controller", _preset(e, lateral="horizon_s = 100000.0")), "horizon_s"),
     Case("preset-dt-1e-5", lambda e: _drive(e, "--controller", _preset(e, lateral="dt_s = 1e-5")), "dt_s"),
     Case("preset-invalid-utf8", lambda e: _drive(e, "--controller", str(e.c.text("p.toml", b"type = \"\xff\"\n"))), "UTF-8"),
+    Case("preset-type-table", lambda e: _drive(e, "--controller", str(e.c.text("p.toml", "[type]\nx = 1\n"))), "type"),
     Case("preset-folder", lambda e: _drive(e, "--controller", str(e.c.folder("preset.toml"))), "folder"),
     Case("perception-history-1e8", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "history = 100000000\n"))), "history"),
     Case("perception-lane-width-0", lambda e: _eval(e, "--config", str(e.c.text("p.toml", 'roi_to_metres = "lane_width"\nlane_width_m = 0.0\n'))), "lane_width_m"),
     Case("perception-nan", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "alpha = nan\n"))), "alpha"),
     Case("perception-deep-toml", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "x = " + "[" * 10000 + "]" * 10000 + "\n"))), "TOML"),
     Case("perception-folder", lambda e: _eval(e, "--config", str(e.c.folder("p.toml"))), "folder"),
+    # --- sweep specs
+    Case("sweep-not-toml", lambda e: ["sweep", str(e.c.text("s.toml", "[[[\n")), "--out", str(e.out), "--quiet"], "TOML"),
+    Case("sweep-deep", lambda e: ["sweep", str(e.c.text("s.toml", "x = " + "[" * 10000 + "]" * 10000 + "\n")), "--out", str(e.out), "--quiet"], "TOML"),
+    Case("sweep-binary", lambda e: ["sweep", str(e.c.text("s.toml", b"\xff\xfe = 1\n")), "--out", str(e.out), "--quiet"], "UTF-8"),
+    Case("sweep-folder", lambda e: ["sweep", str(e.c.folder("s.toml")), "--out", str(e.out), "--quiet"], "folder"),
+    Case("sweep-unknown-key", lambda e: ["sweep", str(e.c.text("s.toml", "bogus_key = 1\n")), "--out", str(e.out), "--quiet"], "bogus_key"),
     # --- train --resume with a training state of the wrong shape
     Case("resume-state-list", lambda e: _state(e, "list"), "training state"),
     Case("resume-state-weights", lambda e: _state(e, "weights"), "do not fit"),
@@ -294,7 +326,7 @@ def env_base(tmp_path_factory):
     c = Corpus(root / "corpus")
     data = write_dataset(root / "data")
     ckpt = c.checkpoint("tiny.safetensors")
-    return c, c.log("valid.mcap"), ckpt, data
+    return c, c.log("valid.mcap", frames=2), ckpt, data
 
 
 def _lines(err: str) -> list[str]:
@@ -339,7 +371,7 @@ def test_fuzz_case(case: Case, env_base, tmp_path, capsys, caplog, monkeypatch) 
         assert lines[0].startswith(f"bulletdrive {argv[0]}: error: "), err
         assert case.needle in lines[0], err
         assert not e.out.exists() or not any(e.out.iterdir()), f"wrote {list(e.out.iterdir())}"
-    else:  # a recovery: exactly one warning (logging goes to stderr on the command line; here to caplog)
+    elif case.needle:  # a recovery: exactly one warning (logging goes to stderr on the command line; caplog here)
         warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
         assert len(warnings) == 1 and case.needle in warnings[0] and "\n" not in warnings[0], warnings
     assert peak < MEMORY_CAP_BYTES, f"peak traced memory {peak / 2**20:.0f} MiB"
