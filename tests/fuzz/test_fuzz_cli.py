@@ -65,6 +65,12 @@ def _est_renamed() -> str:
     return _renamed(rs.PATH_ESTIMATE, "curvature_1pm", "kappa")
 
 
+def _scene(e, text) -> list[str]:
+    """``collect`` with the scene profile ``text``; nothing may be written."""
+    return ["collect", "--tracks", "train-1", "--frames", "2", "--scene", str(e.c.text("scene.toml", text)),
+            "--out", str(e.out / "data")]
+
+
 def _gt_msg(**kw):
     return {"header": rs.header(1.0, "m"), "s_m": 1.0, "lane": 0, "offset": 0.1, "offset_m": 0.1,
             "heading_rad": 0.0, "curvature_1pm": 0.0, "lane_width_m": 3.5, **kw}
@@ -292,6 +298,15 @@ CASES: list[Case] = [
     Case("perception-nan", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "alpha = nan\n"))), "alpha"),
     Case("perception-deep-toml", lambda e: _eval(e, "--config", str(e.c.text("p.toml", "x = " + "[" * 10000 + "]" * 10000 + "\n"))), "TOML"),
     Case("perception-folder", lambda e: _eval(e, "--config", str(e.c.folder("p.toml"))), "folder"),
+    # --- scene profiles (collect --scene, drive --scene)
+    Case("scene-unknown-key", lambda e: _scene(e, "bogus = 1\n"), "bogus"),
+    Case("scene-probability", lambda e: _scene(e, "[light]\nshadows_p = 2.0\n"), "shadows_p"),
+    Case("scene-unordered-range", lambda e: _scene(e, "[camera]\nfov_y_deg = [60.0, 40.0]\n"), "fov_y_deg"),
+    Case("scene-nan", lambda e: _scene(e, "[effects]\nnoise_std = nan\n"), "noise_std"),
+    Case("scene-deep", lambda e: _scene(e, "x = " + "[" * 10000 + "]" * 10000 + "\n"), "TOML"),
+    Case("scene-binary", lambda e: _scene(e, b"\xff\xfe = 1\n"), "UTF-8"),
+    Case("scene-folder", lambda e: ["collect", "--tracks", "train-1", "--frames", "2", "--scene", str(e.c.folder("scene.toml")), "--out", str(e.out / "data")], "folder"),
+    Case("scene-unknown-preset", lambda e: ["collect", "--tracks", "train-1", "--frames", "2", "--scene", "nosuch", "--out", str(e.out / "data")], "--scene"),
     # --- sweep specs
     Case("sweep-not-toml", lambda e: ["sweep", str(e.c.text("s.toml", "[[[\n")), "--out", str(e.out), "--quiet"], "TOML"),
     Case("sweep-deep", lambda e: ["sweep", str(e.c.text("s.toml", "x = " + "[" * 10000 + "]" * 10000 + "\n")), "--out", str(e.out), "--quiet"], "TOML"),
