@@ -22,11 +22,12 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Sequence
 
 from bulletdrive.errors import BadInput
+
+if TYPE_CHECKING:
+    import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +42,7 @@ def _natural_key(p: Path) -> tuple:
 
 def _read_image(path: Path) -> np.ndarray:
     import cv2
+    import numpy as np
 
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
@@ -52,6 +54,7 @@ def iter_frames(sources: Sequence[str | Path], max_frames: int | None = None, st
     """RGB frames (H, W, 3) uint8 from image files, folders of images (recursive, natural order) and videos,
     every ``stride``-th frame of each video, at most ``max_frames`` in all."""
     import cv2
+    import numpy as np
 
     n = 0
     for src in sources:
@@ -132,6 +135,7 @@ def run_adapt(model: str, frames: Sequence[str | Path], out: str | Path, method:
               progress: bool = True) -> dict[str, Any]:
     """Adapt ``model`` (shipped name or checkpoint) to the unlabelled ``frames`` and write ``out``
     (.safetensors); returns a summary (frames, method, pseudo-label shares, steps, seconds)."""
+    import numpy as np
     import torch
     from tqdm import tqdm
 
