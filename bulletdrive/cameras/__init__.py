@@ -274,6 +274,14 @@ def _read_yaml(p: Path) -> dict[str, Any]:
     if text.startswith("%YAML"):  # OpenCV FileStorage header (%YAML:1.0) and !!opencv-matrix tags
         text = "\n".join(line for line in text.splitlines() if not line.startswith("%YAML"))
         text = text.replace("!!opencv-matrix", "")
+    from bulletdrive.io import MAX_JSON_DEPTH
+
+    depth = deepest = 0
+    for ch in text:  # PyYAML takes ~1 min on 10,000 nested flow brackets before its RecursionError
+        depth += (ch in "[{") - (ch in "]}")
+        deepest = max(deepest, depth)
+    if deepest > MAX_JSON_DEPTH:
+        raise BadInput(f"{p}: not valid YAML (nested deeper than {MAX_JSON_DEPTH} levels)")
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
