@@ -53,6 +53,23 @@ def ray_connect(address: str | None) -> Any:
     return ray
 
 
+def start_local_ray(num_cpus: int, pythonpath: str | None = None, attempts: int = 3) -> Any:
+    """A new local Ray instance with ``num_cpus`` CPUs (tests and benchmarks); its workers import bulletdrive
+    from ``pythonpath`` when given. Ray gives its raylet 30 s to start, so a busy machine may need another try."""
+    import ray
+
+    env = {"env_vars": {"PYTHONPATH": pythonpath}} if pythonpath else None
+    for attempt in range(attempts):
+        try:
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, runtime_env=env)
+            return ray
+        except Exception:  # Ray raises a bare Exception when its processes start too slowly
+            ray.shutdown()
+            if attempt == attempts - 1:
+                raise
+    return ray
+
+
 def ray_map(fn: Callable[..., Any], args: Sequence[tuple], address: str | None = None,
             num_cpus: float = 1.0, max_in_flight: int | None = None,
             should_stop: Callable[[], bool] = lambda: False) -> Iterator[tuple[int, Any]]:

@@ -81,17 +81,9 @@ def main() -> None:
     ap.add_argument("--sections", default="collect,sweep,ddp")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    import ray
+    from bulletdrive.cluster import start_local_ray
 
-    for attempt in range(3):  # the raylet has 30 s to start; a loaded machine may need another try
-        try:
-            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                     runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}})
-            break
-        except Exception:
-            ray.shutdown()
-            if attempt == 2:
-                raise
+    ray = start_local_ray(2, pythonpath=str(REPO))
     result = {"cpus": os.cpu_count(), "started_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)

@@ -37,14 +37,8 @@ def ray_local():
     """One local Ray instance with 2 CPUs for the whole session (its start-up takes several seconds)."""
     import ray
 
-    for attempt in range(3):  # Ray gives its raylet 30 s to start: a busy machine can need a second try
-        try:
-            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                     runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}})
-            break
-        except Exception:
-            ray.shutdown()
-            if attempt == 2:
-                raise
+    from bulletdrive.cluster import start_local_ray
+
+    start_local_ray(2, pythonpath=str(REPO))
     yield ray
     ray.shutdown()
