@@ -50,9 +50,11 @@ class PathHoldConfig:
     lagging the car's own motion."""
     fusion_huber_m: float = 0.15
     """A measurement inside the outlier gate that deviates from the predicted path by more than this (the
-    largest deviation up to ``outlier_gate_ahead_m`` ahead) is fused with the weight
-    ``fusion_gain × fusion_huber_m / deviation`` (a Huber weight): one frame moves the path by at most
-    ``fusion_gain × fusion_huber_m`` (6 cm), while ordinary noise (a few cm) is fused at the full gain; 0
+    largest deviation up to ``outlier_gate_ahead_m`` ahead) is fused with the redescending weight
+    ``fusion_gain × (fusion_huber_m / deviation)²``: one frame moves the path by at most
+    ``fusion_gain × fusion_huber_m`` (6 cm), less the further it is off (a frame 0.5 m off by 1.8 cm), so a
+    run of erratic frames just inside the gate cannot walk the path away, while ordinary noise (a few cm) is
+    fused at the full gain and a path that is truly 0.3 m off is pulled back within about four frames; 0
     disables [m]."""
     outlier_gate_m: float = 0.6
     """A measurement whose path differs from the predicted one by more than this anywhere from the vehicle
@@ -217,7 +219,7 @@ class PathTracker:
                 self._candidate = None
                 if w < 1.0:
                     if cfg.fusion_huber_m > 0 and dev > cfg.fusion_huber_m:
-                        w *= cfg.fusion_huber_m / dev
+                        w *= (cfg.fusion_huber_m / dev) ** 2
                     b = w * b + (1.0 - w) * pred[1]
                     c = w * c + (1.0 - w) * pred[2]
                     if cfg.curvature_source == "quadratic":
