@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, settings
 # before torch/OpenVINO/OpenCV start their pools (they read these at import): two workers with two threads each
 # would oversubscribe the 2 cores the suite is budgeted for. An explicit setting in the environment wins.
 if os.environ.get("PYTEST_XDIST_WORKER"):
-    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM"):
         os.environ.setdefault(_var, "1")
 
 # Property-based tests (tests/fuzz): a derandomised profile, so every run (and CI) tries the same examples;

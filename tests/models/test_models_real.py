@@ -11,7 +11,7 @@ def test_train_and_eval_on_tusimple(real_data, tmp_path, capsys):
     out = tmp_path / "ts.safetensors"
     rc = main(["train", "--model", "dsunet", "--data", str(data), "--val", str(data), "--input", "32x64",
                "--crop-top", "0.3", "--max-steps", "2", "--batch", "2", "--precision", "fp32", "--out", str(out),
-               "--quiet", "--json"])
+               "--threads", "1", "--quiet", "--json"])  # 1 thread: one core per xdist worker
     assert rc == 0, capsys.readouterr().err
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames"] == 6 and summary["steps"] == 2 and summary["val_frames"] == 6

@@ -15,7 +15,9 @@ from bulletdrive.models.training import run_train
 
 from .conftest import write_dataset
 
-FAST = dict(input_hw=(16, 32), batch=4, lr=1e-3, progress=False, precision="fp32", threads=2)
+# One intra-op thread: the suite runs on 2 xdist workers on 2 cores, and on these tiny 16x32 steps two threads
+# spent most of their time waiting for each other (12 steps: 51 s with 1 thread, 146 s with 2, at load ~9).
+FAST = dict(input_hw=(16, 32), batch=4, lr=1e-3, progress=False, precision="fp32", threads=1)
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +81,7 @@ def test_cli_train_and_eval(tiny_dataset, tiny_val_dataset, tmp_path, capsys):
     out = tmp_path / "m.safetensors"
     rc = main(["train", "--model", "dsunet", "--data", str(tiny_dataset), "--val", str(tiny_val_dataset),
                "--input", "16x32", "--max-steps", "3", "--batch", "2", "--precision", "fp32", "--out", str(out),
-               "--quiet", "--json"])
+               "--threads", "1", "--quiet", "--json"])  # 1 thread: as FAST
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["steps"] == 3 and summary["val_frames"] == 12
