@@ -63,13 +63,27 @@ def repo_root() -> Path:
     return REPO
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture
 def ray_local():
-    """One local Ray instance with 2 CPUs for the whole session (its start-up takes several seconds)."""
+    """A local Ray instance with 2 CPUs (its start-up takes several seconds): started by the first test that
+    asks for it and kept for the tests right after it that ask too (under xdist the Ray tests are one group,
+    run one after the other on one worker), shut down after the last of them (pytest_runtest_teardown below)
+    rather than left idling, with its half-dozen service processes, until the session ends."""
     import ray
 
     from bulletdrive.cluster import start_local_ray
 
-    start_local_ray(2, pythonpath=str(REPO))
+    if not ray.is_initialized():
+        start_local_ray(2, pythonpath=str(REPO))
     yield ray
-    ray.shutdown()
+
+
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> None:
+    """Shut the local Ray instance down after the last of consecutive tests that use ``ray_local``."""
+    if "ray_local" in getattr(item, "fixturenames", ()) and (
+            nextitem is None or "ray_local" not in getattr(nextitem, "fixturenames", ())):
+        import sys
+
+        ray = sys.modules.get("ray")
+        if ray is not None and ray.is_initialized():
+            ray.shutdown()
