@@ -60,7 +60,7 @@ class PathHoldConfig:
     """A measurement whose path differs from the predicted one by more than this anywhere from the vehicle
     to ``outlier_gate_ahead_m`` ahead is ignored like a missing frame (the path is held) [m] ..."""
     outlier_gate_ahead_m: float = 10.0
-    """The outlier gate and the Huber weight compare the paths from the image's vehicle position to this far
+    """The outlier gate and the fusion weight compare the paths from the image's vehicle position to this far
     ahead [m]."""
     outlier_reset_s: float = 1.0
     """... unless such measurements, each agreeing with the previous one moved by odometry (within the
