@@ -50,12 +50,14 @@ class PathHoldConfig:
     lagging the car's own motion."""
     fusion_huber_m: float = 0.15
     """A measurement inside the outlier gate that deviates from the predicted path by more than this (the
-    largest deviation up to ``outlier_gate_ahead_m`` ahead) is fused with the redescending weight
-    ``fusion_gain × (fusion_huber_m / deviation)²``: one frame moves the path by at most
-    ``fusion_gain × fusion_huber_m`` (6 cm), less the further it is off (a frame 0.5 m off by 1.8 cm), so a
-    run of erratic frames just inside the gate cannot walk the path away, while ordinary noise (a few cm) is
-    fused at the full gain and a path that is truly 0.3 m off is pulled back within about four frames; 0
-    disables [m]."""
+    largest deviation up to ``outlier_gate_ahead_m`` ahead) is fused with a reduced weight; ordinary noise
+    (a few cm) is fused at the full gain. If it agrees (within this) with the previous measurement moved by
+    odometry, perception is consistent and the tracked path is probably what is off (a curvature step the
+    fused path lags, a long hold): Huber weight ``fusion_gain × fusion_huber_m / deviation``, one frame moves
+    the path by at most 6 cm and a run of such frames pulls it steadily over. If it disagrees with the
+    previous measurement as well, perception is erratic (a car covering a line): redescending weight
+    ``fusion_gain × (fusion_huber_m / deviation)²`` (a frame 0.5 m off moves the path by 1.8 cm), so a run
+    of erratic frames just inside the gate cannot walk the path away; 0 disables [m]."""
     outlier_gate_m: float = 0.6
     """A measurement whose path differs from the predicted one by more than this anywhere from the vehicle
     to ``outlier_gate_ahead_m`` ahead is ignored like a missing frame (the path is held) [m] ..."""
@@ -147,6 +149,8 @@ class PathTracker:
         self._path_t = math.nan
         self._last_input: PathEstimate | None = None
         self._input_ok = False
+        self._raw: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+        """Latest valid measurement, fused or not: (quadratic, image pose)."""
         self._candidate: tuple[tuple[float, float, float], tuple[float, float, float], float] | None = None
         """Latest outlier: (quadratic, image pose, time of the first outlier of the consistent run)."""
         self.outliers = 0
@@ -214,22 +218,37 @@ class PathTracker:
             if dev > cfg.outlier_gate_m:
                 self.outliers += 1
                 if not self._restart_on(quad, pose, t_img, x0, x1):
+                    self._raw = (quad, pose)
                     return  # an outlier: keep the held path
             else:
                 self._candidate = None
                 if w < 1.0:
-                    if cfg.fusion_huber_m > 0 and dev > cfg.fusion_huber_m:
-                        w *= (cfg.fusion_huber_m / dev) ** 2
+                    w *= self._fusion_weight(dev, quad, pose, x0, x1)
                     b = w * b + (1.0 - w) * pred[1]
                     c = w * c + (1.0 - w) * pred[2]
                     if cfg.curvature_source == "quadratic":
                         a = w * a + (1.0 - w) * pred[0]
         self._candidate = None
+        self._raw = (quad, pose)
         self._quad = (a, b, c)
         self._kappa = kappa if cfg.curvature_source == "filtered" and math.isfinite(kappa) else math.nan
         self._x_end = x_end
         self._path_t = t_img
         self._pose = pose
+
+    def _fusion_weight(self, dev: float, quad: tuple[float, float, float], pose: tuple[float, float, float],
+                       x0: float, x1: float) -> float:
+        """Factor of ``fusion_gain`` for an in-gate measurement ``dev`` metres off the predicted path (see
+        :attr:`PathHoldConfig.fusion_huber_m`)."""
+        h = self.config.fusion_huber_m
+        if h <= 0 or dev <= h:
+            return 1.0
+        raw = self._raw
+        if raw is not None:
+            prev = self._moved(pose, x0, x1, quad=raw[0], from_pose=raw[1])
+            if self._deviation(prev, quad) <= h:
+                return h / dev  # consistent with the previous frame: the tracked path is probably off
+        return (h / dev) ** 2  # erratic: disagrees with the path and with the previous frame
 
     def _deviation(self, pred: tuple[float, float, float], quad: tuple[float, float, float]) -> float:
         """Disagreement of two paths in one frame [m]: the largest lateral distance between them from the

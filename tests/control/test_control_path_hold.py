@@ -146,24 +146,38 @@ def test_control_path_heading_outlier_is_ignored():
     assert local.e_psi == pytest.approx(0.4 * 0.03, abs=1e-3) and tr.outliers == 1
 
 
-def test_control_path_fusion_weight_redescends_beyond_fusion_huber_m():
-    """Inside the gate, a frame 0.5 m off moves the path by fusion_gain × 0.15² / 0.5 (1.8 cm), not 0.4 × 0.5 m;
-    a run of such frames cannot walk the path away; noise below fusion_huber_m is fused at the full gain."""
-    cfg = PathHoldConfig(fusion_gain=0.4, fusion_huber_m=0.15, outlier_gate_m=0.6)
-    tr = PathTracker(cfg)
+def _tracker_after(offsets: list[float]) -> tuple[PathTracker, float]:
+    """A tracker on a straight path at 0, then one frame per offset (10 Hz, 20 m/s); the last e_y."""
+    tr = PathTracker(PathHoldConfig(fusion_gain=0.4, fusion_huber_m=0.15, outlier_gate_m=0.6))
     for i in range(3):
         tr.update(VehicleState(x=2.0 * i, t=0.1 * i), PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
-    local = tr.update(VehicleState(x=6.0, t=0.3), PathEstimate.from_ground_truth(0.5, 0.0, 0.0, t=0.3))
-    assert local.e_y == pytest.approx(0.4 * 0.15**2 / 0.5, abs=1e-6) and tr.outliers == 0
-    e0 = local.e_y
-    local = tr.update(VehicleState(x=8.0, t=0.4), PathEstimate.from_ground_truth(e0 + 0.05, 0.0, 0.0, t=0.4))
-    assert local.e_y == pytest.approx(e0 + 0.4 * 0.05, abs=1e-6)
-    tr = PathTracker(cfg)
-    for i in range(3):
-        tr.update(VehicleState(x=2.0 * i, t=0.1 * i), PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
-    for i in range(3, 13):  # one second of frames 0.55 m off, each inside the gate of the (moving) path
-        local = tr.update(VehicleState(x=2.0 * i, t=0.1 * i), PathEstimate.from_ground_truth(0.55, 0.0, 0.0, t=0.1 * i))
-    assert 0.1 < local.e_y < 0.25 and tr.outliers == 0  # a Huber weight (0.06 m a frame) would be at 0.45 m
+    local = None
+    for i, d in enumerate(offsets, start=3):
+        local = tr.update(VehicleState(x=2.0 * i, t=0.1 * i), PathEstimate.from_ground_truth(d, 0.0, 0.0, t=0.1 * i))
+    return tr, local.e_y
+
+
+def test_control_path_fusion_weight_beyond_fusion_huber_m():
+    """Inside the gate, a frame 0.5 m off moves the path by fusion_gain × 0.15² / 0.5 when it also disagrees
+    with the previous frame (erratic), by fusion_gain × 0.15 when it agrees with it (consistent); noise below
+    fusion_huber_m is fused at the full gain."""
+    tr, e = _tracker_after([0.5])
+    assert e == pytest.approx(0.4 * 0.15**2 / 0.5, abs=1e-6) and tr.outliers == 0
+    tr, e2 = _tracker_after([0.5, e + 0.05])
+    assert e2 == pytest.approx(e + 0.4 * 0.05, abs=1e-6)
+    tr, e = _tracker_after([0.5, 0.5])
+    assert e == pytest.approx(0.4 * 0.15**2 / 0.5 + 0.4 * 0.15, abs=1e-6)
+
+
+def test_control_path_consistent_frames_pull_the_path_erratic_ones_do_not():
+    """One second of frames 0.55 m off: when they agree with each other (the tracked path is what is off) the
+    path follows them (Huber weight); when every other one is 0.1 m off instead (erratic perception, e.g. a
+    car covering a line: frame-to-frame jumps of 0.45 m) it stays near the frames it trusted (redescending
+    weight; Huber's would end at 0.175 m)."""
+    tr, e = _tracker_after([0.55] * 10)
+    assert e > 0.4 and tr.outliers == 0
+    tr, e = _tracker_after([0.55, 0.1] * 5)
+    assert e < 0.13 and tr.outliers == 0
 
 
 @pytest.mark.parametrize("name", ["mpc", "pure_pursuit", "stanley"])
