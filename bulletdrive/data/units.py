@@ -248,8 +248,7 @@ def produce_unit(
 ) -> list[dict[str, Any]]:
     """Drive, render and label the frames of one unit, handing each file to ``emit(relative path, bytes)``;
     returns the frame records."""
-    from bulletdrive.data.drive_plan import HostManoeuvres
-    from bulletdrive.sim.driver import GroundTruthDriver
+    from bulletdrive.scene.session import SceneUnit
     from bulletdrive.sim.labels import make_labels
     from bulletdrive.sim.render import Renderer
     from bulletdrive.sim.world import World, WorldConfig
@@ -261,8 +260,6 @@ def produce_unit(
     world_ss, agent_ss, drive_ss, dr_ss = ss.spawn(4)
     rng = np.random.default_rng(drive_ss)
     nominal = cfg.base_camera()
-    from bulletdrive.scene.session import SceneUnit
-
     scene = SceneUnit.draw(cfg.scene, dr_ss, track, nominal)
     h_samples = default_h_samples(scene.camera)
     unit_dr = scene.unit_dr
@@ -272,39 +269,14 @@ def produce_unit(
     with World(scene.track_for(track), world_cfg) as world:
         if world.render_kind != renderer:
             raise WorkFailed(f"unit {unit.index}: renderer {renderer} unavailable in this worker")
-        plan = HostManoeuvres(track, rng, cfg.frame_interval_s * unit.n_frames + cfg.warmup_s)
-        host = world.spawn_host(plan.s0_m, plan.lane0, offset_m=plan.offset0_m, speed_mps=plan.speed0_mps)
-        if cfg.agents > 0:
-            world.spawn_agents(cfg.agents, rng=np.random.default_rng(agent_ss))
-        scene.dress(world)
-        driver = GroundTruthDriver(
-            track,
-            host.params,
-            target_speed_mps=plan.target_speed_mps,
-            lane=plan.lane0,
-            offset_m=plan.offset0_m,
-        )
+        drive = _HostDrive(world, track, cfg, unit, rng, agent_ss, scene)
+        host = drive.host
         renderer_obj = Renderer(world, nominal, renderer)
-        dt = float(world.config.dt_s)
-        steps_per_frame = max(1, round(cfg.frame_interval_s / dt))
-        warmup_steps = round(cfg.warmup_s / dt)
-        control_every = max(1, round(cfg.control_period_s / dt))
-
-        def advance(n: int) -> None:
-            for _ in range(n):
-                if world_step[0] % control_every == 0:
-                    plan.apply(world.t, driver)
-                    steer, accel = driver.update(world, host, dt * control_every)
-                    host.command(steer + plan.steer_bias(world.t), accel)
-                world.step(1)
-                world_step[0] += 1
-
-        world_step = [0]
-
-        advance(warmup_steps)
+        steps_per_frame = max(1, round(cfg.frame_interval_s / drive.dt))
+        drive.advance(round(cfg.warmup_s / drive.dt))
         for k in range(unit.n_frames):
             if k:
-                advance(steps_per_frame)
+                drive.advance(steps_per_frame)
             if should_stop():
                 raise Stopped()
             fr: FrameRandomization
@@ -315,10 +287,49 @@ def produce_unit(
             res = scene.finish(res, world, host, cam, T, fx)
             labels = make_labels(world, host, cam, res.seg, h_samples=h_samples)
             records.append(_emit_frame(cfg, unit, unit.first_id + k, emit, world, host, res, labels,
-                                       {**unit_dr.to_dict(), **fr.to_dict(), **scene.to_dict()}, plan.state(world.t), cam))
+                                       {**unit_dr.to_dict(), **fr.to_dict(), **scene.to_dict()},
+                                       drive.plan.state(world.t), cam))
             on_frame()
         renderer_obj.close()
     return records
+
+
+class _HostDrive:
+    """A unit's host car in ``world``: spawned by its manoeuvre plan (with the agents and the scene's
+    dressing), driven by the ground-truth driver updated every ``control_period_s``."""
+
+    def __init__(self, world: Any, track: Any, cfg: CollectConfig, unit: WorkUnit, rng: np.random.Generator,
+                 agent_ss: np.random.SeedSequence, scene: Any) -> None:
+        from bulletdrive.data.drive_plan import HostManoeuvres
+        from bulletdrive.sim.driver import GroundTruthDriver
+
+        self.world = world
+        self.plan = plan = HostManoeuvres(track, rng, cfg.frame_interval_s * unit.n_frames + cfg.warmup_s)
+        self.host = world.spawn_host(plan.s0_m, plan.lane0, offset_m=plan.offset0_m, speed_mps=plan.speed0_mps)
+        if cfg.agents > 0:
+            world.spawn_agents(cfg.agents, rng=np.random.default_rng(agent_ss))
+        scene.dress(world)
+        self.driver = GroundTruthDriver(
+            track,
+            self.host.params,
+            target_speed_mps=plan.target_speed_mps,
+            lane=plan.lane0,
+            offset_m=plan.offset0_m,
+        )
+        self.dt = float(world.config.dt_s)
+        self.control_every = max(1, round(cfg.control_period_s / self.dt))
+        self.steps = 0
+
+    def advance(self, n: int) -> None:
+        """``n`` physics steps; the plan and the driver act on every ``control_every``-th."""
+        world, host, plan, driver = self.world, self.host, self.plan, self.driver
+        for _ in range(n):
+            if self.steps % self.control_every == 0:
+                plan.apply(world.t, driver)
+                steer, accel = driver.update(world, host, self.dt * self.control_every)
+                host.command(steer + plan.steer_bias(world.t), accel)
+            world.step(1)
+            self.steps += 1
 
 
 def worker_init(progress: Any) -> None:

@@ -137,24 +137,13 @@ def run_adapt(model: str, frames: Sequence[str | Path], out: str | Path, method:
     (.safetensors); returns a summary (frames, method, pseudo-label shares, steps, seconds)."""
     import numpy as np
     import torch
-    from tqdm import tqdm
 
-    from bulletdrive.models.augment import AUGMENT_PROFILES, augment_batch
     from bulletdrive.models.checkpoint import load_checkpoint, save_checkpoint
-    from bulletdrive.models.losses import class_weights
     from bulletdrive.models.segmenter import resolve_checkpoint
     from bulletdrive.models.transform import InputTransform
 
     methods = parse_method(method)
-    if not 0.0 <= low < high <= 1.0:
-        raise BadInput(f"--low/--high: expected 0 <= low < high <= 1, got {low}, {high}")
-    if steps < 0 or batch < 1 or stride < 1 or not lr > 0:
-        raise BadInput("--steps >= 0, --batch >= 1, --stride >= 1 and --lr > 0 are required")
-    outp = Path(out)
-    if outp.suffix != ".safetensors":
-        raise BadInput(f"--out {outp}: expected a .safetensors file name")
-    if outp.is_dir():
-        raise BadInput(f"--out {outp}: is a folder")
+    outp = _checked_arguments(out, steps, batch, lr, high, low, stride)
     t0 = time.perf_counter()
     if threads:
         torch.set_num_threads(int(threads))
@@ -171,52 +160,12 @@ def run_adapt(model: str, frames: Sequence[str | Path], out: str | Path, method:
                                "sources": [str(f) for f in frames]}
     if "bn" in methods:
         summary["bn_layers"] = recalibrate_batchnorm(net, x_all)
-    offset = float(meta.get("logit_offset", 0.0))
     output = meta["output"]
     if "self" in methods and steps > 0:
-        with torch.no_grad():
-            probs = []
-            for b0 in range(0, n, 16):
-                logit = _lane_logit(output, net(x_all[b0:b0 + 16])) - offset
-                p = torch.sigmoid(logit)
-                # mirror test-time averaging makes the teacher's labels a little more reliable
-                lm = _lane_logit(output, net(torch.flip(x_all[b0:b0 + 16], dims=[3]))) - offset
-                probs.append(0.5 * (p + torch.flip(torch.sigmoid(lm), dims=[2])))
-            prob = torch.cat(probs).numpy()
-        pseudo = np.full(prob.shape, 2, np.uint8)  # 2: ignored
-        pseudo[prob >= high] = 1
-        pseudo[prob <= low] = 0
+        pseudo = _pseudo_labels(net, x_all, output, float(meta.get("logit_offset", 0.0)), high, low)
         summary["pseudo_lane_share"] = float((pseudo == 1).mean())
         summary["pseudo_ignored_share"] = float((pseudo == 2).mean())
-        aug = AUGMENT_PROFILES["transfer"]
-        import dataclasses
-
-        aug = dataclasses.replace(aug, affine_p=0.0)  # warps would need the ignore map warped too
-        rng = np.random.default_rng(seed)
-        torch.manual_seed(seed)
-        opt = torch.optim.Adam(net.parameters(), lr=lr)
-        net.eval()  # batch-norm statistics stay as estimated; weights train
-        for prm in net.parameters():
-            prm.requires_grad_(True)
-        losses = []
-        for _ in tqdm(range(steps), desc="adapt", unit="step", disable=not progress, file=sys.stderr):
-            idx = np.sort(rng.choice(n, size=min(batch, n), replace=False))
-            imgs, tg = augment_batch(small[idx], pseudo[idx], rng, aug)
-            x = torch.from_numpy(np.stack([tf.normalise(im) for im in imgs]))
-            t = torch.from_numpy(tg.astype(np.int64))
-            valid = t != 2
-            if not valid.any():
-                continue
-            z = _lane_logit(output, net(x))
-            y = (t == 1).float()
-            w_pos, w_neg = class_weights(y[valid])
-            loss_px = w_pos * y * torch.nn.functional.softplus(-z) + w_neg * (1 - y) * torch.nn.functional.softplus(z)
-            loss = (loss_px * valid).sum() / valid.sum()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(float(loss.detach()))
-        net.eval()
+        losses = _self_train(net, small, pseudo, tf, output, steps, batch, lr, seed, progress)
         summary.update({"steps": steps, "lr": lr, "high": high, "low": low, "batch": batch,
                         "loss_first": losses[0] if losses else None, "loss_last": losses[-1] if losses else None})
     summary["seconds"] = round(time.perf_counter() - t0, 1)
@@ -226,6 +175,86 @@ def run_adapt(model: str, frames: Sequence[str | Path], out: str | Path, method:
     save_checkpoint(outp, net, meta, half=False)
     summary["out"] = str(outp)
     return summary
+
+
+def _checked_arguments(out: str | Path, steps: int, batch: int, lr: float, high: float, low: float,
+                       stride: int) -> Path:
+    """The output path, after rejecting thresholds, counts and a learning rate out of range and an output
+    that is not a .safetensors file (:class:`BadInput`)."""
+    if not 0.0 <= low < high <= 1.0:
+        raise BadInput(f"--low/--high: expected 0 <= low < high <= 1, got {low}, {high}")
+    if steps < 0 or batch < 1 or stride < 1 or not lr > 0:
+        raise BadInput("--steps >= 0, --batch >= 1, --stride >= 1 and --lr > 0 are required")
+    outp = Path(out)
+    if outp.suffix != ".safetensors":
+        raise BadInput(f"--out {outp}: expected a .safetensors file name")
+    if outp.is_dir():
+        raise BadInput(f"--out {outp}: is a folder")
+    return outp
+
+
+def _pseudo_labels(net: Any, x_all: Any, output: str, offset: float, high: float, low: float) -> np.ndarray:
+    """The teacher's labels of the frames ``x_all`` (N, 3, h, w): 1 lane (probability >= ``high``, mirror
+    averaged), 0 background (<= ``low``), 2 ignored; (N, h, w) uint8."""
+    import numpy as np
+    import torch
+
+    with torch.no_grad():
+        probs = []
+        for b0 in range(0, len(x_all), 16):
+            logit = _lane_logit(output, net(x_all[b0:b0 + 16])) - offset
+            p = torch.sigmoid(logit)
+            # mirror test-time averaging makes the teacher's labels a little more reliable
+            lm = _lane_logit(output, net(torch.flip(x_all[b0:b0 + 16], dims=[3]))) - offset
+            probs.append(0.5 * (p + torch.flip(torch.sigmoid(lm), dims=[2])))
+        prob = torch.cat(probs).numpy()
+    pseudo = np.full(prob.shape, 2, np.uint8)  # 2: ignored
+    pseudo[prob >= high] = 1
+    pseudo[prob <= low] = 0
+    return pseudo
+
+
+def _self_train(net: Any, small: np.ndarray, pseudo: np.ndarray, tf: Any, output: str, steps: int, batch: int,
+                lr: float, seed: int, progress: bool) -> list[float]:
+    """``steps`` Adam steps of the student on augmented copies of the frames ``small`` against ``pseudo``
+    (eq. 1's class weighting on the confident pixels, batch-norm statistics fixed); the losses per step."""
+    import dataclasses
+
+    import numpy as np
+    import torch
+    from tqdm import tqdm
+
+    from bulletdrive.models.augment import AUGMENT_PROFILES, augment_batch
+    from bulletdrive.models.losses import class_weights
+
+    n = len(small)
+    aug = dataclasses.replace(AUGMENT_PROFILES["transfer"], affine_p=0.0)  # warps would need the ignore map warped
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    net.eval()  # batch-norm statistics stay as estimated; weights train
+    for prm in net.parameters():
+        prm.requires_grad_(True)
+    losses = []
+    for _ in tqdm(range(steps), desc="adapt", unit="step", disable=not progress, file=sys.stderr):
+        idx = np.sort(rng.choice(n, size=min(batch, n), replace=False))
+        imgs, tg = augment_batch(small[idx], pseudo[idx], rng, aug)
+        x = torch.from_numpy(np.stack([tf.normalise(im) for im in imgs]))
+        t = torch.from_numpy(tg.astype(np.int64))
+        valid = t != 2
+        if not valid.any():
+            continue
+        z = _lane_logit(output, net(x))
+        y = (t == 1).float()
+        w_pos, w_neg = class_weights(y[valid])
+        loss_px = w_pos * y * torch.nn.functional.softplus(-z) + w_neg * (1 - y) * torch.nn.functional.softplus(z)
+        loss = (loss_px * valid).sum() / valid.sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    net.eval()
+    return losses
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -236,7 +236,37 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
     (``EgoPair.observed`` = 1)."""
     empty = np.zeros((0, 3))
     x_ref, y_ref = (0.0, 0.0) if config.ego_reference == "cg" else (grid.x_near, grid.y_ref)
-    usable_prev = prev is not None and np.isfinite(prev).all()
+    shape = prev if prev is not None and np.isfinite(prev).all() else None  # the usable last fit
+    clusters = _clusters(pts, labels, config, x_ref, shape)
+    if not clusters:
+        return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
+    lefts, rights = _side_candidates(clusters, grid, config, x_ref, y_ref, shape)
+    pair, res = _best_pair(clusters, _plausible_pairs(clusters, lefts, rights, config), pts, labels, config,
+                           shape)
+    if pair is not None:
+        left_p, right_p, other_p, theta = res
+        weak = [len(left_p) < config.min_line_points, len(right_p) < config.min_line_points]
+        if not any(weak):
+            return _checked(EgoPair(True, "", left_p, right_p, other_p, theta), config)
+        if shape is None or all(weak):
+            return EgoPair(False, "too few points on an ego line", left_p, right_p, other_p, theta)
+        seed, seed_left = (pair[1], False) if weak[0] else (pair[0], True)
+    else:
+        if not lefts or not rights:
+            why = f"only {'left' if lefts else 'right'} lane line(s) found"
+        else:
+            w = clusters[lefts[0]][2] - clusters[rights[0]][2]
+            why = f"no line pair with a plausible lane width (nearest pair {w:.2f} m)"
+        found = _continuing_cluster(clusters, shape, x_ref) if shape is not None else None
+        if found is None:
+            return EgoPair(False, why, empty, empty, pts, np.full(4, np.nan))
+        seed, seed_left = found
+    return _one_line_pair(clusters, seed, seed_left, shape, pts, labels, config)
+
+
+def _clusters(pts: np.ndarray, labels: np.ndarray, config: PerceptionConfig, x_ref: float,
+              shape: np.ndarray | None) -> list[tuple[np.ndarray, float, float]]:
+    """(points, nearest x [m], lateral intercept at ``x_ref`` [m]) of each cluster big enough to count."""
     clusters = []
     for k in np.unique(labels):
         if k < 0:
@@ -244,9 +274,14 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         p = pts[labels == k]
         if len(p) < config.min_cluster_points:
             continue
-        clusters.append((p, float(p[:, 0].min()), _intercept(p, x_ref, prev if usable_prev else None)))
-    if not clusters:
-        return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
+        clusters.append((p, float(p[:, 0].min()), _intercept(p, x_ref, shape)))
+    return clusters
+
+
+def _side_candidates(clusters: list, grid: RowGrid, config: PerceptionConfig, x_ref: float, y_ref: float,
+                     shape: np.ndarray | None) -> tuple[list[int], list[int]]:
+    """Indices of the clusters left and right of the reference, nearest first (those starting within
+    ``seed_reach_m`` where any do); with a last fit, those near its lines come first."""
 
     def candidates(side: int) -> list[int]:
         near = [i for i, (_, xmin, y0) in enumerate(clusters)
@@ -256,20 +291,23 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
         return sorted(near, key=lambda i: abs(clusters[i][2] - y_ref))
 
     lefts, rights = candidates(+1), candidates(-1)
-    if usable_prev:
-        # Lines persist from frame to frame, blobs and glare do not: rank by the distance to last frame's lines.
-        a, b, cl, cr = prev
-        base = a * x_ref ** 2 + b * x_ref
+    if shape is None:
+        return lefts, rights
+    # Lines persist from frame to frame, blobs and glare do not: rank by the distance to last frame's lines.
+    a, b, cl, cr = shape
+    base = a * x_ref ** 2 + b * x_ref
 
-        def near_prev(cands: list[int], c: float) -> list[int]:
-            close = sorted((i for i in cands if abs(clusters[i][2] - (base + c)) <= config.prev_match_m),
-                           key=lambda i: abs(clusters[i][2] - (base + c)))
-            return close + [i for i in cands if i not in close]
+    def near_prev(cands: list[int], c: float) -> list[int]:
+        close = sorted((i for i in cands if abs(clusters[i][2] - (base + c)) <= config.prev_match_m),
+                       key=lambda i: abs(clusters[i][2] - (base + c)))
+        return close + [i for i in cands if i not in close]
 
-        lefts, rights = near_prev(lefts, cl), near_prev(rights, cr)
-    # Candidate pairs in rank order (nearest the reference first) with a plausible width; the first few are
-    # grown and the one whose lines find the most support (1 m bins of x covered) wins, so a compact blob
-    # between the lines does not beat the real line when the real one is seen further ahead.
+    return near_prev(lefts, cl), near_prev(rights, cr)
+
+
+def _plausible_pairs(clusters: list, lefts: list[int], rights: list[int],
+                     config: PerceptionConfig) -> list[tuple[int, int]]:
+    """(left, right) candidate pairs in rank order (nearest the reference first) with a plausible width."""
     ranked: list[tuple[int, int]] = []
     for rank in range(len(lefts) + len(rights)):
         for i in range(min(rank + 1, len(lefts))):
@@ -277,37 +315,37 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
             if j < len(rights) and config.min_lane_width_m <= clusters[lefts[i]][2] - clusters[rights[j]][2] \
                     <= config.max_lane_width_m:
                 ranked.append((lefts[i], rights[j]))
+    return ranked
+
+
+def _best_pair(clusters: list, ranked: list[tuple[int, int]], pts: np.ndarray, labels: np.ndarray,
+               config: PerceptionConfig, shape: np.ndarray | None) -> tuple[tuple[int, int] | None, tuple | None]:
+    """The first ``pair_candidates`` pairs are grown and the one whose lines find the most support (1 m bins
+    of x covered) wins, so a compact blob between the lines does not beat the real line when the real one is
+    seen further ahead: (pair, its grown (left, right, other, theta)) or (None, None)."""
     pair, res, best = None, None, -1.0
     for cand in ranked[: max(1, config.pair_candidates)]:
-        grown = _grow(clusters, cand, [clusters[cand[0]][0]], [clusters[cand[1]][0]], pts, labels, config,
-                      prev if usable_prev else None)
+        grown = _grow(clusters, cand, [clusters[cand[0]][0]], [clusters[cand[1]][0]], pts, labels, config, shape)
         score = _support(grown[0]) + _support(grown[1])
         if score > best + 1e-9:
             pair, res, best = cand, grown, score
-    if pair is not None:
-        left_p, right_p, other_p, theta = res
-        weak = [len(left_p) < config.min_line_points, len(right_p) < config.min_line_points]
-        if not any(weak):
-            return _checked(EgoPair(True, "", left_p, right_p, other_p, theta), config)
-        if not usable_prev or all(weak):
-            return EgoPair(False, "too few points on an ego line", left_p, right_p, other_p, theta)
-        seed, seed_left = (pair[1], False) if weak[0] else (pair[0], True)
-    else:
-        if not lefts or not rights:
-            why = f"only {'left' if lefts else 'right'} lane line(s) found"
-        else:
-            w = clusters[lefts[0]][2] - clusters[rights[0]][2]
-            why = f"no line pair with a plausible lane width (nearest pair {w:.2f} m)"
-        if not usable_prev:
-            return EgoPair(False, why, empty, empty, pts, np.full(4, np.nan))
-        # The cluster that continues one of last frame's lines.
-        a, b, cl, cr = prev
-        base = a * x_ref ** 2 + b * x_ref
-        best = min(((abs(y0 - (base + c)), i, c == cl) for i, (_, _, y0) in enumerate(clusters) for c in (cl, cr)),
-                   default=None)
-        if best is None or best[0] > 0.8:
-            return EgoPair(False, why, empty, empty, pts, np.full(4, np.nan))
-        seed, seed_left = best[1], best[2]
+    return pair, res
+
+
+def _continuing_cluster(clusters: list, shape: np.ndarray, x_ref: float) -> tuple[int, bool] | None:
+    """(index, is left) of the cluster that continues one of last frame's lines (within 0.8 m), or None."""
+    a, b, cl, cr = shape
+    base = a * x_ref ** 2 + b * x_ref
+    best = min(((abs(y0 - (base + c)), i, c == cl) for i, (_, _, y0) in enumerate(clusters) for c in (cl, cr)),
+               default=None)
+    if best is None or best[0] > 0.8:
+        return None
+    return best[1], best[2]
+
+
+def _one_line_pair(clusters: list, seed: int, seed_left: bool, prev: np.ndarray, pts: np.ndarray,
+                   labels: np.ndarray, config: PerceptionConfig) -> EgoPair:
+    """The pair from the one line seen (cluster ``seed``) and its twin at ``prev``'s lane width."""
     width = float(prev[2] - prev[3])
     p = clusters[seed][0]
     twin = p.copy()

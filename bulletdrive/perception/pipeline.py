@@ -147,6 +147,7 @@ class Perception:
         return prob, ""
 
     def _process(self, prob: np.ndarray, t: float) -> PathEstimate:
+        """The PP steps on one probability map (the memory already advanced to ``t``)."""
         cfg = self.config
         prob, why = self._prepare(prob)
         if prob is None:
@@ -163,98 +164,19 @@ class Perception:
         self._roi_history.append(prob[r0:r1 + 1])
         strip = prob[r0:r1 + 1] if cfg.roi_map == "current" else self._reduce(self._roi_history, "mean")
 
-        # Step 1: clusters in the top-down view, ego pair; with "fallback", the history only fills in when
-        # this frame alone has no usable pair (a frame of occlusion or worn paint).
-        mode = cfg.history_reduce
-        first = rows if mode == "fallback" else self._reduce(self._history, mode)
-        pair, reason = self._pair(first)
-        if mode == "fallback" and (pair is None or not pair.ok) and len(self._history) > 1:
-            pair2, reason2 = self._pair(self._reduce(self._history, "current_or_mean"))
-            if pair2 is not None and pair2.ok:
-                pair, reason = pair2, reason2
+        # Step 1: clusters in the top-down view, ego pair.
+        pair, reason = self._ego_pair(rows)
         est = PathEstimate(valid=False, reason=reason, t=t, roi_rows_px=self.roi_rows)
         if pair is not None:
             est.points_left, est.points_right = pair.left[:, :2], pair.right[:, :2]
             est.points_other = pair.other[:, :2]
 
         # Step 2-3: parallel quadratics by RLS, centre path, curvature, heading, Δ_fit.
-        theta = None
         own_left, own_right = (pair.left, pair.right) if pair is not None else (None, None)
-        if pair is not None and not pair.ok and pair.short and self._add_memory(pair):
-            # One dash per line in this frame: with the remembered dashes the lines cover enough after all.
-            if np.ptp(np.r_[pair.left[:, 0], pair.right[:, 0]]) >= cfg.min_line_span_m:
-                pair.ok, est.reason = True, ""
-        elif pair is not None and pair.ok:
-            self._add_memory(pair)
-        if pair is not None and pair.ok:
-            fl, fr = pair.left, pair.right
-            x_cut = cfg.fit_x_max_m
-            if x_cut < cfg.x_max_m:
-                nl, nr = fl[fl[:, 0] <= x_cut], fr[fr[:, 0] <= x_cut]
-                if min(len(nl), len(nr)) >= cfg.min_line_points and np.ptp(np.r_[nl[:, 0], nr[:, 0]]) >= 10.0:
-                    fl, fr = nl, nr
-            theta = self._fit(self.rls, fl, fr)
-            if not np.isfinite(theta).all():
-                theta = None
-                est.reason = "parallel fit is ill posed"
-        if theta is not None:
-            k_check = 2 * theta[0] / (1 + theta[1] ** 2) ** 1.5
-            if abs(k_check) > cfg.max_curvature_1pm:
-                theta = None
-                est.reason = f"implausible curvature {k_check:.3f} 1/m"
-                self.rls.reset()
+        theta = self._fit_pair(pair, est) if pair is not None else None
         kappa_raw = math.nan
         if theta is not None:
-            xs_all = np.concatenate([pair.left[:, 0], pair.right[:, 0]])
-            ws_all = np.concatenate([pair.left[:, 2], pair.right[:, 2]])
-            own_x = np.concatenate([own_left[:, 0], own_right[:, 0]])
-            x_s, x_f = float(own_x.min()), float(own_x.max())  # this frame's own points, not the memory's
-            center = center_path(theta, x_s, x_f)
-            x_k = x_s if cfg.curvature_point == "start" else float(np.average(xs_all, weights=ws_all))
-            kappa_raw = cfg.beta * curvature_at(center, x_k)
-            a, b, cl, cr = (float(v) for v in theta)
-            est.valid, est.reason = True, ""
-            est.lines_observed = pair.observed
-            est.coeffs = (a, b, cl, cr)
-            est.x_range_m = (x_s, x_f)
-            est.curvature_raw_1pm = kappa_raw
-            near = center
-            if cfg.near_fit_m > 0:
-                nl, nr = pair.left[pair.left[:, 0] <= cfg.near_fit_m], pair.right[pair.right[:, 0] <= cfg.near_fit_m]
-                if len(nl) >= 3 and len(nr) >= 3 and np.ptp(np.r_[nl[:, 0], nr[:, 0]]) >= cfg.min_line_span_m:
-                    # Hold the curvature measured over the full range (unbiased at x_k), not the full-range a.
-                    x_m = float(np.average(np.r_[nl[:, 0], nr[:, 0]], weights=np.r_[nl[:, 2], nr[:, 2]]))
-                    slope = 2 * center[0] * x_m + center[1]
-                    a_near = 0.5 * curvature_at(center, x_k) * (1 + slope * slope) ** 1.5
-                    sig_b = cfg.heading_prior_sigma_rad
-                    b_prior = (self._prev_b, (cfg.fit_noise_m / sig_b) ** 2) \
-                        if sig_b > 0 and self._since_fit == 0 and math.isfinite(self._prev_b) else (0.0, 0.0)
-                    th_near = fit_fixed_shape(a_near, np.r_[nl[:, 0], nr[:, 0]], np.r_[nl[:, 1], nr[:, 1]],
-                                              np.r_[np.ones(len(nl), bool), np.zeros(len(nr), bool)],
-                                              np.r_[nl[:, 2], nr[:, 2]], b_prior)
-                    if np.isfinite(th_near).all():
-                        near = center_path(th_near, x_s, min(x_f, cfg.near_fit_m))
-            self._prev_b = float(near[1])
-            # The reported path is the one Δ and ψ come from (controllers read Δ = -c, ψ = -atan(b) off it).
-            est.center = tuple(float(v) for v in near)
-            est.heading_rad = heading_from_path(near)
-            est.heading_available = True
-            est.offset_fit_m = offset_from_path(near)
-            est.lane_width_m = (cl - cr) / math.sqrt(1 + b * b)
-            w = est.lane_width_m
-            if cfg.offset_to_cg_lane and w > 0 and abs(est.offset_fit_m) > 0.5 * w + cfg.cg_lane_margin_m:
-                # The CG is outside the lane the two lines bound (a lane change: the camera, ahead of the CG,
-                # has crossed the line first): express Δ and the path in the lane that contains the CG.
-                k = round(est.offset_fit_m / w)
-                est.offset_fit_m -= k * w
-                nb = near[1]
-                near = np.array([near[0], nb, near[2] + k * w * math.sqrt(1 + nb * nb)])
-                est.center = tuple(float(v) for v in near)
-            xs = np.linspace(x_s, x_f, cfg.line_samples)
-            base = a * xs * xs + b * xs
-            est.left_line = np.column_stack([xs, base + cl])
-            est.right_line = np.column_stack([xs, base + cr])
-            est.center_line = np.column_stack([xs, near[0] * xs * xs + near[1] * xs + near[2]])
+            kappa_raw = self._set_path(est, pair, theta, own_left, own_right)
         self._since_fit = 0 if theta is not None else self._since_fit + 1
         if theta is not None:
             self.memory.push(own_left, own_right)
@@ -269,8 +191,119 @@ class Perception:
         est.roi_centroids_px = (roi.x_left_px, roi.x_right_px)
         if roi.available:
             est.offset_roi_m = roi.offset_m
+        self._choose_offset(est)
+        return est
 
-        # Default lateral estimate (design §9 item 4).
+    def _ego_pair(self, rows: np.ndarray) -> tuple[EgoPair | None, str]:
+        """The ego pair of the history reduced by ``history_reduce``; with "fallback", the history only fills
+        in when this frame alone has no usable pair (a frame of occlusion or worn paint)."""
+        mode = self.config.history_reduce
+        first = rows if mode == "fallback" else self._reduce(self._history, mode)
+        pair, reason = self._pair(first)
+        if mode == "fallback" and (pair is None or not pair.ok) and len(self._history) > 1:
+            pair2, reason2 = self._pair(self._reduce(self._history, "current_or_mean"))
+            if pair2 is not None and pair2.ok:
+                pair, reason = pair2, reason2
+        return pair, reason
+
+    def _fit_pair(self, pair: EgoPair, est: PathEstimate) -> np.ndarray | None:
+        """Join the remembered dashes to ``pair`` and fit the parallel quadratics (a, b, c_l, c_r) by RLS; None
+        (with ``est.reason``) when the pair is unusable, the fit ill posed or its curvature implausible."""
+        cfg = self.config
+        if not pair.ok and pair.short and self._add_memory(pair):
+            # One dash per line in this frame: with the remembered dashes the lines cover enough after all.
+            if np.ptp(np.r_[pair.left[:, 0], pair.right[:, 0]]) >= cfg.min_line_span_m:
+                pair.ok, est.reason = True, ""
+        elif pair.ok:
+            self._add_memory(pair)
+        if not pair.ok:
+            return None
+        fl, fr = pair.left, pair.right
+        x_cut = cfg.fit_x_max_m
+        if x_cut < cfg.x_max_m:
+            nl, nr = fl[fl[:, 0] <= x_cut], fr[fr[:, 0] <= x_cut]
+            if min(len(nl), len(nr)) >= cfg.min_line_points and np.ptp(np.r_[nl[:, 0], nr[:, 0]]) >= 10.0:
+                fl, fr = nl, nr
+        theta = self._fit(self.rls, fl, fr)
+        if not np.isfinite(theta).all():
+            est.reason = "parallel fit is ill posed"
+            return None
+        k_check = 2 * theta[0] / (1 + theta[1] ** 2) ** 1.5
+        if abs(k_check) > cfg.max_curvature_1pm:
+            est.reason = f"implausible curvature {k_check:.3f} 1/m"
+            self.rls.reset()
+            return None
+        return theta
+
+    def _set_path(self, est: PathEstimate, pair: EgoPair, theta: np.ndarray, own_left: np.ndarray,
+                  own_right: np.ndarray) -> float:
+        """Make ``est`` valid from the fit ``theta``: range, coefficients, path, ψ, Δ_fit, lane width and the
+        sampled lines; returns the raw curvature κ = β·κ0 [1/m]."""
+        cfg = self.config
+        xs_all = np.concatenate([pair.left[:, 0], pair.right[:, 0]])
+        ws_all = np.concatenate([pair.left[:, 2], pair.right[:, 2]])
+        own_x = np.concatenate([own_left[:, 0], own_right[:, 0]])
+        x_s, x_f = float(own_x.min()), float(own_x.max())  # this frame's own points, not the memory's
+        center = center_path(theta, x_s, x_f)
+        x_k = x_s if cfg.curvature_point == "start" else float(np.average(xs_all, weights=ws_all))
+        kappa_raw = cfg.beta * curvature_at(center, x_k)
+        a, b, cl, cr = (float(v) for v in theta)
+        est.valid, est.reason = True, ""
+        est.lines_observed = pair.observed
+        est.coeffs = (a, b, cl, cr)
+        est.x_range_m = (x_s, x_f)
+        est.curvature_raw_1pm = kappa_raw
+        near = self._near_path(pair, center, x_k, x_s, x_f)
+        self._prev_b = float(near[1])
+        # The reported path is the one Δ and ψ come from (controllers read Δ = -c, ψ = -atan(b) off it).
+        est.center = tuple(float(v) for v in near)
+        est.heading_rad = heading_from_path(near)
+        est.heading_available = True
+        est.offset_fit_m = offset_from_path(near)
+        est.lane_width_m = (cl - cr) / math.sqrt(1 + b * b)
+        w = est.lane_width_m
+        if cfg.offset_to_cg_lane and w > 0 and abs(est.offset_fit_m) > 0.5 * w + cfg.cg_lane_margin_m:
+            # The CG is outside the lane the two lines bound (a lane change: the camera, ahead of the CG,
+            # has crossed the line first): express Δ and the path in the lane that contains the CG.
+            k = round(est.offset_fit_m / w)
+            est.offset_fit_m -= k * w
+            nb = near[1]
+            near = np.array([near[0], nb, near[2] + k * w * math.sqrt(1 + nb * nb)])
+            est.center = tuple(float(v) for v in near)
+        xs = np.linspace(x_s, x_f, cfg.line_samples)
+        base = a * xs * xs + b * xs
+        est.left_line = np.column_stack([xs, base + cl])
+        est.right_line = np.column_stack([xs, base + cr])
+        est.center_line = np.column_stack([xs, near[0] * xs * xs + near[1] * xs + near[2]])
+        return kappa_raw
+
+    def _near_path(self, pair: EgoPair, center: np.ndarray, x_k: float, x_s: float, x_f: float) -> np.ndarray:
+        """The centre path refitted to the points within ``near_fit_m`` (shape held at the full-range
+        curvature at ``x_k``, slope prior from the last frame); ``center`` when off or too few points."""
+        cfg = self.config
+        if not cfg.near_fit_m > 0:
+            return center
+        nl, nr = pair.left[pair.left[:, 0] <= cfg.near_fit_m], pair.right[pair.right[:, 0] <= cfg.near_fit_m]
+        if not (len(nl) >= 3 and len(nr) >= 3 and np.ptp(np.r_[nl[:, 0], nr[:, 0]]) >= cfg.min_line_span_m):
+            return center
+        # Hold the curvature measured over the full range (unbiased at x_k), not the full-range a.
+        x_m = float(np.average(np.r_[nl[:, 0], nr[:, 0]], weights=np.r_[nl[:, 2], nr[:, 2]]))
+        slope = 2 * center[0] * x_m + center[1]
+        a_near = 0.5 * curvature_at(center, x_k) * (1 + slope * slope) ** 1.5
+        sig_b = cfg.heading_prior_sigma_rad
+        b_prior = (self._prev_b, (cfg.fit_noise_m / sig_b) ** 2) \
+            if sig_b > 0 and self._since_fit == 0 and math.isfinite(self._prev_b) else (0.0, 0.0)
+        th_near = fit_fixed_shape(a_near, np.r_[nl[:, 0], nr[:, 0]], np.r_[nl[:, 1], nr[:, 1]],
+                                  np.r_[np.ones(len(nl), bool), np.zeros(len(nr), bool)],
+                                  np.r_[nl[:, 2], nr[:, 2]], b_prior)
+        if np.isfinite(th_near).all():
+            return center_path(th_near, x_s, min(x_f, cfg.near_fit_m))
+        return center
+
+    def _choose_offset(self, est: PathEstimate) -> None:
+        """The default lateral estimate (design §9 item 4): ``offset_default``, else (with
+        ``offset_fallback``) the other of fit / RoI that is finite."""
+        cfg = self.config
         choices = {"fit": est.offset_fit_m, "roi": est.offset_roi_m}
         order = [cfg.offset_default] + ([k for k in choices if k != cfg.offset_default] if cfg.offset_fallback
                                         else [])
@@ -278,7 +311,6 @@ class Perception:
             if math.isfinite(choices[name]):
                 est.offset_m, est.offset_source, est.offset_available = choices[name], name, True
                 break
-        return est
 
     def _add_memory(self, pair: EgoPair) -> bool:
         """Join the remembered ego-line points to the lines of ``pair`` they continue (after a lane change the

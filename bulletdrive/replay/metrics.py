@@ -155,16 +155,36 @@ def replay_metrics(
     ctrl_note: str | None,
     controller: str | None,
 ) -> dict[str, Any]:
-    def col(k: str) -> list[float]:
-        return [float(r[k]) if r[k] is not None else math.nan for r in rows]
-
-    has_gt = aux.has_ground_truth
+    """The metrics dict of a replay (design §14 keys, in this order; null where the log cannot say):
+    source, accuracy against ground truth, availability, vehicle and controller, timing (``wall`` [s]),
+    then the label-free figures and the label comparison (``label_summary``)."""
     est_off = [r["offset_m"] if r["offset_available"] else math.nan for r in rows]
     est_k = [r["curvature_1pm"] if r["curvature_available"] else math.nan for r in rows]
-    cnn = [x for x in col("cnn_ms") if math.isfinite(x)]
-    cnn_total = sum(cnn) if cnn else sum(col("perception_ms"))
-    overhead = sum(col("decode_ms")) + sum(col("write_ms"))
     m: dict[str, Any] = {
+        **_source_keys(mlog, prof, model, cam_ch, cam_src, aux, rows, fault, skipped),
+        **_accuracy_keys(aux, rows, est_off, est_k),
+        **_availability_keys(rows, est_off, est_k),
+        **_vehicle_keys(aux, rows, controller, ctrl_note),
+        **_timing_keys(rows, wall),
+    }
+    m["label_free"] = label_free_figures(rows)
+    if label_summary is not None:
+        m.update(label_summary)
+    return m
+
+
+def _col(rows: list[dict[str, Any]], k: str) -> list[float]:
+    """Column ``k`` of ``rows`` as floats (None -> NaN)."""
+    return [float(r[k]) if r[k] is not None else math.nan for r in rows]
+
+
+def _source_keys(
+    mlog: McapLog, prof: ReplayProfile, model: str, cam_ch, cam_src: str, aux: SideData,
+    rows: list[dict[str, Any]], fault: str | None, skipped: list[str],
+) -> dict[str, Any]:
+    """What was replayed: model, log, frames, completeness, camera, odometry and ground-truth sources."""
+    has_gt = aux.has_ground_truth
+    return {
         "model": model,
         "track": None,
         "log": str(mlog.path),
@@ -185,27 +205,45 @@ def replay_metrics(
         "ground_truth_note": None
         if has_gt
         else "no ground truth in this log: estimates, Avail and timing only",
-        "mae_offset_m": _mae(est_off, col("gt_offset_m")) if has_gt else None,
-        "mae_curvature_1pm": _mae(est_k, col("gt_curvature_1pm")) if has_gt else None,
-        "mae_offset_roi_m": _mae(col("offset_roi_m"), col("gt_offset_m")) if has_gt else None,
-        "mae_heading_rad": _mae(col("heading_rad"), col("gt_heading_rad")) if has_gt else None,
-        "recorded_estimate_topic": aux.estimate_topic or None,
-        "recorded_offset_diff_mae_m": _mae(est_off, col("rec_offset_m")) if aux.estimate_topic else None,
-        "recorded_curvature_diff_mae_1pm": _mae(est_k, col("rec_curvature_1pm"))
-        if aux.estimate_topic
-        else None,
-        "recorded_mae_offset_m": _mae(col("rec_offset_m"), col("gt_offset_m"))
-        if aux.estimate_topic and has_gt
-        else None,
-        "recorded_mae_curvature_1pm": _mae(col("rec_curvature_1pm"), col("gt_curvature_1pm"))
-        if aux.estimate_topic and has_gt
-        else None,
+    }
+
+
+def _accuracy_keys(
+    aux: SideData, rows: list[dict[str, Any]], est_off: list[float], est_k: list[float]
+) -> dict[str, Any]:
+    """MAE of the estimates against the log's ground truth and against its recorded estimate."""
+    has_gt, rec = aux.has_ground_truth, aux.estimate_topic
+    gt_off, gt_k = _col(rows, "gt_offset_m"), _col(rows, "gt_curvature_1pm")
+    return {
+        "mae_offset_m": _mae(est_off, gt_off) if has_gt else None,
+        "mae_curvature_1pm": _mae(est_k, gt_k) if has_gt else None,
+        "mae_offset_roi_m": _mae(_col(rows, "offset_roi_m"), gt_off) if has_gt else None,
+        "mae_heading_rad": _mae(_col(rows, "heading_rad"), _col(rows, "gt_heading_rad")) if has_gt else None,
+        "recorded_estimate_topic": rec or None,
+        "recorded_offset_diff_mae_m": _mae(est_off, _col(rows, "rec_offset_m")) if rec else None,
+        "recorded_curvature_diff_mae_1pm": _mae(est_k, _col(rows, "rec_curvature_1pm")) if rec else None,
+        "recorded_mae_offset_m": _mae(_col(rows, "rec_offset_m"), gt_off) if rec and has_gt else None,
+        "recorded_mae_curvature_1pm": _mae(_col(rows, "rec_curvature_1pm"), gt_k) if rec and has_gt else None,
+    }
+
+
+def _availability_keys(rows: list[dict[str, Any]], est_off: list[float], est_k: list[float]) -> dict[str, Any]:
+    """Avail [%] of offset, curvature and ROI offset, the offset's source and the mean estimates."""
+    return {
         "avail_offset_pct": _pct([bool(r["offset_available"]) for r in rows]),
         "avail_curvature_pct": _pct([bool(r["curvature_available"]) for r in rows]),
         "avail_offset_roi_pct": _pct([math.isfinite(r["offset_roi_m"]) for r in rows]),
         "offset_source": next((r["offset_source"] for r in rows if r["offset_source"]), None),
         "offset_m_mean": _nanmean(est_off),
         "curvature_1pm_mean": _nanmean(est_k),
+    }
+
+
+def _vehicle_keys(
+    aux: SideData, rows: list[dict[str, Any]], controller: str | None, ctrl_note: str | None
+) -> dict[str, Any]:
+    """The logged speed and steering statistics and the controller comparison."""
+    return {
         "speed": {**aux.series["speed"].stats(), "unit": "m/s"} if "speed" in aux.series else None,
         "steering": {**aux.series["steering"].stats(), "unit": "rad (road wheel, positive left)"}
         if "steering" in aux.series
@@ -213,22 +251,27 @@ def replay_metrics(
         "vehicle_topics_missing": aux.missing,
         "vehicle_topic_candidates": aux.candidates,
         "controller": controller if controller else None,
-        "steer_cmd_frames": int(np.isfinite(col("steer_cmd_rad")).sum()) if rows else 0,
-        "steer_cmd_mae_rad": _mae(col("steer_cmd_rad"), col("steer_rad")),
+        "steer_cmd_frames": int(np.isfinite(_col(rows, "steer_cmd_rad")).sum()) if rows else 0,
+        "steer_cmd_mae_rad": _mae(_col(rows, "steer_cmd_rad"), _col(rows, "steer_rad")),
         "controller_note": _controller_note(ctrl_note, controller, aux, rows),
+    }
+
+
+def _timing_keys(rows: list[dict[str, Any]], wall: float) -> dict[str, Any]:
+    """Frame rate over ``wall`` [s], per-stage median times [ms] and the decode+write overhead [% of CNN]."""
+    cnn = [x for x in _col(rows, "cnn_ms") if math.isfinite(x)]
+    cnn_total = sum(cnn) if cnn else sum(_col(rows, "perception_ms"))
+    overhead = sum(_col(rows, "decode_ms")) + sum(_col(rows, "write_ms"))
+    return {
         "replay_fps": len(rows) / wall if wall > 0 and rows else None,
         "wall_s": wall,
-        "decode_ms_median": _median(col("decode_ms")),
-        "cnn_ms_median": _median(col("cnn_ms")),
-        "pp_ms_median": _median(col("pp_ms")),
-        "perception_ms_median": _median(col("perception_ms")),
-        "write_ms_median": _median(col("write_ms")),
+        "decode_ms_median": _median(_col(rows, "decode_ms")),
+        "cnn_ms_median": _median(_col(rows, "cnn_ms")),
+        "pp_ms_median": _median(_col(rows, "pp_ms")),
+        "perception_ms_median": _median(_col(rows, "perception_ms")),
+        "write_ms_median": _median(_col(rows, "write_ms")),
         "overhead_pct_of_cnn": 100.0 * overhead / cnn_total if cnn_total > 0 else None,
     }
-    m["label_free"] = label_free_figures(rows)
-    if label_summary is not None:
-        m.update(label_summary)
-    return m
 
 
 def _controller_note(

@@ -216,6 +216,29 @@ def run_replay(
     ``annotate`` the overlay frames also go to ``overlay.mp4`` (H.264); ``report.md`` / ``report.html``
     (metrics, label-free figures, Fig. 4, the video; ``command`` shown) and ``fig4.png`` are written.
     """
+    out_dir = _checked_arguments(model, perception_factory, out, camera_height_m, camera_pitch_deg)
+    mlog = open_log(log, speed_mps=speed_mps)
+    if profile:
+        prof = load_profile(profile)
+    else:
+        prof = match_profile(set(mlog.topics)) or ReplayProfile(name="")
+    where = "--camera-topic" if camera_topic else f"profile {prof.name} camera_topic"
+    cam_ch = _choose_camera_channel(mlog, camera_topic or prof.camera_topic or None, prof, where)
+    replay = _Replay(
+        mlog, prof, cam_ch, model=model, labels=labels, out_dir=out_dir, controller=controller,
+        runtime=runtime, camera=camera, annotate=annotate, perception_factory=perception_factory,
+        vehicle_params=vehicle_params, mount_override=(camera_height_m, camera_pitch_deg),
+        odometry=odometry, command=command,
+    )
+    return replay.run(progress)
+
+
+def _checked_arguments(
+    model: str, perception_factory: Callable[[Camera], Any] | None, out: str | Path | None,
+    camera_height_m: float | None, camera_pitch_deg: float | None,
+) -> Path | None:
+    """The output folder (None without ``out``), after rejecting what no log could make valid: the oracle
+    model and mount overrides that are not finite, above 100 m or outside (-90, 90) deg (:class:`BadInput`)."""
     if perception_factory is None and str(model) == "oracle":
         raise BadInput(
             "--model oracle: a log has no ground-truth lane masks to feed the oracle; use a CNN "
@@ -229,219 +252,275 @@ def run_replay(
         raise BadInput(f"--camera-height-m: expected a height above the ground up to 100 m, got {camera_height_m}")
     if camera_pitch_deg is not None and not -90 < camera_pitch_deg < 90:
         raise BadInput(f"--camera-pitch-deg: expected a pitch in (-90, 90) deg, got {camera_pitch_deg}")
-    mlog = open_log(log, speed_mps=speed_mps)
-    if profile:
-        prof = load_profile(profile)
-    else:
-        prof = match_profile(set(mlog.topics)) or ReplayProfile(name="")
-    where = "--camera-topic" if camera_topic else f"profile {prof.name} camera_topic"
-    cam_ch = _choose_camera_channel(mlog, camera_topic or prof.camera_topic or None, prof, where)
-    kind = image_kind(cam_ch)
-    decode = make_decoder(cam_ch)
-    video = None
-    if kind == "video":
-        from bulletdrive.video import H264Decoder
+    return out_dir
 
-        video = H264Decoder({"h265": "hevc"}.get(_video_format(mlog, cam_ch, decode), "h264"))
-    aux = SideData(mlog, prof)
-    label_frames = tl.load_labels(labels) if labels else None
 
-    rows: list[dict[str, Any]] = []
-    estimates: list[PathEstimate] = []
-    mask_row: int | None = None
-    perception = None
-    cam: Camera | None = None
-    cam_src = ""
-    recorder: McapRecorder | None = None
-    overlay_video: Any = None
-    ctrl, ctrl_note, prev_t = None, None, None
-    prev_pose: tuple[float, tuple[float, float, float]] | None = None
-    fault: str | None = aux.fault
-    error: BaseException | None = None
-    metrics: dict[str, Any] = {}
-    skipped: list[str] = []
-    tol_ns = int(prof.gt_tolerance_s * 1e9)
-    wall0 = time.perf_counter()
-    bar = tqdm(total=cam_ch.count or None, desc="replay", unit="frame", disable=not progress, leave=False)
-    it = mlog.messages([cam_ch.topic])
-    try:
+class _Replay:
+    """One replay of one camera channel: the per-frame loop (:meth:`run`), the state it carries from frame to
+    frame (perception, controller, previous pose and time, recorder) and the outputs written at the end, whole
+    or ``*.partial`` (:meth:`_finish`)."""
+
+    def __init__(
+        self, mlog: McapLog, prof: ReplayProfile, cam_ch: Any, *, model: str, labels: str | Path | None,
+        out_dir: Path | None, controller: str | None, runtime: str, camera: Camera | None, annotate: bool,
+        perception_factory: Callable[[Camera], Any] | None, vehicle_params: VehicleParams | None,
+        mount_override: tuple[float | None, float | None], odometry: bool, command: str,
+    ) -> None:
+        self.mlog, self.prof, self.cam_ch = mlog, prof, cam_ch
+        self.model, self.out_dir, self.controller, self.runtime = model, out_dir, controller, runtime
+        self.camera, self.annotate, self.perception_factory = camera, annotate, perception_factory
+        self.vehicle_params, self.mount_override = vehicle_params, mount_override
+        self.odometry, self.command = odometry, command
+        self.kind = image_kind(cam_ch)
+        self.decode = make_decoder(cam_ch)
+        self.video: Any = None
+        if self.kind == "video":
+            from bulletdrive.video import H264Decoder
+
+            self.video = H264Decoder({"h265": "hevc"}.get(_video_format(mlog, cam_ch, self.decode), "h264"))
+        self.aux = SideData(mlog, prof)
+        self.label_frames = tl.load_labels(labels) if labels else None
+        self.tol_ns = int(prof.gt_tolerance_s * 1e9)
+        self.rows: list[dict[str, Any]] = []
+        self.estimates: list[PathEstimate] = []
+        self.skipped: list[str] = []
+        self.fault: str | None = self.aux.fault
+        self.error: BaseException | None = None
+        self.metrics: dict[str, Any] = {}
+        self.perception: Any = None
+        self.cam: Camera | None = None
+        self.cam_src = ""
+        self.mask_row: int | None = None
+        self.recorder: McapRecorder | None = None
+        self.overlay_video: Any = None
+        self.ctrl: Any = None
+        self.ctrl_note: str | None = None
+        self.prev_t: float | None = None
+        self.prev_pose: tuple[float, tuple[float, float, float]] | None = None
+
+    def run(self, progress: bool) -> dict[str, Any]:
+        """Process every frame, write the outputs (also when a frame raised) and return the metrics; a fault
+        in the log is :class:`WorkFailed` (frames before it kept) or :class:`BadInput` (none processed)."""
+        wall0 = time.perf_counter()
+        bar = tqdm(total=self.cam_ch.count or None, desc="replay", unit="frame", disable=not progress,
+                   leave=False)
+        try:
+            self._loop(bar)
+        except KeyboardInterrupt:
+            self.fault = "interrupted"
+            raise
+        except Exception as e:  # noqa: BLE001 - recorded as the reason the outputs are incomplete, then re-raised
+            self.error = e
+            kind_of = "" if isinstance(e, BadInput) else "internal error "
+            self.fault = f"{kind_of}at frame {self._seen()}: {type(e).__name__}: {one_line(e)}"
+            raise
+        else:
+            got = self._seen()
+            if self.fault is None and got < self.cam_ch.count:
+                self.fault = (
+                    f"log is corrupt: only {got} of the {self.cam_ch.count} messages its index lists on "
+                    f"{self.cam_ch.topic} could be read"
+                )
+        finally:
+            bar.close()
+            self._finish(time.perf_counter() - wall0)
+        self._raise_for_fault()
+        return self.metrics
+
+    def _seen(self) -> int:
+        """Camera messages read so far (processed or skipped)."""
+        return len(self.rows) + len(self.skipped)
+
+    def _skip(self, why: str) -> None:
+        self.skipped.append(f"frame {self._seen()}: {why}")
+
+    def _loop(self, bar: Any) -> None:
+        """Read, decode and process the camera messages in log-time order until the end or a fault."""
+        it = self.mlog.messages([self.cam_ch.topic])
         while True:
             t_read = time.perf_counter()
             try:
                 _, t_ns, data = next(it)
             except StopIteration:
-                break
+                return
             except LogFault as e:
-                fault = str(e)
-                break
+                self.fault = str(e)
+                return
             try:
-                msg = decode(data)
-                rgb = _decode_frame(kind, msg, video)
+                rgb = _decode_frame(self.kind, self.decode(data), self.video)
             except ImageDecodeError as e:
                 if str(e).startswith("unsupported"):
-                    fault = f"{cam_ch.topic}: {e}"
-                    if not rows:
-                        raise BadInput(f"{mlog.path}: {fault}; {mlog.contents()}") from None
-                    break
-                skipped.append(f"frame {len(rows) + len(skipped)}: {e}")
+                    self.fault = f"{self.cam_ch.topic}: {e}"
+                    if not self.rows:
+                        raise BadInput(f"{self.mlog.path}: {self.fault}; {self.mlog.contents()}") from None
+                    return
+                self._skip(str(e))
                 continue
             except Exception as e:  # noqa: BLE001 - a corrupt payload skips that frame
-                skipped.append(f"frame {len(rows) + len(skipped)}: {type(e).__name__}: {e}")
+                self._skip(f"{type(e).__name__}: {e}")
                 continue
             t1 = time.perf_counter()
-            if perception is None:
-                cam, cam_src = _resolve_camera(camera, prof, mlog, aux, rgb.shape[1], rgb.shape[0],
-                                               camera_height_m, camera_pitch_deg)
-                perception = _make_perception(perception_factory, model, cam, runtime, prof)
-                mask_row = _mask_rows(prof, cam.height)
-                if controller and aux.series.get("speed") is not None:
-                    ctrl, ctrl_note = _make_controller(controller, vehicle_params or VehicleParams())
-                if out_dir is not None and annotate:
-                    recorder = McapRecorder(
-                        out_dir / "annotated.mcap", cam, topics=ANNOTATED_TOPICS, jpeg_quality=85
-                    )
-                    recorder.write_camera_info(t_ns * 1e-9)
-                    overlay_video = _overlay_sink(out_dir, cam_ch)
-            elif (rgb.shape[1], rgb.shape[0]) != (cam.width, cam.height):
-                skipped.append(
-                    f"frame {len(rows) + len(skipped)}: size {rgb.shape[1]}x{rgb.shape[0]} differs "
-                    f"from the first frame's {cam.width}x{cam.height}"
+            if self.perception is None:
+                self._start(rgb, t_ns)
+            elif (rgb.shape[1], rgb.shape[0]) != (self.cam.width, self.cam.height):
+                self._skip(
+                    f"size {rgb.shape[1]}x{rgb.shape[0]} differs "
+                    f"from the first frame's {self.cam.width}x{self.cam.height}"
                 )
                 continue
-            t_s = t_ns * 1e-9
-            if mask_row is not None:
-                rgb[mask_row:] = 0
-            odo, pose = None, None
-            if odometry:
-                pose = aux.pose(t_ns)
-                if pose is not None and prev_pose is not None:
-                    odo = odometry_between(prev_pose[0], *prev_pose[1], t_s, *pose)
-                prev_pose = (t_s, pose) if pose is not None else None
-            est = perception.process(rgb, t=t_s, odometry=odo)
-            t2 = time.perf_counter()
-            gt_off, gt_psi, gt_k, gt_lane, gt_rec = aux.ground_truth(t_ns)
-            speed = aux.series["speed"].at(t_ns, tol_ns) if "speed" in aux.series else math.nan
-            steer = aux.series["steering"].at(t_ns, tol_ns) if "steering" in aux.series else math.nan
-            steer_cmd = math.nan
-            if ctrl is not None and est.valid and math.isfinite(speed):
-                dt = 0.1 if prev_t is None else max(1e-3, t_s - prev_t)
-                state = VehicleState(vx=speed, steer=steer if math.isfinite(steer) else 0.0, t=t_s)
-                try:
-                    steer_cmd = float(ctrl.update(state, est, dt)[0])
-                except Exception as e:  # noqa: BLE001 - the comparison is optional; report and stop it
-                    ctrl, ctrl_note = None, f"controller failed: {type(e).__name__}: {e}"
-            prev_t = t_s
-            if recorder is not None:
-                if odometry and pose is not None:
-                    recorder.write_tf(t_s, *pose)
-                overlay = draw_overlay(rgb, est, cam, gt_rec)
-                recorder.write_image(t_s, overlay)
-                if overlay_video is not None:
-                    overlay_video.write(overlay)
-                recorder.write_estimate(t_s, est)
-                if gt_rec is not None:
-                    recorder.write_ground_truth(t_s, gt_rec)
-            t3 = time.perf_counter()
-            tm = est.timings_ms or {}
-            rows.append(
-                {
-                    "index": len(rows),
-                    "log_time_ns": t_ns,
-                    "t_s": t_s,
-                    **est.summary(),
-                    "gt_offset_m": gt_off,
-                    "gt_heading_rad": gt_psi,
-                    "gt_curvature_1pm": gt_k,
-                    "gt_lane": gt_lane,
-                    "odometry": odo is not None,
-                    "speed_mps": speed,
-                    "steer_rad": steer,
-                    "steer_cmd_rad": steer_cmd,
-                    "label_roi_px": math.nan,
-                    "label_path_px": math.nan,
-                    "rec_offset_m": aux.series["rec_offset"].nearest(t_ns, tol_ns)
-                    if "rec_offset" in aux.series
-                    else math.nan,
-                    "rec_curvature_1pm": aux.series["rec_curvature"].nearest(t_ns, tol_ns)
-                    if "rec_curvature" in aux.series
-                    else math.nan,
-                    "decode_ms": 1e3 * (t1 - t_read),
-                    "cnn_ms": float(tm.get("cnn", math.nan)),
-                    "pp_ms": float(tm.get("pp", math.nan)),
-                    "perception_ms": 1e3 * (t2 - t1),
-                    "write_ms": 1e3 * (t3 - t2),
-                    "lines_observed": int(getattr(est, "lines_observed", 0)),
-                    **dict(zip(("fit_residual_left_m", "fit_residual_right_m"), line_residuals(est))),
-                }
-            )
-            if label_frames:  # kept only for the label comparison (estimates carry point arrays)
-                estimates.append(est)
+            self._frame(t_ns, rgb, t_read, t1)
             bar.update(1)
-    except KeyboardInterrupt:
-        fault = "interrupted"
-        raise
-    except Exception as e:  # noqa: BLE001 - recorded as the reason the outputs are incomplete, then re-raised
-        error = e
-        kind_of = "" if isinstance(e, BadInput) else "internal error "
-        fault = f"{kind_of}at frame {len(rows) + len(skipped)}: {type(e).__name__}: {one_line(e)}"
-        raise
-    else:
-        got = len(rows) + len(skipped)
-        if fault is None and got < cam_ch.count:
-            fault = (
-                f"log is corrupt: only {got} of the {cam_ch.count} messages its index lists on "
-                f"{cam_ch.topic} could be read"
+
+    def _start(self, rgb: np.ndarray, t_ns: int) -> None:
+        """On the first decoded frame: the camera model for its size, the perception, the hood mask, the
+        controller (when the log has speed) and the recorders (with ``out`` and ``annotate``)."""
+        cam, self.cam_src = _resolve_camera(self.camera, self.prof, self.mlog, self.aux, rgb.shape[1],
+                                            rgb.shape[0], *self.mount_override)
+        self.cam = cam
+        self.perception = _make_perception(self.perception_factory, self.model, cam, self.runtime, self.prof)
+        self.mask_row = _mask_rows(self.prof, cam.height)
+        if self.controller and self.aux.series.get("speed") is not None:
+            self.ctrl, self.ctrl_note = _make_controller(self.controller, self.vehicle_params or VehicleParams())
+        if self.out_dir is not None and self.annotate:
+            self.recorder = McapRecorder(
+                self.out_dir / "annotated.mcap", cam, topics=ANNOTATED_TOPICS, jpeg_quality=85
             )
-    finally:
-        bar.close()
-        wall = time.perf_counter() - wall0
-        crashed = error is not None and not isinstance(error, BadInput)
-        if rows or out_dir is None or crashed:
-            label_summary = _apply_labels(label_frames, rows, estimates, cam) if label_frames else None
-            metrics = replay_metrics(
-                mlog,
-                prof,
-                model,
-                cam_ch,
-                cam_src,
-                aux,
-                rows,
-                wall,
-                fault,
-                skipped,
-                label_summary,
-                ctrl_note,
-                controller,
-            )
-            if out_dir is not None:
-                _write_outputs(out_dir, metrics, rows, recorder, overlay_video, command)
-            else:
-                if recorder is not None:
-                    recorder.close()
-                if overlay_video is not None:
-                    overlay_video.abort() if overlay_video.frames == 0 else overlay_video.close()
-        else:
+            self.recorder.write_camera_info(t_ns * 1e-9)
+            self.overlay_video = _overlay_sink(self.out_dir, self.cam_ch)
+
+    def _frame(self, t_ns: int, rgb: np.ndarray, t_read: float, t1: float) -> None:
+        """Perceive one decoded frame (hood masked in place), compare, record and append its row."""
+        t_s = t_ns * 1e-9
+        if self.mask_row is not None:
+            rgb[self.mask_row:] = 0
+        odo, pose = self._odometry(t_ns, t_s)
+        est = self.perception.process(rgb, t=t_s, odometry=odo)
+        t2 = time.perf_counter()
+        gt = self.aux.ground_truth(t_ns)
+        series, tol_ns = self.aux.series, self.tol_ns
+        speed = series["speed"].at(t_ns, tol_ns) if "speed" in series else math.nan
+        steer = series["steering"].at(t_ns, tol_ns) if "steering" in series else math.nan
+        steer_cmd = self._steer_command(est, speed, steer, t_s)
+        if self.recorder is not None:
+            self._record(t_s, rgb, est, pose, gt[4])
+        t3 = time.perf_counter()
+        tm = est.timings_ms or {}
+        self.rows.append(
+            {
+                "index": len(self.rows),
+                "log_time_ns": t_ns,
+                "t_s": t_s,
+                **est.summary(),
+                "gt_offset_m": gt[0],
+                "gt_heading_rad": gt[1],
+                "gt_curvature_1pm": gt[2],
+                "gt_lane": gt[3],
+                "odometry": odo is not None,
+                "speed_mps": speed,
+                "steer_rad": steer,
+                "steer_cmd_rad": steer_cmd,
+                "label_roi_px": math.nan,
+                "label_path_px": math.nan,
+                "rec_offset_m": series["rec_offset"].nearest(t_ns, tol_ns) if "rec_offset" in series else math.nan,
+                "rec_curvature_1pm": series["rec_curvature"].nearest(t_ns, tol_ns)
+                if "rec_curvature" in series
+                else math.nan,
+                "decode_ms": 1e3 * (t1 - t_read),
+                "cnn_ms": float(tm.get("cnn", math.nan)),
+                "pp_ms": float(tm.get("pp", math.nan)),
+                "perception_ms": 1e3 * (t2 - t1),
+                "write_ms": 1e3 * (t3 - t2),
+                "lines_observed": int(getattr(est, "lines_observed", 0)),
+                **dict(zip(("fit_residual_left_m", "fit_residual_right_m"), line_residuals(est))),
+            }
+        )
+        if self.label_frames:  # kept only for the label comparison (estimates carry point arrays)
+            self.estimates.append(est)
+
+    def _odometry(self, t_ns: int, t_s: float) -> tuple[Any, tuple[float, float, float] | None]:
+        """(motion since the previous frame or None, the logged pose or None); None, None without odometry."""
+        if not self.odometry:
+            return None, None
+        odo = None
+        pose = self.aux.pose(t_ns)
+        if pose is not None and self.prev_pose is not None:
+            odo = odometry_between(self.prev_pose[0], *self.prev_pose[1], t_s, *pose)
+        self.prev_pose = (t_s, pose) if pose is not None else None
+        return odo, pose
+
+    def _steer_command(self, est: PathEstimate, speed: float, steer: float, t_s: float) -> float:
+        """The controller's steering [rad] for ``est`` at the logged speed (NaN when off, invalid or no speed);
+        a controller that raises is stopped and noted."""
+        steer_cmd = math.nan
+        if self.ctrl is not None and est.valid and math.isfinite(speed):
+            dt = 0.1 if self.prev_t is None else max(1e-3, t_s - self.prev_t)
+            state = VehicleState(vx=speed, steer=steer if math.isfinite(steer) else 0.0, t=t_s)
+            try:
+                steer_cmd = float(self.ctrl.update(state, est, dt)[0])
+            except Exception as e:  # noqa: BLE001 - the comparison is optional; report and stop it
+                self.ctrl, self.ctrl_note = None, f"controller failed: {type(e).__name__}: {e}"
+        self.prev_t = t_s
+        return steer_cmd
+
+    def _record(self, t_s: float, rgb: np.ndarray, est: PathEstimate, pose: Any, gt_rec: Any) -> None:
+        """The annotated MCAP's tf, overlay image, estimate and ground truth, and the overlay video frame."""
+        recorder = self.recorder
+        if pose is not None:
+            recorder.write_tf(t_s, *pose)
+        overlay = draw_overlay(rgb, est, self.cam, gt_rec)
+        recorder.write_image(t_s, overlay)
+        if self.overlay_video is not None:
+            self.overlay_video.write(overlay)
+        recorder.write_estimate(t_s, est)
+        if gt_rec is not None:
+            recorder.write_ground_truth(t_s, gt_rec)
+
+    def _finish(self, wall: float) -> None:
+        """Metrics and outputs from the frames processed (``wall`` [s] the loop's time): written when there
+        are rows, no ``out`` or a crash; otherwise the recorders are aborted (nothing half-written)."""
+        crashed = self.error is not None and not isinstance(self.error, BadInput)
+        recorder, overlay_video = self.recorder, self.overlay_video
+        if not (self.rows or self.out_dir is None or crashed):
             if recorder is not None:
                 recorder.abort()
             if overlay_video is not None:
                 overlay_video.abort()
-    if fault and fault != "interrupted":
-        if not rows:
-            raise BadInput(f"{mlog.path}: {fault}; no frame was processed before it; {mlog.contents()}")
-        if out_dir is not None:
-            kept = (
-                f"; the {len(rows)} frames before it were written to {out_dir} (metrics.json complete=false, "
-                f"frames.csv{PARTIAL_SUFFIX})"
-            )
-        else:
-            kept = f"; {len(rows)} frames were processed before it"
-        raise WorkFailed(f"{mlog.path}: {fault}{kept}; {mlog.contents()}")
-    if not rows:
-        raise BadInput(
-            f"{mlog.path}: no decodable frame on {cam_ch.topic} ({'; '.join(skipped[:2]) or 'empty'});"
-            f" {mlog.contents()}"
+            return
+        label_summary = (
+            _apply_labels(self.label_frames, self.rows, self.estimates, self.cam) if self.label_frames else None
         )
-    return metrics
+        self.metrics = replay_metrics(
+            self.mlog, self.prof, self.model, self.cam_ch, self.cam_src, self.aux, self.rows, wall, self.fault,
+            self.skipped, label_summary, self.ctrl_note, self.controller,
+        )
+        if self.out_dir is not None:
+            _write_outputs(self.out_dir, self.metrics, self.rows, recorder, overlay_video, self.command)
+            return
+        if recorder is not None:
+            recorder.close()
+        if overlay_video is not None:
+            overlay_video.abort() if overlay_video.frames == 0 else overlay_video.close()
+
+    def _raise_for_fault(self) -> None:
+        """A fault in the log is :class:`WorkFailed` naming what was kept (:class:`BadInput` when no frame was
+        processed); a log without a decodable frame is :class:`BadInput`."""
+        mlog, rows = self.mlog, self.rows
+        if self.fault and self.fault != "interrupted":
+            if not rows:
+                raise BadInput(f"{mlog.path}: {self.fault}; no frame was processed before it; {mlog.contents()}")
+            if self.out_dir is not None:
+                kept = (
+                    f"; the {len(rows)} frames before it were written to {self.out_dir} (metrics.json "
+                    f"complete=false, frames.csv{PARTIAL_SUFFIX})"
+                )
+            else:
+                kept = f"; {len(rows)} frames were processed before it"
+            raise WorkFailed(f"{mlog.path}: {self.fault}{kept}; {mlog.contents()}")
+        if not rows:
+            raise BadInput(
+                f"{mlog.path}: no decodable frame on {self.cam_ch.topic} ({'; '.join(self.skipped[:2]) or 'empty'});"
+                f" {mlog.contents()}"
+            )
 
 
 def _write_outputs(out_dir: Path, metrics: dict[str, Any], rows: list[dict[str, Any]],

@@ -9,6 +9,7 @@ All random draws come from the generators passed in."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -116,29 +117,7 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
     # Everything smooth is computed on every Q-th pixel, then interpolated: a gain G (shadows, haze
     # transmission, vignetting), a haze share A and the sky; full-resolution work is a few passes.
     vq, uq = np.mgrid[Q // 2:h:Q, Q // 2:w:Q]
-    dq = depth[Q // 2::Q, Q // 2::Q]
-    fgq = dq < 1.0 - 1e-7
-    G = np.ones(dq.shape, np.float32)
-    A = np.zeros(dq.shape, np.float32)
-    if look.shadows or look.haze > 0:
-        pw, dist = pixel_points(dq, camera, T_wc, uq, vq)
-        if look.shadows:
-            ground = fgq & (pw[..., 2] < T_world_vehicle[2, 3] + 0.12)
-            gxy = pw[ground][:, :2]
-            shade = _shadow_field(gxy, look.shadow_seed).astype(np.float32)
-            cam_xy = T_wc[:2, 3]
-            for (x, y, yaw, length, width) in cars:
-                if math.hypot(x - cam_xy[0], y - cam_xy[1]) > 80.0:
-                    continue
-                dx, dy = gxy[:, 0] - x, gxy[:, 1] - y
-                c, s = math.cos(yaw), math.sin(yaw)
-                lx, ly = c * dx + s * dy, -s * dx + c * dy
-                shade[(np.abs(lx) < 0.5 * length + 0.2) & (np.abs(ly) < 0.5 * width + 0.15)] = 1.0
-            G[ground] = 1.0 - look.shadow_strength * shade
-        if look.haze > 0:
-            A = (1.0 - np.exp(dist * np.float32(math.log(max(1e-3, 1.0 - look.haze)) / 150.0))).astype(np.float32)
-            A[~fgq] = 0.0
-            G *= 1.0 - A
+    G, A = _gain_and_haze(depth, camera, T_wc, T_world_vehicle, look, cars, uq, vq)
     V = None
     if fx.vignetting > 0:
         r2 = ((uq - 0.5 * w) / (0.5 * w)) ** 2 + ((vq - 0.5 * h) / (0.5 * h)) ** 2
@@ -157,21 +136,67 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
         if V is not None:
             sky *= V[..., None]
         np.copyto(img, cv2.resize(sky, size, interpolation=cv2.INTER_LINEAR), where=bg[..., None])
-    seg_out = seg
-    if look.hood_rows > 0:
-        xx = np.linspace(-1.0, 1.0, w)
-        top = h * (1.0 - look.hood_rows * (1.0 - 0.35 * xx ** 2))
-        r0 = int(max(0, math.floor(top.min())))
-        rows = np.arange(r0, h)[:, None]
-        hood = rows >= top[None, :]
-        shine = np.clip(1.0 - (rows - top[None, :]) / (0.5 * look.hood_rows * h + 1), 0.0, 1.0)
-        hc = np.asarray(look.hood_color, np.float32)
-        above = img[max(0, r0 - 12):max(1, r0)].mean(0, keepdims=True)  # what the bonnet reflects
-        hood_img = hc[None, None, :] * (0.7 + 0.5 * shine[..., None]) + 0.25 * above
-        img[r0:] = np.where(hood[..., None], hood_img, img[r0:])
-        if seg is not None:
-            seg_out = seg.copy()
-            seg_out[r0:][hood] = -1
+    seg_out = _add_hood(img, seg, look) if look.hood_rows > 0 else seg
+    return _lens_and_sensor(img, fx, rng), seg_out
+
+
+def _gain_and_haze(depth: np.ndarray, camera: Camera, T_wc: np.ndarray, T_world_vehicle: np.ndarray,
+                   look: UnitLook, cars: Sequence[tuple[float, float, float, float, float]], uq: np.ndarray,
+                   vq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """On the coarse pixels (``uq``, ``vq``): the gain G of the ground's shadows (the look's field and the
+    ``cars``' shadows) and haze transmission, and the haze share A (float32)."""
+    dq = depth[Q // 2::Q, Q // 2::Q]
+    fgq = dq < 1.0 - 1e-7
+    G = np.ones(dq.shape, np.float32)
+    A = np.zeros(dq.shape, np.float32)
+    if not (look.shadows or look.haze > 0):
+        return G, A
+    pw, dist = pixel_points(dq, camera, T_wc, uq, vq)
+    if look.shadows:
+        ground = fgq & (pw[..., 2] < T_world_vehicle[2, 3] + 0.12)
+        gxy = pw[ground][:, :2]
+        shade = _shadow_field(gxy, look.shadow_seed).astype(np.float32)
+        cam_xy = T_wc[:2, 3]
+        for (x, y, yaw, length, width) in cars:
+            if math.hypot(x - cam_xy[0], y - cam_xy[1]) > 80.0:
+                continue
+            dx, dy = gxy[:, 0] - x, gxy[:, 1] - y
+            c, s = math.cos(yaw), math.sin(yaw)
+            lx, ly = c * dx + s * dy, -s * dx + c * dy
+            shade[(np.abs(lx) < 0.5 * length + 0.2) & (np.abs(ly) < 0.5 * width + 0.15)] = 1.0
+        G[ground] = 1.0 - look.shadow_strength * shade
+    if look.haze > 0:
+        A = (1.0 - np.exp(dist * np.float32(math.log(max(1e-3, 1.0 - look.haze)) / 150.0))).astype(np.float32)
+        A[~fgq] = 0.0
+        G *= 1.0 - A
+    return G, A
+
+
+def _add_hood(img: np.ndarray, seg: np.ndarray | None, look: UnitLook) -> np.ndarray | None:
+    """Paint the bonnet (``hood_rows`` of the height at the centre, curved, reflecting the rows above it) into
+    the float image ``img`` in place; returns a copy of ``seg`` with its pixels -1 (None without ``seg``)."""
+    h, w = img.shape[:2]
+    xx = np.linspace(-1.0, 1.0, w)
+    top = h * (1.0 - look.hood_rows * (1.0 - 0.35 * xx ** 2))
+    r0 = int(max(0, math.floor(top.min())))
+    rows = np.arange(r0, h)[:, None]
+    hood = rows >= top[None, :]
+    shine = np.clip(1.0 - (rows - top[None, :]) / (0.5 * look.hood_rows * h + 1), 0.0, 1.0)
+    hc = np.asarray(look.hood_color, np.float32)
+    above = img[max(0, r0 - 12):max(1, r0)].mean(0, keepdims=True)  # what the bonnet reflects
+    hood_img = hc[None, None, :] * (0.7 + 0.5 * shine[..., None]) + 0.25 * above
+    img[r0:] = np.where(hood[..., None], hood_img, img[r0:])
+    if seg is None:
+        return None
+    seg_out = seg.copy()
+    seg_out[r0:][hood] = -1
+    return seg_out
+
+
+def _lens_and_sensor(img: np.ndarray, fx: FrameFx, rng: np.random.Generator) -> np.ndarray:
+    """Defocus and motion blur, sensor noise (an offset into the noise bank drawn from ``rng``), saturating
+    quantisation to uint8 and JPEG compression of the float image ``img``."""
+    h, w = img.shape[:2]
     scale = h / 480.0
     if fx.defocus_px > 0.05:
         img = cv2.GaussianBlur(img, (0, 0), fx.defocus_px * scale)
@@ -187,7 +212,7 @@ def apply_look(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray | None, camer
         ok, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(fx.jpeg_quality)])
         if ok:
             out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
-    return out, seg_out
+    return out
 
 
 _PAD = 64

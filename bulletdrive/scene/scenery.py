@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -162,24 +162,61 @@ def _draw_side(rng: np.random.Generator, prof: SceneProfile, left: bool) -> Side
 
 def build_variant(track: Track, prof: SceneProfile, variant: int, out: Path) -> None:
     """Write the scenery files of ``variant`` of ``track`` under ``prof`` into ``out`` (bytes depend only on
-    the three)."""
+    the three). The parts draw from one generator in a fixed order: road, paint, side layouts, verges and
+    ground, barriers, curbs and rails, props."""
     rng = np.random.default_rng([int(track.spec.seed), int(variant), int(prof.scenery_digest(), 16) % 2**32])
-    edge = track.road_half_width_m + track.spec.shoulder_m
-    s = stations(track)
-    L = track.length_m
-    files: dict[str, str] = {}
-    meta: dict[str, object] = {"variant": variant, "track_geometry": _geometry_key(track)[:20]}
+    b = _Build(track, rng, out, stations(track), track.road_half_width_m + track.spec.shoulder_m)
+    b.meta.update(variant=variant, track_geometry=_geometry_key(track)[:20])
+    if prof.road.enabled:
+        b.road(prof)
+    if prof.paint.enabled:
+        b.paint(prof)
+    sides = {side: _draw_side(rng, prof, side > 0) for side in (-1, 1)}
+    if prof.roadside.enabled:
+        b.verges_and_ground(sides)
+        conc = b.barriers(sides)
+        b.curbs_and_rails(sides, conc)
+        props = _props(track, rng, prof, sides, b.edge)
+        pal = _palette_image()
+        _png(out / "palette.png", pal)
+        pm = props.mesh(pal, "props")
+        if pm is not None:
+            write_textured_obj(pm, "props", "palette.png", out)
+            b.files["props"] = "props.obj"
+        b.meta["sides"] = {str(k): v.__dict__ for k, v in sides.items()}
+    b.meta["files"] = b.files
+    atomic_write_text(out / MARKER, json.dumps(b.meta, indent=2, sort_keys=True) + "\n")
 
-    def tile(length: float) -> float:
-        return L / max(1, round(L / length)) if track.closed else length
 
-    # road surface over the full width (u across [-edge, edge], v along tile_m)
-    rr = prof.road
-    lane_d = [track.line_d(j) for j in range(track.n_lanes + 1)]
-    if rr.enabled:
+@dataclass
+class _Build:
+    """One variant being written: the track, its generator, the output folder, the stations ``s`` [m], the
+    road-plus-shoulder half width ``edge`` [m], and the files and metadata written so far."""
+
+    track: Track
+    rng: np.random.Generator
+    out: Path
+    s: np.ndarray
+    edge: float
+    files: dict[str, str] = field(default_factory=dict)
+    meta: dict[str, object] = field(default_factory=dict)
+
+    def tile(self, length: float) -> float:
+        """``length`` [m] rounded so a closed track holds a whole number of tiles."""
+        L = self.track.length_m
+        return L / max(1, round(L / length)) if self.track.closed else length
+
+    def obj(self, mesh: trimesh.Trimesh, name: str, texture: str) -> None:
+        write_textured_obj(mesh, name, texture, self.out)
+        self.files[name] = f"{name}.obj"
+
+    def road(self, prof: SceneProfile) -> None:
+        """The road surface over the full width (u across [-edge, edge], v along ``tile_m``)."""
+        track, rng, edge, rr = self.track, self.rng, self.edge, prof.road
+        lane_d = [track.line_d(j) for j in range(track.n_lanes + 1)]
         shoulder = ("concrete" if (x := rng.random()) < rr.shoulder_concrete_p else
                     "asphalt" if x < rr.shoulder_concrete_p + rr.shoulder_asphalt_p else "paved")
-        v_tile = tile(rr.tile_m)
+        v_tile = self.tile(rr.tile_m)
         cols = 512
         rows = max(cols, int(round(v_tile / (2 * edge) * cols * 0.5)))
         img = tx.road_texture(rng, rows=rows, cols=cols, edge_m=edge, tile_m=v_tile, lane_d=lane_d,
@@ -189,76 +226,67 @@ def build_variant(track: Track, prof: SceneProfile, variant: int, out: Path) -> 
                               tar_seams=bool(rng.random() < rr.tar_seams_p), tyre=float(rng.uniform(*rr.tyre)),
                               shoulder=shoulder)
         # texture row 0 is v = 0; OBJ v runs bottom-up, so flip to keep rows = increasing s
-        _png(out / "road.png", img[::-1])
+        _png(self.out / "road.png", img[::-1])
         cols_d = np.array([-edge] + lane_d + [edge])
-        road = textured_strip(track, s, cols_d, 0.0, v_tile, 2 * edge, -edge, "road", img)
-        write_textured_obj(road, "road", "road.png", out)
-        files["road"] = "road.obj"
-        meta["road"] = {"shoulder": shoulder}
+        self.obj(textured_strip(track, self.s, cols_d, 0.0, v_tile, 2 * edge, -edge, "road", img), "road",
+                 "road.png")
+        self.meta["road"] = {"shoulder": shoulder}
 
-    # paint: the same line meshes as the track's (exact label geometry), new paint textures
-    pp = prof.paint
-    if pp.enabled:
+    def paint(self, prof: SceneProfile) -> None:
+        """New paint textures (the line meshes stay the track's own: exact label geometry)."""
+        pp, rng = prof.paint, self.rng
         yellow = bool(rng.random() < pp.yellow_left_p)
         wear = float(rng.uniform(*pp.wear))
-        _png(out / "paint_white.png", tx.paint_texture(rng, yellow=False, wear=wear))
-        _png(out / "paint_yellow.png", tx.paint_texture(rng, yellow=True, wear=wear))
-        meta["paint"] = {"yellow_left": yellow, "wear": wear}
+        _png(self.out / "paint_white.png", tx.paint_texture(rng, yellow=False, wear=wear))
+        _png(self.out / "paint_yellow.png", tx.paint_texture(rng, yellow=True, wear=wear))
+        self.meta["paint"] = {"yellow_left": yellow, "wear": wear}
 
-    # verges and ground
-    sides = {side: _draw_side(rng, prof, side > 0) for side in (-1, 1)}
-    if prof.roadside.enabled:
+    def verges_and_ground(self, sides: dict[int, SideLayout]) -> None:
+        """A verge strip beyond each road edge and the track's ground mesh with a new texture."""
+        out, edge, rng = self.out, self.edge, self.rng
         for side, lay in sides.items():
             name = f"verge_{'left' if side > 0 else 'right'}"
             img = tx.verge_texture(rng, lay.verge)
             _png(out / f"{name}.png", img)
             d = np.array([edge, edge + lay.verge_m]) if side > 0 else np.array([-edge - lay.verge_m, -edge])
-            m = textured_strip(track, s, d, -0.01, 4.0, 4.0, float(d[0]), name, img)
-            write_textured_obj(m, name, f"{name}.png", out)
-            files[name] = f"{name}.obj"
+            self.obj(textured_strip(self.track, self.s, d, -0.01, 4.0, 4.0, float(d[0]), name, img), name,
+                     f"{name}.png")
         g = tx.ground_texture(rng, dry=float(rng.uniform(0.0, 1.0)))
         _png(out / "ground.png", g)
-        src = mesh_cache_dir(track) / "ground.obj"
+        src = mesh_cache_dir(self.track) / "ground.obj"
         atomic_write_text(out / "ground.obj", src.read_text())
-        atomic_write_text(out / "ground.mtl", (mesh_cache_dir(track) / "ground.mtl").read_text())
-        files["ground"] = "ground.obj"
+        atomic_write_text(out / "ground.mtl", (mesh_cache_dir(self.track) / "ground.mtl").read_text())
+        self.files["ground"] = "ground.obj"
 
-        # barriers
+    def barriers(self, sides: dict[int, SideLayout]) -> np.ndarray:
+        """The concrete texture and the jersey barriers / walls of the sides that have one; returns the
+        texture (curbs use it too)."""
+        rng = self.rng
         conc = tx.concrete_texture(rng, tone=float(rng.uniform(0.8, 1.15)))
-        _png(out / "concrete.png", conc)
+        _png(self.out / "concrete.png", conc)
         for side, lay in sides.items():
             if not lay.barrier:
                 continue
             name = f"barrier_{'left' if side > 0 else 'right'}"
             prof_xs = JERSEY if lay.barrier == "jersey" else WALL
-            d0 = side * (edge + 0.35 + float(rng.uniform(0.0, 0.8)))
-            m = _extrude(track, s, prof_xs, d0, side, name, conc)
-            write_textured_obj(m, name, "concrete.png", out)
-            files[name] = f"{name}.obj"
+            d0 = side * (self.edge + 0.35 + float(rng.uniform(0.0, 0.8)))
+            self.obj(_extrude(self.track, self.s, prof_xs, d0, side, name, conc), name, "concrete.png")
+        return conc
 
+    def curbs_and_rails(self, sides: dict[int, SideLayout], conc: np.ndarray) -> None:
+        """The steel texture, curbs at the road edge and guard rails beyond it."""
         steel = np.clip(np.linspace(120, 200, 16)[None, :, None] * np.ones((16, 1, 3))
-                        * rng.uniform(0.85, 1.1), 0, 255).astype(np.uint8)
-        _png(out / "steel.png", steel)
+                        * self.rng.uniform(0.85, 1.1), 0, 255).astype(np.uint8)
+        _png(self.out / "steel.png", steel)
+        track, s, edge = self.track, self.s, self.edge
         for side, lay in sides.items():
             tag = "left" if side > 0 else "right"
             if lay.curb:
-                m = _extrude(track, s, CURB, side * edge, side, f"curb_{tag}", conc)
-                write_textured_obj(m, f"curb_{tag}", "concrete.png", out)
-                files[f"curb_{tag}"] = f"curb_{tag}.obj"
+                self.obj(_extrude(track, s, CURB, side * edge, side, f"curb_{tag}", conc), f"curb_{tag}",
+                         "concrete.png")
             if lay.guardrail:
-                m = _extrude(track, s, RAIL, side * (edge + 0.6), side, f"rail_{tag}", steel)
-                write_textured_obj(m, f"rail_{tag}", "steel.png", out)
-                files[f"rail_{tag}"] = f"rail_{tag}.obj"
-        props = _props(track, rng, prof, sides, edge)
-        pal = _palette_image()
-        _png(out / "palette.png", pal)
-        pm = props.mesh(pal, "props")
-        if pm is not None:
-            write_textured_obj(pm, "props", "palette.png", out)
-            files["props"] = "props.obj"
-        meta["sides"] = {str(k): v.__dict__ for k, v in sides.items()}
-    meta["files"] = files
-    atomic_write_text(out / MARKER, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+                self.obj(_extrude(track, s, RAIL, side * (edge + 0.6), side, f"rail_{tag}", steel), f"rail_{tag}",
+                         "steel.png")
 
 
 def _props(track: Track, rng: np.random.Generator, prof: SceneProfile, sides: dict[int, SideLayout],

@@ -280,15 +280,37 @@ class RoadTrack(Track):
         return m
 
     def _build_slots(self) -> None:
+        """Join the drivable lanes of consecutive sections into chains (lane links), order the chains right
+        to left and layer them into slots, then list every section's lines by index."""
+        secs = self._sections
+        chain_of, first_seen, parent = self._lane_chains()
+        roots = sorted({_root(parent, c) for c in range(len(parent))})
+        # order constraints: in each section, inner (index 0 of run) lies left of outer
+        left_of: dict[int, set[int]] = {r: set() for r in roots}
+        indeg = {r: 0 for r in roots}
+        for i, sec in enumerate(secs):
+            ch = [_root(parent, chain_of[i][ln.id]) for ln in sec.run]
+            for inner, outer in zip(ch, ch[1:]):  # outer is right of inner
+                if inner != outer and inner not in left_of[outer]:
+                    left_of[outer].add(inner)
+                    indeg[inner] += 1
+        slot = _layer_slots(_order_chains(roots, left_of, indeg, first_seen), left_of)
+        self.n_lanes = max(1, max(slot.values(), default=0) + 1)
+        for i, sec in enumerate(secs):
+            sec.slot_lane = [None] * self.n_lanes
+            for ln in sec.run:
+                g = slot[_root(parent, chain_of[i][ln.id])]
+                if sec.slot_lane[g] is None:
+                    sec.slot_lane[g] = ln
+            sec.lines = _section_lines(sec, self.n_lanes)
+        self._line_ids = sorted({j for sec in secs for j, _ in sec.lines})
+
+    def _lane_chains(self) -> tuple[list[dict[int, int]], list[tuple[int, int]], list[int]]:
+        """(per section {lane id: chain}, (section, position) where each chain was first seen, the chains'
+        union-find parents): a lane continues the chain of the previous section's lane that links to it (a
+        closed track's chains are joined across s = 0)."""
         secs = self._sections
         parent: list[int] = []
-
-        def find(c: int) -> int:
-            while parent[c] != c:
-                parent[c] = parent[parent[c]]
-                c = parent[c]
-            return c
-
         chain_of: list[dict[int, int]] = []
         first_seen: list[tuple[int, int]] = []
         for i, sec in enumerate(secs):
@@ -315,61 +337,10 @@ class RoadTrack(Track):
             m = self._next_lane_map(secs[-1], secs[0])
             for f, t in m.items():
                 if f in chain_of[-1] and t in chain_of[0]:
-                    a, b = find(chain_of[-1][f]), find(chain_of[0][t])
+                    a, b = _root(parent, chain_of[-1][f]), _root(parent, chain_of[0][t])
                     if a != b:
                         parent[max(a, b)] = min(a, b)
-        roots = sorted({find(c) for c in range(len(parent))})
-        # order constraints: in each section, inner (index 0 of run) lies left of outer
-        left_of: dict[int, set[int]] = {r: set() for r in roots}
-        indeg = {r: 0 for r in roots}
-        for i, sec in enumerate(secs):
-            ch = [find(chain_of[i][ln.id]) for ln in sec.run]
-            for inner, outer in zip(ch, ch[1:]):  # outer is right of inner
-                if inner != outer and inner not in left_of[outer]:
-                    left_of[outer].add(inner)
-                    indeg[inner] += 1
-        order: list[int] = []
-        ready = sorted([r for r in roots if indeg[r] == 0], key=lambda r: first_seen[r])
-        while ready:
-            r = ready.pop(0)
-            order.append(r)
-            for q in sorted(left_of[r], key=lambda q: first_seen[q]):
-                indeg[q] -= 1
-                if indeg[q] == 0:
-                    ready.append(q)
-            ready.sort(key=lambda q: first_seen[q])
-        if len(order) < len(roots):  # inconsistent orders (should not happen): fall back to first sight
-            order += sorted(set(roots) - set(order), key=lambda r: first_seen[r])
-        # longest-path layering: a chain sits just left of the highest chain it must be left of, so chains that
-        # never share a section (a lane ending before a junction, another starting after it) share a slot
-        right_of: dict[int, set[int]] = {r: set() for r in roots}
-        for outer, inners in left_of.items():
-            for inner in inners:
-                right_of[inner].add(outer)
-        slot: dict[int, int] = {}
-        for r in order:
-            slot[r] = max((slot[q] + 1 for q in right_of[r] if q in slot), default=0)
-        self.n_lanes = max(1, max(slot.values(), default=0) + 1)
-        for i, sec in enumerate(secs):
-            sec.slot_lane = [None] * self.n_lanes
-            for ln in sec.run:
-                g = slot[find(chain_of[i][ln.id])]
-                if sec.slot_lane[g] is None:
-                    sec.slot_lane[g] = ln
-            n = self.n_lanes
-            lines: list[tuple[int, Lane | None]] = []
-            for k, ln in enumerate(reversed(sec.e_out)):  # outermost first
-                lines.append((-(len(sec.e_out) - k), ln))
-            for g in range(n):
-                lines.append((g, sec.slot_lane[g]))
-            k1 = len(sec.e_in)
-            for k, ln in enumerate(reversed(sec.e_in)):
-                lines.append((n + k, ln))
-            lines.append((n + k1, None))  # the centre line
-            for k, ln in enumerate(sec.opp):
-                lines.append((n + k1 + 1 + k, ln))
-            sec.lines = lines
-        self._line_ids = sorted({j for sec in secs for j, _ in sec.lines})
+        return chain_of, first_seen, parent
 
     def _sec_index(self, s: np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(self._sec_s0, s, side="right") - 1, 0, len(self._sections) - 1)
@@ -722,3 +693,61 @@ def road_from_xodr(path: str | Path, route: str | list[str] | None = None, auto:
     else:
         legs, closed = auto_route(od, min_radius_m)
     return RoadTrack(od, legs, closed, name or Path(path).stem)
+
+
+def _root(parent: list[int], c: int) -> int:
+    """The root of chain ``c`` in the union-find ``parent`` (paths halved on the way)."""
+    while parent[c] != c:
+        parent[c] = parent[parent[c]]
+        c = parent[c]
+    return c
+
+
+def _order_chains(roots: list[int], left_of: dict[int, set[int]], indeg: dict[int, int],
+                  first_seen: list[tuple[int, int]]) -> list[int]:
+    """The chains right to left (a topological order of ``left_of``, ties by first sight; ``indeg`` is used
+    up); inconsistent orders (should not happen) fall back to first sight."""
+    order: list[int] = []
+    ready = sorted([r for r in roots if indeg[r] == 0], key=lambda r: first_seen[r])
+    while ready:
+        r = ready.pop(0)
+        order.append(r)
+        for q in sorted(left_of[r], key=lambda q: first_seen[q]):
+            indeg[q] -= 1
+            if indeg[q] == 0:
+                ready.append(q)
+        ready.sort(key=lambda q: first_seen[q])
+    if len(order) < len(roots):
+        order += sorted(set(roots) - set(order), key=lambda r: first_seen[r])
+    return order
+
+
+def _layer_slots(order: list[int], left_of: dict[int, set[int]]) -> dict[int, int]:
+    """Longest-path layering: a chain sits just left of the highest chain it must be left of, so chains that
+    never share a section (a lane ending before a junction, another starting after it) share a slot."""
+    right_of: dict[int, set[int]] = {r: set() for r in left_of}
+    for outer, inners in left_of.items():
+        for inner in inners:
+            right_of[inner].add(outer)
+    slot: dict[int, int] = {}
+    for r in order:
+        slot[r] = max((slot[q] + 1 for q in right_of[r] if q in slot), default=0)
+    return slot
+
+
+def _section_lines(sec: _Section, n: int) -> list[tuple[int, Lane | None]]:
+    """(line index, the lane whose outer edge it is) of a section with ``n`` slots: the right non-driving
+    lanes (negative indices, outermost first), the slots, the left host lanes, the centre line, the opposite
+    side's lanes."""
+    lines: list[tuple[int, Lane | None]] = []
+    for k, ln in enumerate(reversed(sec.e_out)):  # outermost first
+        lines.append((-(len(sec.e_out) - k), ln))
+    for g in range(n):
+        lines.append((g, sec.slot_lane[g]))
+    k1 = len(sec.e_in)
+    for k, ln in enumerate(reversed(sec.e_in)):
+        lines.append((n + k, ln))
+    lines.append((n + k1, None))  # the centre line
+    for k, ln in enumerate(sec.opp):
+        lines.append((n + k1 + 1 + k, ln))
+    return lines
