@@ -83,6 +83,20 @@ class AtomicOutput:
             self.discard()
 
 
+class CloseOrAbort:
+    """Mixin of a writer whose ``close()`` finishes its output and whose ``abort()`` removes it: as a context
+    manager it closes on a normal exit and aborts on an exception, so no half-written file is left."""
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
 def atomic_output(path: str | Path, suffix: str = ".tmp", mode: int | None = None) -> AtomicOutput:
     """``with atomic_output(path) as tmp: write(tmp)``: ``path`` appears whole (fsynced, renamed, folder
     fsynced) when the block ends normally and is left as it was on an exception. ``suffix`` ends the temporary

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from bulletdrive.errors import BadInput
-from bulletdrive.io import AtomicOutput
+from bulletdrive.io import AtomicOutput, CloseOrAbort
 
 CODEC = "h264"
 PIX_FMT = "yuv420p"
@@ -38,7 +38,7 @@ def _fit(rgb: np.ndarray, width: int, height: int) -> np.ndarray:
     return img
 
 
-class VideoSink:
+class VideoSink(CloseOrAbort):
     """H.264 MP4 writer (libx264, yuv420p, constant frame rate ``fps``), written to a temporary name and
     renamed on :meth:`close` so no half-written video looks complete. The size is fixed by ``size``
     (width, height) [px], or by the first frame; odd sizes are rounded down to even, other frames resized.
@@ -110,15 +110,6 @@ class VideoSink:
                 pass
             self._container = None
         self._out.discard()
-
-    def __enter__(self) -> VideoSink:
-        return self
-
-    def __exit__(self, exc_type: Any, *exc: object) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 class H264Encoder:

@@ -44,8 +44,14 @@ def test_moving_average_centred_ignores_nan_and_cuts_windows():
 
 
 def test_one_understeer_gradient():
-    from bulletdrive.control import pure_pursuit, stanley
+    from bulletdrive.control import base, pure_pursuit, stanley
     from bulletdrive.sim import vehicle
+    from bulletdrive.types import VehicleParams
 
-    assert pure_pursuit.understeer_gradient is vehicle.understeer_gradient
-    assert stanley.understeer_gradient is vehicle.understeer_gradient
+    assert base.understeer_gradient is vehicle.understeer_gradient
+    for cls in (pure_pursuit.PurePursuitController, stanley.StanleyController):
+        assert issubclass(cls, base.GeometricController)
+        ctrl = cls(VehicleParams())
+        assert isinstance(ctrl.config, cls.config_type)
+        assert ctrl.understeer_steer(20.0, 0.01) == pytest.approx(
+            vehicle.understeer_gradient(VehicleParams()) * 20.0**2 * 0.01)

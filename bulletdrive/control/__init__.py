@@ -5,12 +5,11 @@ path); ``make_longitudinal`` the longitudinal one of the same preset. Public API
 (no casadi/scipy on ``import bulletdrive.control``)."""
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from bulletdrive.lazy import lazy_getattr
 
 _API = {
-    **dict.fromkeys(("ControllerPreset", "LateralController", "controller_types", "load_preset", "make_controller",
-                     "make_longitudinal", "register_controller"), "base"),
+    **dict.fromkeys(("ControllerPreset", "GeometricController", "LateralController", "controller_types",
+                     "load_preset", "make_controller", "make_longitudinal", "register_controller"), "base"),
     "LongitudinalConfig": "longitudinal", "LongitudinalController": "longitudinal",
     "MPCConfig": "mpc", "MPCController": "mpc",
     "LocalPath": "path_hold", "PathHoldConfig": "path_hold", "PathTracker": "path_hold",
@@ -18,9 +17,4 @@ _API = {
     "StanleyConfig": "stanley", "StanleyController": "stanley",
 }
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _API:
-        return getattr(importlib.import_module(f"bulletdrive.control.{_API[name]}"), name)
-    raise AttributeError(f"module 'bulletdrive.control' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _API)

@@ -28,6 +28,7 @@ from bulletdrive.control.longitudinal import LongitudinalConfig, LongitudinalCon
 from bulletdrive.control.path_hold import LocalPath, PathHoldConfig, PathTracker
 from bulletdrive.errors import BadInput
 from bulletdrive.resources import list_named, resolve_named
+from bulletdrive.sim.vehicle import understeer_gradient
 from bulletdrive.types import PathEstimate, VehicleParams, VehicleState
 
 _REGISTRY: dict[str, tuple[type, type]] = {}
@@ -38,6 +39,7 @@ def register_controller(name: str, config_cls: type) -> Callable[[type], type]:
     def deco(cls: type) -> type:
         _REGISTRY[name] = (cls, config_cls)
         cls.kind = name
+        cls.config_type = config_cls
         return cls
     return deco
 
@@ -109,6 +111,28 @@ class LateralController(ABC):
     @abstractmethod
     def _control(self, state: VehicleState, path: LocalPath, dt: float) -> tuple[float, dict[str, Any]]:
         """The controller's law on a usable path (status ``fresh`` or ``held``): steering [rad] and record."""
+
+
+class GeometricController(LateralController):
+    """Base of the geometric laws on the tracked path (pure pursuit, Stanley): their config (``config_type``,
+    the class registered with :func:`register_controller`; its defaults when ``config`` is None) and the
+    understeer feedforward K_us v² κ."""
+
+    config_type: type = type(None)
+
+    def __init__(self, params: VehicleParams, config: Any = None, hold: PathHoldConfig = PathHoldConfig()) -> None:
+        self.config = config if config is not None else self.config_type()
+        super().__init__(params, hold)
+        self._kus = understeer_gradient(params)
+
+    def understeer_steer(self, v: float, kappa: float) -> float:
+        """The understeer part K_us v² κ of the steady-state steering [rad] at speed ``v`` [m/s] on curvature
+        ``kappa`` [1/m]."""
+        return self._kus * v * v * kappa
+
+    def rear_slip(self, state: VehicleState, v: float) -> float:
+        """The angle [rad] between the body axis and the rear axle's velocity (v_y − l_r r, ``v``) [m/s]."""
+        return math.atan2(state.vy - self.params.lr_m * state.yaw_rate, v)
 
 
 @dataclass(frozen=True)

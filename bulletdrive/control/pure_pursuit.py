@@ -11,10 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from bulletdrive.control.base import LateralController, register_controller
-from bulletdrive.control.path_hold import LocalPath, PathHoldConfig
-from bulletdrive.sim.vehicle import understeer_gradient  # the one K_us of the linear model (re-exported)
-from bulletdrive.types import VehicleParams, VehicleState
+from bulletdrive.control.base import GeometricController, register_controller
+from bulletdrive.control.path_hold import LocalPath
+from bulletdrive.types import VehicleState
 
 
 @dataclass(frozen=True)
@@ -51,14 +50,11 @@ def point_at_distance(xy: np.ndarray, origin: tuple[float, float], dist: float) 
 
 
 @register_controller("pure_pursuit", PurePursuitConfig)
-class PurePursuitController(LateralController):
-    """Pure pursuit on the tracked path (vehicle frame, rear-axle reference)."""
+class PurePursuitController(GeometricController):
+    """Pure pursuit on the tracked path (vehicle frame, rear-axle reference); ``config``: a
+    :class:`PurePursuitConfig` (None: its defaults)."""
 
-    def __init__(self, params: VehicleParams, config: PurePursuitConfig = PurePursuitConfig(),
-                 hold: PathHoldConfig = PathHoldConfig()) -> None:
-        self.config = config
-        super().__init__(params, hold)
-        self._kus = understeer_gradient(params)
+    config: PurePursuitConfig
 
     def _control(self, state: VehicleState, path: LocalPath, dt: float) -> tuple[float, dict[str, Any]]:
         cfg, p = self.config, self.params
@@ -68,9 +64,9 @@ class PurePursuitController(LateralController):
         tx, ty = point_at_distance(path.xy, rear, ld)
         alpha = math.atan2(ty - rear[1], tx - rear[0])
         if cfg.slip_compensation and v > 1.0:
-            alpha -= math.atan2(state.vy - p.lr_m * state.yaw_rate, v)
+            alpha -= self.rear_slip(state, v)
         k_pp = 2.0 * math.sin(alpha) / ld
         steer = math.atan(p.wheelbase_m * k_pp)
         if cfg.understeer_compensation:
-            steer += self._kus * v * v * k_pp
+            steer += self.understeer_steer(v, k_pp)
         return steer, {"lookahead_m": ld, "target_x": tx, "target_y": ty, "kappa_pp": k_pp}

@@ -10,10 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from bulletdrive.control.base import LateralController, register_controller
-from bulletdrive.control.path_hold import LocalPath, PathHoldConfig
-from bulletdrive.sim.vehicle import understeer_gradient
-from bulletdrive.types import VehicleParams, VehicleState
+from bulletdrive.control.base import GeometricController, register_controller
+from bulletdrive.control.path_hold import LocalPath
+from bulletdrive.types import VehicleState
 
 
 @dataclass(frozen=True)
@@ -38,14 +37,11 @@ class StanleyConfig:
 
 
 @register_controller("stanley", StanleyConfig)
-class StanleyController(LateralController):
-    """Stanley on the tracked path, errors measured at the front axle."""
+class StanleyController(GeometricController):
+    """Stanley on the tracked path, errors measured at the front axle; ``config``: a :class:`StanleyConfig`
+    (None: its defaults)."""
 
-    def __init__(self, params: VehicleParams, config: StanleyConfig = StanleyConfig(),
-                 hold: PathHoldConfig = PathHoldConfig()) -> None:
-        self.config = config
-        super().__init__(params, hold)
-        self._kus = understeer_gradient(params)
+    config: StanleyConfig
 
     def _control(self, state: VehicleState, path: LocalPath, dt: float) -> tuple[float, dict[str, Any]]:
         cfg, p = self.config, self.params
@@ -63,10 +59,10 @@ class StanleyController(LateralController):
         e_f = -y_f * math.cos(tang)          # front axle left of the path: positive
         e_head = -tang                        # vehicle yaw minus path tangent at the front axle
         if cfg.slip_compensation and v > 1.0:
-            e_head += math.atan2(state.vy - p.lr_m * state.yaw_rate, v)
+            e_head += self.rear_slip(state, v)
         kap = float(path.curvature_at(s_f))
         steer = -e_head - math.atan2(cfg.gain * e_f, v + cfg.soft_speed_mps)
         if cfg.curvature_feedforward:
-            steer += self._kus * v * v * kap
+            steer += self.understeer_steer(v, kap)
         steer -= cfg.yaw_rate_gain * (state.yaw_rate - v * kap)
         return steer, {"e_front": e_f, "e_head_front": e_head}

@@ -6,17 +6,11 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from bulletdrive.lazy import lazy_getattr
 
 _API = {
     "LaneDataset": "dataset", "NativeDataset": "dataset", "TorchLaneDataset": "dataset", "open_dataset": "dataset",
     "run_collect": "collect",
 }
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _API:
-        return getattr(importlib.import_module(f"bulletdrive.data.{_API[name]}"), name)
-    raise AttributeError(f"module 'bulletdrive.data' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _API)

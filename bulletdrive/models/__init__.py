@@ -6,8 +6,7 @@ Public API (imported lazily, so ``import bulletdrive.models`` does not load torc
 ``run_eval_seg``, ``run_export``, ``run_models``."""
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from bulletdrive.lazy import lazy_getattr
 
 _API = {
     "create_model": "registry", "list_models": "registry", "register": "registry", "model_info": "registry",
@@ -17,9 +16,4 @@ _API = {
     "run_eval_seg": "evaluation", "run_export": "commands", "run_models": "commands",
 }
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _API:
-        return getattr(importlib.import_module(f"bulletdrive.models.{_API[name]}"), name)
-    raise AttributeError(f"module 'bulletdrive.models' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _API)

@@ -4,8 +4,7 @@ inverse perspective mapping, parallel quadratics by RLS, curvature, Kalman) -> :
 Public API (imported lazily on first use, so ``import bulletdrive.perception`` loads no scipy/sklearn)."""
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from bulletdrive.lazy import lazy_getattr
 
 _API = {
     "OracleSegmenter": "bulletdrive.perception.pipeline", "Perception": "bulletdrive.perception.pipeline",
@@ -15,9 +14,4 @@ _API = {
     "run_calibrate": "bulletdrive.perception.evaluate", "run_eval": "bulletdrive.perception.evaluate",
 }
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _API:
-        return getattr(importlib.import_module(_API[name]), name)
-    raise AttributeError(f"module 'bulletdrive.perception' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _API)

@@ -42,6 +42,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from bulletdrive import __version__
+from bulletdrive.io import CloseOrAbort
 from bulletdrive.replay import ros2_schemas as rs
 from bulletdrive.replay.images import encode_rgb
 from bulletdrive.sim.camera import Camera
@@ -260,7 +261,7 @@ def image_annotations(est: PathEstimate, camera: Camera, t: float) -> dict[str, 
     return {"circles": [], "points": points, "labels": [label]}
 
 
-class McapRecorder:
+class McapRecorder(CloseOrAbort):
     """Writes one MCAP log of ROS 2 messages. Times ``t`` are seconds (simulated time for sim runs); they
     become MCAP log/publish times and header stamps in nanoseconds. ``image_format`` "jpeg"/"png" writes
     CompressedImage frames, "h264" foxglove_msgs/CompressedVideo (one Annex B access unit per frame).
@@ -459,12 +460,3 @@ class McapRecorder:
             self.closed = True
             self._file.close()
             self._tmp.unlink(missing_ok=True)
-
-    def __enter__(self) -> McapRecorder:
-        return self
-
-    def __exit__(self, exc_type: Any, *exc: object) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()

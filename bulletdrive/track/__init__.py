@@ -3,8 +3,7 @@
 Public API (imported lazily on first use, so ``import bulletdrive.track`` loads no numpy/scipy/trimesh)."""
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from bulletdrive.lazy import lazy_getattr
 
 _API = {
     "generate_track": "generator", "Track": "geometry", "list_presets": "presets", "load_track": "presets",
@@ -12,9 +11,4 @@ _API = {
     "track_meshes": "mesh", "write_meshes": "mesh",
 }
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _API:
-        return getattr(importlib.import_module(f"bulletdrive.track.{_API[name]}"), name)
-    raise AttributeError(f"module 'bulletdrive.track' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _API)

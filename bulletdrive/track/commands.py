@@ -117,12 +117,8 @@ def _import(args: argparse.Namespace) -> int:
         raise BadInput("track import: give --route ROAD_IDS or --auto, not both")
     res = run_import(args.xodr, args.out, route=args.route, min_radius_m=args.min_radius, name=args.name,
                      meshes=not args.no_meshes)
-    if args.json:
-        print(json.dumps(res, sort_keys=True))
-    elif not args.quiet:
-        print(f"{res['name']}: {res['length_m']:.1f} m, {len(res['route'])} roads "
-              f"({'closed' if res['closed'] else 'open'}), {res['lanes']} lanes -> {res['out']}", file=sys.stderr)
-    return 0
+    return _print_result(args, res, f"{res['name']}: {res['length_m']:.1f} m, {len(res['route'])} roads "
+                         f"({'closed' if res['closed'] else 'open'}), {res['lanes']} lanes -> {res['out']}")
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -131,11 +127,16 @@ def _generate(args: argparse.Namespace) -> int:
                        curviness=args.curviness, elevation_m=args.elevation,
                        banking_rad=math.radians(args.banking_deg), closed=not args.open, name=args.name,
                        meshes=not args.no_meshes)
+    return _print_result(args, res, f"{res['name']}: {res['length_m']:.1f} m, {res['lanes']} lanes x "
+                         f"{res['lane_width_m']} m, max |kappa| {res['max_abs_curvature_1pm']:.5f} 1/m -> {res['out']}")
+
+
+def _print_result(args: argparse.Namespace, res: dict[str, Any], line: str) -> int:
+    """``res`` as key-sorted JSON on stdout with ``--json``, else ``line`` on stderr unless ``--quiet``; 0."""
     if args.json:
         print(json.dumps(res, sort_keys=True))
     elif not args.quiet:
-        print(f"{res['name']}: {res['length_m']:.1f} m, {res['lanes']} lanes x {res['lane_width_m']} m, "
-              f"max |kappa| {res['max_abs_curvature_1pm']:.5f} 1/m -> {res['out']}", file=sys.stderr)
+        print(line, file=sys.stderr)
     return 0
 
 
