@@ -190,6 +190,18 @@ def read_json(path: str | Path, where: str | None = None) -> Any:
 _SYSTEM_ROOTS = ("/proc", "/sys")
 
 
+def read_json_or_none(path: str | Path) -> Any:
+    """The JSON value in the file ``path``, or None when it is missing, unreadable or not JSON (a state or
+    metadata file that is then rebuilt or ignored)."""
+    p = Path(path)
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
 def check_output_path(path: str | Path, flag: str = "--out", folder: bool | None = True) -> Path:
     """Refuse an output path that cannot be written, before any work is done: a folder output (``folder``
     True; False: a file output; None: either) that is an existing file (or a file output that is a folder),

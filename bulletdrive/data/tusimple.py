@@ -21,6 +21,7 @@ import numpy as np
 
 from bulletdrive.data.dataset import LaneDataset, read_image
 from bulletdrive.errors import BadInput
+from bulletdrive.io import read_json_or_none
 
 LABEL_FILE = "label_data.json"
 #: TuSimple's own masks (e.g. LaneNet's ``*_gt_binary.png``) use 5 px lines at 720 rows.
@@ -222,13 +223,7 @@ def label_offset_m(points: list[np.ndarray], ids: list[int], camera: Any, reach_
 
 
 def _native_meta(root: Path) -> dict[str, Any] | None:
-    p = root / "dataset.json"
-    if not p.is_file():
-        return None
-    try:
-        meta = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
+    meta = read_json_or_none(root / "dataset.json")
     return meta if isinstance(meta, dict) and "camera" in meta else None
 
 

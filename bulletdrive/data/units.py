@@ -20,7 +20,7 @@ from bulletdrive.data.dataset import encode_image
 from bulletdrive.concurrency import die_with_parent
 from bulletdrive.data.randomize import FrameRandomization
 from bulletdrive.errors import BadInput, WorkFailed
-from bulletdrive.io import atomic_write_bytes, dumps_json, write_json
+from bulletdrive.io import atomic_write_bytes, dumps_json, read_json_or_none, write_json
 from bulletdrive.scene.profile import SceneProfile
 from bulletdrive.sim.camera import Camera
 from bulletdrive.sim.labels import default_h_samples
@@ -362,12 +362,8 @@ def config_from_dict(d: dict[str, Any]) -> CollectConfig:
 
 
 def load_manifest(out: Path, unit: WorkUnit) -> list[dict[str, Any]] | None:
-    path = out / STATE_DIR / "units" / f"{unit.index:05d}.json"
-    if not path.is_file():
-        return None
-    try:
-        recs = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+    recs = read_json_or_none(out / STATE_DIR / "units" / f"{unit.index:05d}.json")
+    if recs is None:
         return None
     ids = [r.get("id") for r in recs]
     if ids != list(range(unit.first_id, unit.first_id + unit.n_frames)):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -233,20 +234,20 @@ class Camera:
 
     def distort_pixels(self, uv: np.ndarray) -> np.ndarray:
         """Ideal (pinhole) pixels (N, 2) -> distorted pixels (N, 2) of this camera."""
-        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-        if not self.dist:
-            return uv.copy()
-        xy = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
-        d = self.distort_normalized(xy)
-        return np.column_stack([self.fx * d[:, 0] + self.cx, self.fy * d[:, 1] + self.cy])
+        return self._through_normalized(uv, self.distort_normalized)
 
     def undistort_pixels(self, uv: np.ndarray) -> np.ndarray:
         """Distorted pixels (N, 2) of this camera -> ideal (pinhole, same K) pixels (N, 2)."""
+        return self._through_normalized(uv, self.undistort_normalized)
+
+    def _through_normalized(self, uv: np.ndarray, fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """Pixels (N, 2) mapped by ``fn`` in normalised image coordinates (through K and back); a copy of
+        ``uv`` for a camera without distortion."""
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
         if not self.dist:
             return uv.copy()
         xy = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
-        d = self.undistort_normalized(xy)
+        d = fn(xy)
         return np.column_stack([self.fx * d[:, 0] + self.cx, self.fy * d[:, 1] + self.cy])
 
     def max_radius(self) -> float:
