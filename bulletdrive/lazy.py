@@ -14,9 +14,8 @@ def lazy_getattr(package: str, api: dict[str, str]) -> Callable[[str], Any]:
 
     def __getattr__(name: str) -> Any:
         if name in api:
-            mod = api[name]
-            return getattr(importlib.import_module(mod if mod.startswith("bulletdrive.") else f"{package}.{mod}"),
-                           name)
+            mod = api[name] if api[name].startswith("bulletdrive.") else f"{package}.{api[name]}"
+            return getattr(importlib.import_module(mod), name)
         raise AttributeError(f"module {package!r} has no attribute {name!r}")
 
     return __getattr__

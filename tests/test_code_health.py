@@ -25,7 +25,8 @@ def long_functions(root: Path = PACKAGE, limit: int = MAX_LINES) -> list[tuple[i
 
 def test_no_function_over_80_lines() -> None:
     too_long = long_functions()
-    assert not too_long, "functions over 80 lines: " + "; ".join(f"{where} ({n} lines)" for n, where in too_long)
+    listed = "; ".join(f"{where} ({n} lines)" for n, where in too_long)
+    assert not too_long, f"functions over 80 lines: {listed}"
 
 
 def test_the_measure_counts_def_to_last_line(tmp_path: Path) -> None:

@@ -142,7 +142,8 @@ def test_the_checker_catches_drift() -> None:
 
 
 def test_design_section_references_exist() -> None:
-    sections = {int(n) for n in re.findall(r"^## (\d+)\. ", (DOCS / "design.md").read_text(encoding="utf-8"), re.M)}
+    design = (DOCS / "design.md").read_text(encoding="utf-8")
+    sections = {int(n) for n in re.findall(r"^## (\d+)\. ", design, re.M)}
     assert sections, "docs/design.md has no numbered sections"
     cited = {}
     for path in sorted((ROOT / "bulletdrive").rglob("*")):

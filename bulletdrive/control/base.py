@@ -120,14 +120,15 @@ class GeometricController(LateralController):
 
     config_type: type = type(None)
 
-    def __init__(self, params: VehicleParams, config: Any = None, hold: PathHoldConfig = PathHoldConfig()) -> None:
+    def __init__(self, params: VehicleParams, config: Any = None,
+                 hold: PathHoldConfig = PathHoldConfig()) -> None:
         self.config = config if config is not None else self.config_type()
         super().__init__(params, hold)
         self._kus = understeer_gradient(params)
 
     def understeer_steer(self, v: float, kappa: float) -> float:
-        """The understeer part K_us v² κ of the steady-state steering [rad] at speed ``v`` [m/s] on curvature
-        ``kappa`` [1/m]."""
+        """The understeer part K_us v² κ of the steady-state steering [rad] at speed ``v`` [m/s] on
+        curvature ``kappa`` [1/m]."""
         return self._kus * v * v * kappa
 
     def rear_slip(self, state: VehicleState, v: float) -> float:

@@ -167,7 +167,8 @@ def run_adapt(model: str, frames: Sequence[str | Path], out: str | Path, method:
         summary["pseudo_ignored_share"] = float((pseudo == 2).mean())
         losses = _self_train(net, small, pseudo, tf, output, steps, batch, lr, seed, progress)
         summary.update({"steps": steps, "lr": lr, "high": high, "low": low, "batch": batch,
-                        "loss_first": losses[0] if losses else None, "loss_last": losses[-1] if losses else None})
+                        "loss_first": losses[0] if losses else None,
+                        "loss_last": losses[-1] if losses else None})
     summary["seconds"] = round(time.perf_counter() - t0, 1)
     meta = dict(meta)
     meta["adaptation"] = summary
@@ -228,7 +229,8 @@ def _self_train(net: Any, small: np.ndarray, pseudo: np.ndarray, tf: Any, output
     from bulletdrive.models.losses import class_weights
 
     n = len(small)
-    aug = dataclasses.replace(AUGMENT_PROFILES["transfer"], affine_p=0.0)  # warps would need the ignore map warped
+    # no warps: they would need the ignore map warped too
+    aug = dataclasses.replace(AUGMENT_PROFILES["transfer"], affine_p=0.0)
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -247,7 +249,8 @@ def _self_train(net: Any, small: np.ndarray, pseudo: np.ndarray, tf: Any, output
         z = _lane_logit(output, net(x))
         y = (t == 1).float()
         w_pos, w_neg = class_weights(y[valid])
-        loss_px = w_pos * y * torch.nn.functional.softplus(-z) + w_neg * (1 - y) * torch.nn.functional.softplus(z)
+        softplus = torch.nn.functional.softplus
+        loss_px = w_pos * y * softplus(-z) + w_neg * (1 - y) * softplus(z)
         loss = (loss_px * valid).sum() / valid.sum()
         opt.zero_grad()
         loss.backward()

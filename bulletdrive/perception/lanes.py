@@ -319,13 +319,15 @@ def _plausible_pairs(clusters: list, lefts: list[int], rights: list[int],
 
 
 def _best_pair(clusters: list, ranked: list[tuple[int, int]], pts: np.ndarray, labels: np.ndarray,
-               config: PerceptionConfig, shape: np.ndarray | None) -> tuple[tuple[int, int] | None, tuple | None]:
+               config: PerceptionConfig, shape: np.ndarray | None
+               ) -> tuple[tuple[int, int] | None, tuple | None]:
     """The first ``pair_candidates`` pairs are grown and the one whose lines find the most support (1 m bins
     of x covered) wins, so a compact blob between the lines does not beat the real line when the real one is
     seen further ahead: (pair, its grown (left, right, other, theta)) or (None, None)."""
     pair, res, best = None, None, -1.0
     for cand in ranked[: max(1, config.pair_candidates)]:
-        grown = _grow(clusters, cand, [clusters[cand[0]][0]], [clusters[cand[1]][0]], pts, labels, config, shape)
+        left, right = [clusters[cand[0]][0]], [clusters[cand[1]][0]]
+        grown = _grow(clusters, cand, left, right, pts, labels, config, shape)
         score = _support(grown[0]) + _support(grown[1])
         if score > best + 1e-9:
             pair, res, best = cand, grown, score

@@ -227,7 +227,9 @@ def _accuracy_keys(
     }
 
 
-def _availability_keys(rows: list[dict[str, Any]], est_off: list[float], est_k: list[float]) -> dict[str, Any]:
+def _availability_keys(
+    rows: list[dict[str, Any]], est_off: list[float], est_k: list[float]
+) -> dict[str, Any]:
     """Avail [%] of offset, curvature and ROI offset, the offset's source and the mean estimates."""
     return {
         "avail_offset_pct": _pct([bool(r["offset_available"]) for r in rows]),

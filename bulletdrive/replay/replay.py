@@ -238,7 +238,8 @@ def _checked_arguments(
     camera_height_m: float | None, camera_pitch_deg: float | None,
 ) -> Path | None:
     """The output folder (None without ``out``), after rejecting what no log could make valid: the oracle
-    model and mount overrides that are not finite, above 100 m or outside (-90, 90) deg (:class:`BadInput`)."""
+    model and mount overrides that are not finite, above 100 m or outside (-90, 90) deg
+    (:class:`BadInput`)."""
     if perception_factory is None and str(model) == "oracle":
         raise BadInput(
             "--model oracle: a log has no ground-truth lane masks to feed the oracle; use a CNN "
@@ -249,7 +250,9 @@ def _checked_arguments(
         if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
             raise BadInput(f"{name}: expected a finite number, got {v!r}")
     if camera_height_m is not None and not 0 < camera_height_m <= 100:
-        raise BadInput(f"--camera-height-m: expected a height above the ground up to 100 m, got {camera_height_m}")
+        raise BadInput(
+            f"--camera-height-m: expected a height above the ground up to 100 m, got {camera_height_m}"
+        )
     if camera_pitch_deg is not None and not -90 < camera_pitch_deg < 90:
         raise BadInput(f"--camera-pitch-deg: expected a pitch in (-90, 90) deg, got {camera_pitch_deg}")
     return out_dir
@@ -309,7 +312,7 @@ class _Replay:
         except KeyboardInterrupt:
             self.fault = "interrupted"
             raise
-        except Exception as e:  # noqa: BLE001 - recorded as the reason the outputs are incomplete, then re-raised
+        except Exception as e:  # noqa: BLE001 - recorded as why the outputs are incomplete, then re-raised
             self.error = e
             kind_of = "" if isinstance(e, BadInput) else "internal error "
             self.fault = f"{kind_of}at frame {self._seen()}: {type(e).__name__}: {one_line(e)}"
@@ -380,7 +383,8 @@ class _Replay:
         self.perception = _make_perception(self.perception_factory, self.model, cam, self.runtime, self.prof)
         self.mask_row = _mask_rows(self.prof, cam.height)
         if self.controller and self.aux.series.get("speed") is not None:
-            self.ctrl, self.ctrl_note = _make_controller(self.controller, self.vehicle_params or VehicleParams())
+            params = self.vehicle_params or VehicleParams()
+            self.ctrl, self.ctrl_note = _make_controller(self.controller, params)
         if self.out_dir is not None and self.annotate:
             self.recorder = McapRecorder(
                 self.out_dir / "annotated.mcap", cam, topics=ANNOTATED_TOPICS, jpeg_quality=85
@@ -421,7 +425,9 @@ class _Replay:
                 "steer_cmd_rad": steer_cmd,
                 "label_roi_px": math.nan,
                 "label_path_px": math.nan,
-                "rec_offset_m": series["rec_offset"].nearest(t_ns, tol_ns) if "rec_offset" in series else math.nan,
+                "rec_offset_m": series["rec_offset"].nearest(t_ns, tol_ns)
+                if "rec_offset" in series
+                else math.nan,
                 "rec_curvature_1pm": series["rec_curvature"].nearest(t_ns, tol_ns)
                 if "rec_curvature" in series
                 else math.nan,
@@ -449,8 +455,8 @@ class _Replay:
         return odo, pose
 
     def _steer_command(self, est: PathEstimate, speed: float, steer: float, t_s: float) -> float:
-        """The controller's steering [rad] for ``est`` at the logged speed (NaN when off, invalid or no speed);
-        a controller that raises is stopped and noted."""
+        """The controller's steering [rad] for ``est`` at the logged speed (NaN when off, invalid or without
+        speed); a controller that raises is stopped and noted."""
         steer_cmd = math.nan
         if self.ctrl is not None and est.valid and math.isfinite(speed):
             dt = 0.1 if self.prev_t is None else max(1e-3, t_s - self.prev_t)
@@ -486,12 +492,12 @@ class _Replay:
             if overlay_video is not None:
                 overlay_video.abort()
             return
-        label_summary = (
-            _apply_labels(self.label_frames, self.rows, self.estimates, self.cam) if self.label_frames else None
-        )
+        label_summary = None
+        if self.label_frames:
+            label_summary = _apply_labels(self.label_frames, self.rows, self.estimates, self.cam)
         self.metrics = replay_metrics(
-            self.mlog, self.prof, self.model, self.cam_ch, self.cam_src, self.aux, self.rows, wall, self.fault,
-            self.skipped, label_summary, self.ctrl_note, self.controller,
+            self.mlog, self.prof, self.model, self.cam_ch, self.cam_src, self.aux, self.rows, wall,
+            self.fault, self.skipped, label_summary, self.ctrl_note, self.controller,
         )
         if self.out_dir is not None:
             _write_outputs(self.out_dir, self.metrics, self.rows, recorder, overlay_video, self.command)
@@ -507,7 +513,9 @@ class _Replay:
         mlog, rows = self.mlog, self.rows
         if self.fault and self.fault != "interrupted":
             if not rows:
-                raise BadInput(f"{mlog.path}: {self.fault}; no frame was processed before it; {mlog.contents()}")
+                raise BadInput(
+                    f"{mlog.path}: {self.fault}; no frame was processed before it; {mlog.contents()}"
+                )
             if self.out_dir is not None:
                 kept = (
                     f"; the {len(rows)} frames before it were written to {self.out_dir} (metrics.json "
@@ -518,8 +526,8 @@ class _Replay:
             raise WorkFailed(f"{mlog.path}: {self.fault}{kept}; {mlog.contents()}")
         if not rows:
             raise BadInput(
-                f"{mlog.path}: no decodable frame on {self.cam_ch.topic} ({'; '.join(self.skipped[:2]) or 'empty'});"
-                f" {mlog.contents()}"
+                f"{mlog.path}: no decodable frame on {self.cam_ch.topic} "
+                f"({'; '.join(self.skipped[:2]) or 'empty'}); {mlog.contents()}"
             )
 
 

@@ -285,8 +285,8 @@ class _Build:
                 self.obj(_extrude(track, s, CURB, side * edge, side, f"curb_{tag}", conc), f"curb_{tag}",
                          "concrete.png")
             if lay.guardrail:
-                self.obj(_extrude(track, s, RAIL, side * (edge + 0.6), side, f"rail_{tag}", steel), f"rail_{tag}",
-                         "steel.png")
+                rail = _extrude(track, s, RAIL, side * (edge + 0.6), side, f"rail_{tag}", steel)
+                self.obj(rail, f"rail_{tag}", "steel.png")
 
 
 def _props(track: Track, rng: np.random.Generator, prof: SceneProfile, sides: dict[int, SideLayout],
