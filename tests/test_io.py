@@ -95,3 +95,54 @@ def test_library_calls_reject_what_the_cli_rejects(tmp_path) -> None:
         with pytest.raises(BadInput, match=needle):
             call()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
+
+
+def test_close_or_abort_writers_leave_nothing_on_an_exception(tmp_path) -> None:
+    import contextlib
+
+    import numpy as np
+
+    from bulletdrive.replay.record import McapRecorder
+    from bulletdrive.sim.camera import Camera
+    from bulletdrive.video import VideoSink
+
+    frame = np.zeros((64, 96, 3), np.uint8)
+    writers = [
+        ("log.mcap", lambda p: McapRecorder(p, Camera().scaled(96, 64)), lambda w: w.write_image(0.0, frame)),
+        ("clip.mp4", lambda p: VideoSink(p, fps=10.0), lambda w: w.write(frame)),
+    ]
+    for name, make, write in writers:
+        for ok in (True, False):
+            path = tmp_path / f"{ok}-{name}"
+            writer = make(path)
+            assert isinstance(writer, bio.CloseOrAbort)
+            with contextlib.nullcontext() if ok else pytest.raises(RuntimeError):
+                with writer as w:
+                    assert w is writer
+                    write(w)
+                    if not ok:
+                        raise RuntimeError("stop")
+            assert path.exists() == ok, path  # closed whole, or aborted
+            assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left
+
+
+def test_read_json_or_none(tmp_path) -> None:
+    p = tmp_path / "a.json"
+    assert bio.read_json_or_none(p) is None  # missing
+    p.write_text("{not json")
+    assert bio.read_json_or_none(p) is None
+    p.write_text('{"a": [1, 2]}')
+    assert bio.read_json_or_none(p) == {"a": [1, 2]}
+    assert bio.read_json_or_none(tmp_path) is None  # a folder
+
+
+def test_lazy_getattr_resolves_on_first_use() -> None:
+    from bulletdrive.lazy import lazy_getattr
+
+    getter = lazy_getattr("bulletdrive", {"write_json": "io", "PathEstimate": "bulletdrive.types"})
+    assert getter("write_json") is bio.write_json
+    from bulletdrive.types import PathEstimate
+
+    assert getter("PathEstimate") is PathEstimate
+    with pytest.raises(AttributeError, match="module 'bulletdrive' has no attribute 'nope'"):
+        getter("nope")

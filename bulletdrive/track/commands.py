@@ -233,7 +233,7 @@ def _show(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------ parser
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``track generate|list|show`` to the bulletdrive command line."""
+    """Add ``track generate|import|list|show`` to the bulletdrive command line."""
     p = subparsers.add_parser("track", help="generate, import, list and draw tracks",
                               description="Tracks: generate a procedural track folder, import an OpenDRIVE road, "
                               "list presets, draw a map.")
