@@ -83,6 +83,20 @@ class AtomicOutput:
             self.discard()
 
 
+class CloseOrAbort:
+    """Mixin of a writer whose ``close()`` finishes its output and whose ``abort()`` removes it: as a context
+    manager it closes on a normal exit and aborts on an exception, so no half-written file is left."""
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
 def atomic_output(path: str | Path, suffix: str = ".tmp", mode: int | None = None) -> AtomicOutput:
     """``with atomic_output(path) as tmp: write(tmp)``: ``path`` appears whole (fsynced, renamed, folder
     fsynced) when the block ends normally and is left as it was on an exception. ``suffix`` ends the temporary
@@ -174,6 +188,18 @@ def read_json(path: str | Path, where: str | None = None) -> Any:
 
 # ---------------------------------------------------------------------------------------------- outputs
 _SYSTEM_ROOTS = ("/proc", "/sys")
+
+
+def read_json_or_none(path: str | Path) -> Any:
+    """The JSON value in the file ``path``, or None when it is missing, unreadable or not JSON (a state or
+    metadata file that is then rebuilt or ignored)."""
+    p = Path(path)
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
 
 
 def check_output_path(path: str | Path, flag: str = "--out", folder: bool | None = True) -> Path:
