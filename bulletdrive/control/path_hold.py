@@ -55,7 +55,8 @@ class PathHoldConfig:
     odometry, perception is consistent and the tracked path is probably what is off (a curvature step the
     fused path lags, a long hold): Huber weight ``fusion_gain × fusion_huber_m / deviation``, one frame moves
     the path by at most 6 cm and a run of such frames pulls it steadily over. If it disagrees with the
-    previous measurement as well, perception is erratic (a car covering a line): redescending weight
+    previous measurement as well (where that one saw the same stretch of road), perception is erratic (a car
+    covering a line): redescending weight
     ``fusion_gain × (fusion_huber_m / deviation)²`` (a frame 0.5 m off moves the path by 1.8 cm), so a run
     of erratic frames just inside the gate cannot walk the path away; 0 disables [m]."""
     outlier_gate_m: float = 0.6
@@ -149,8 +150,8 @@ class PathTracker:
         self._path_t = math.nan
         self._last_input: PathEstimate | None = None
         self._input_ok = False
-        self._raw: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
-        """Latest valid measurement, fused or not: (quadratic, image pose)."""
+        self._raw: tuple[tuple[float, float, float], tuple[float, float, float], float] | None = None
+        """Latest valid measurement, fused or not: (quadratic, image pose, end of its seen range [m])."""
         self._candidate: tuple[tuple[float, float, float], tuple[float, float, float], float] | None = None
         """Latest outlier: (quadratic, image pose, time of the first outlier of the consistent run)."""
         self.outliers = 0
@@ -218,7 +219,7 @@ class PathTracker:
             if dev > cfg.outlier_gate_m:
                 self.outliers += 1
                 if not self._restart_on(quad, pose, t_img, x0, x1):
-                    self._raw = (quad, pose)
+                    self._raw = (quad, pose, x_end)
                     return  # an outlier: keep the held path
             else:
                 self._candidate = None
@@ -229,7 +230,7 @@ class PathTracker:
                     if cfg.curvature_source == "quadratic":
                         a = w * a + (1.0 - w) * pred[0]
         self._candidate = None
-        self._raw = (quad, pose)
+        self._raw = (quad, pose, x_end)
         self._quad = (a, b, c)
         self._kappa = kappa if cfg.curvature_source == "filtered" and math.isfinite(kappa) else math.nan
         self._x_end = x_end
@@ -244,10 +245,12 @@ class PathTracker:
         if h <= 0 or dev <= h:
             return 1.0
         raw = self._raw
-        if raw is not None:
-            prev = self._moved(pose, x0, x1, quad=raw[0], from_pose=raw[1])
-            if self._deviation(prev, quad) <= h:
-                return h / dev  # consistent with the previous frame: the tracked path is probably off
+        if raw is None or (math.hypot(pose[0] - raw[1][0], pose[1] - raw[1][1])
+                           + self.config.outlier_gate_ahead_m > raw[2]):
+            return h / dev  # no earlier frame saw this stretch of road (a gap): no sign of erratic perception
+        prev = self._moved(pose, x0, x1, quad=raw[0], from_pose=raw[1])
+        if self._deviation(prev, quad) <= h:
+            return h / dev  # consistent with the previous frame: the tracked path is probably off
         return (h / dev) ** 2  # erratic: disagrees with the path and with the previous frame
 
     def _deviation(self, pred: tuple[float, float, float], quad: tuple[float, float, float]) -> float:
