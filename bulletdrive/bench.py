@@ -29,9 +29,7 @@ import contextlib
 import functools
 import math
 import os
-import platform
 import shutil
-import statistics
 import sys
 import tempfile
 import time
@@ -94,6 +92,8 @@ QUICK = BenchPlan(cli_runs=3, render_n=3, cnn_min_iter=3, cnn_max_iter=10, cnn_b
 
 def machine_info() -> dict[str, Any]:
     """CPU model, core counts, library versions and the GPU (or why there is none)."""
+    import platform
+
     cpu = platform.processor() or platform.machine()
     with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
         for line in f:
@@ -197,12 +197,14 @@ def _round_robin(calls: dict[str, Any], min_iter: int, max_iter: int, budget_s: 
 
 def _time_prepost(tr: Any, rng: Any) -> dict[str, float]:
     """Median time [ms] of the input transform's pre- and post-processing of one 640x480 frame."""
+    from statistics import median
+
     import numpy as np
 
     rgb = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
     small = np.zeros((tr.height, tr.width), np.float32)
-    return {"preprocess_640x480": statistics.median(_time_calls(functools.partial(tr.preprocess, rgb), 5, 20, 0.2)),
-            "postprocess_640x480": statistics.median(
+    return {"preprocess_640x480": median(_time_calls(functools.partial(tr.preprocess, rgb), 5, 20, 0.2)),
+            "postprocess_640x480": median(
                 _time_calls(functools.partial(tr.postprocess, small, (480, 640)), 5, 20, 0.2))}
 
 
@@ -210,6 +212,8 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
     """Latency of each model on each runtime at the shipped input size, one image per call. All sessions are
     built first, then timed round-robin (one call of each per round), so that a change of the machine's load
     during the run hits every model and runtime alike and the ratios between them hold."""
+    from statistics import median
+
     import numpy as np
     import torch
 
@@ -263,9 +267,9 @@ def bench_cnn(plan: BenchPlan) -> dict[str, Any]:
         if key in errors:
             ms[key] = None
             continue
-        ms[key] = statistics.median(wall[key])
+        ms[key] = median(wall[key])
         detail[key].update(ms_median=ms[key], ms_min=min(wall[key]), runs=len(wall[key]),
-                           cpu_ms_median=statistics.median(cpu[key]))
+                           cpu_ms_median=median(cpu[key]))
     fps = {k: (1e3 / v if v else None) for k, v in ms.items()}
     speedup = {}
     for rt in CNN_RUNTIMES + ("torch-cuda",):
@@ -300,11 +304,13 @@ def _child_user_s(argv: list[str]) -> float:
 def bench_cli_section(plan: BenchPlan) -> dict[str, Any]:
     """Median user CPU time [s] of ``python -m bulletdrive --help`` and, for scale, of ``python -c pass`` (user
     time, not wall: on a loaded machine wall time mostly measures waiting for a core)."""
+    from statistics import median
+
     help_s = [_child_user_s([sys.executable, "-m", "bulletdrive", "--help"]) for _ in range(plan.cli_runs)]
     bare_s = [_child_user_s([sys.executable, "-c", "pass"]) for _ in range(plan.cli_runs)]
-    return {"cli_help_user_s": statistics.median(help_s),
+    return {"cli_help_user_s": median(help_s),
             "cli_detail": {"runs": plan.cli_runs, "help_user_s": help_s,
-                           "python_startup_user_s": statistics.median(bare_s)}}
+                           "python_startup_user_s": median(bare_s)}}
 
 
 def bench_render_section(plan: BenchPlan) -> dict[str, Any]:

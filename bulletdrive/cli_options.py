@@ -18,6 +18,14 @@ RENDERERS: tuple[str, ...] = ("auto", "egl", "tiny")
 """Renderer kinds (``sim.render.RENDERER_KINDS``)."""
 
 
+def command_line() -> str:
+    """This process's command line as a user would type it (``bulletdrive drive --seed 3``), for reports."""
+    import shlex
+    import sys
+
+    return "bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
 def add_json(p: argparse.ArgumentParser, help: str = "print the result as JSON on stdout") -> Any:
     """``--json``: a flag (store_true) asking for JSON on stdout instead of the human-readable output."""
     return p.add_argument("--json", action="store_true", help=help)

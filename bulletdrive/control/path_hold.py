@@ -150,12 +150,14 @@ class PathTracker:
         self._path_t = math.nan
         self._last_input: PathEstimate | None = None
         self._input_ok = False
-        self._raw: tuple[tuple[float, float, float], tuple[float, float, float], float] | None = None
-        """Latest valid measurement, fused or not: (quadratic, image pose, end of its seen range [m])."""
+        self._raw: tuple[tuple[float, float, float], tuple[float, float, float], float, float] | None = None
+        """Latest valid measurement, fused or not: (quadratic, image pose, end of its seen range [m], image
+        time [s])."""
         self._candidate: tuple[tuple[float, float, float], tuple[float, float, float], float] | None = None
         """Latest outlier: (quadratic, image pose, time of the first outlier of the consistent run)."""
         self.outliers = 0
-        """Measurements ignored because they disagreed with the held path by more than the gate."""
+        """Measurements ignored: they disagreed with the held path by more than the gate, or (once the path
+        was lost) with the previous measurement."""
         self.rejected = 0
         """Number of distinct estimates that were invalid or non-finite."""
 
@@ -212,14 +214,19 @@ class PathTracker:
         x_start = float(x_range[0]) if math.isfinite(x_range[0]) else 0.0
         a, b, c = quad
         w = cfg.fusion_gain
-        if self._quad is not None and t_img - self._path_t <= cfg.hold_s:
-            x0, x1 = max(0.0, min(x_start, 5.0)), max(x_end, 10.0)
+        x0, x1 = max(0.0, min(x_start, 5.0)), max(x_end, 10.0)
+        if self._quad is not None and t_img - self._path_t > cfg.hold_s:
+            if not self._confirmed(quad, pose, t_img, x0, x1):
+                self.outliers += 1
+                self._raw = (quad, pose, x_end, t_img)
+                return  # re-acquisition waits for a second, agreeing measurement
+        elif self._quad is not None:
             pred = self._moved(pose, x0, x1)
             dev = self._deviation(pred, quad)
             if dev > cfg.outlier_gate_m:
                 self.outliers += 1
                 if not self._restart_on(quad, pose, t_img, x0, x1):
-                    self._raw = (quad, pose, x_end)
+                    self._raw = (quad, pose, x_end, t_img)
                     return  # an outlier: keep the held path
             else:
                 self._candidate = None
@@ -230,12 +237,29 @@ class PathTracker:
                     if cfg.curvature_source == "quadratic":
                         a = w * a + (1.0 - w) * pred[0]
         self._candidate = None
-        self._raw = (quad, pose, x_end)
+        self._raw = (quad, pose, x_end, t_img)
         self._quad = (a, b, c)
         self._kappa = kappa if cfg.curvature_source == "filtered" and math.isfinite(kappa) else math.nan
         self._x_end = x_end
         self._path_t = t_img
         self._pose = pose
+
+    def _confirmed(self, quad: tuple[float, float, float], pose: tuple[float, float, float], t_img: float,
+                   x0: float, x1: float) -> bool:
+        """Once the path was lost (the held one is older than ``hold_s``, so there is nothing to gate on):
+        True when the previous measurement, at most ``hold_s`` old and covering the same stretch of road, agrees with this
+        one within the outlier gate once moved by odometry. A single frame of erratic perception after a
+        dropout can then not steer the car; two consistent ones (re)acquire the path."""
+        raw = self._raw
+        if raw is None or t_img - raw[3] > self.config.hold_s or not self._saw_ahead(raw, pose):
+            return False
+        prev = self._moved(pose, x0, x1, quad=raw[0], from_pose=raw[1])
+        return self._deviation(prev, quad) <= self.config.outlier_gate_m
+
+    def _saw_ahead(self, raw: tuple, pose: tuple[float, float, float]) -> bool:
+        """Whether the measurement ``raw`` saw the road from ``pose`` to ``outlier_gate_ahead_m`` ahead."""
+        return (math.hypot(pose[0] - raw[1][0], pose[1] - raw[1][1]) + self.config.outlier_gate_ahead_m
+                <= raw[2])
 
     def _fusion_weight(self, dev: float, quad: tuple[float, float, float], pose: tuple[float, float, float],
                        x0: float, x1: float) -> float:
@@ -245,8 +269,7 @@ class PathTracker:
         if h <= 0 or dev <= h:
             return 1.0
         raw = self._raw
-        if raw is None or (math.hypot(pose[0] - raw[1][0], pose[1] - raw[1][1])
-                           + self.config.outlier_gate_ahead_m > raw[2]):
+        if raw is None or not self._saw_ahead(raw, pose):
             return h / dev  # no earlier frame saw this stretch of road (a gap): no sign of erratic perception
         prev = self._moved(pose, x0, x1, quad=raw[0], from_pose=raw[1])
         if self._deviation(prev, quad) <= h:

@@ -2,11 +2,10 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from typing import Any
 
-from bulletdrive.cli_options import add_json, add_quiet, add_renderer, add_runtime
+from bulletdrive.cli_options import add_json, add_quiet, add_renderer, add_runtime, command_line
 from bulletdrive.errors import BadInput
 
 DESCRIPTION = """\
@@ -71,7 +70,7 @@ def handler(args: argparse.Namespace) -> int:
                         renderer=args.renderer,
                         progress=not args.quiet, perception_config=args.perception_config,
                         runtime=args.runtime, camera=args.camera, scene=args.scene,
-                        command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+                        command=command_line())
     if args.json:
         print(dumps_json(metrics))
         if not args.quiet:

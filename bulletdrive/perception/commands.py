@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 
-from bulletdrive.cli_options import add_json, add_quiet, add_runtime
+from bulletdrive.cli_options import add_json, add_quiet, add_runtime, command_line
 from bulletdrive.io import dumps_json
 
 
@@ -63,7 +62,7 @@ def _eval(args: argparse.Namespace) -> int:
                        panels=args.panels, video=args.video, limit=args.limit, frame_camera=not args.nominal_camera,
                        odometry=not args.no_odometry,
                        progress=not args.quiet, print_table=True, camera=args.camera,
-                       command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+                       command=command_line())
     if args.json:
         print(dumps_json(metrics))
     return 0

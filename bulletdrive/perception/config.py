@@ -166,6 +166,12 @@ class PerceptionConfig:
     """Assumed lateral noise of one top-down point, to weigh the data against the curvature prior [m]."""
     max_curvature_1pm: float = 0.05
     """A fit with |κ| above this (R < 20 m) is implausible and rejected [1/m]."""
+    max_fit_residual_m: float = 0.15
+    """A fit whose RMS lateral residual on either ego line (this frame's points out to ``x_max_m``) exceeds
+    this is rejected: the points are not two parallel lines (a car's wheels or edges joined a line). Lines
+    fit to 1-4 cm on clean frames; a fit dragged by such points is 0.2-2 m off them, and the rejection keeps
+    it out of the line memory and the curvature filter, whose prior would otherwise pull the next frames'
+    fits (seed 10 of the robustness sweep, docs/results.md); 0 disables [m]."""
     rls_ridge: float = 1e-6
     """Tikhonov regularisation of the RLS information matrix (keeps short or straight lines well posed) [-]."""
 

@@ -106,6 +106,18 @@ def fit_fixed_shape(a: float, x: np.ndarray, y: np.ndarray, left: np.ndarray,
     return np.array([a, *sol])
 
 
+def line_rms_residual(theta: np.ndarray | tuple, points: np.ndarray, left: bool) -> float:
+    """RMS lateral distance [m] of top-down points (N, >=2) to the left (``left``) or right line of the
+    parallel fit θ = (a, b, c_l, c_r); NaN without points or without a finite fit."""
+    a, b, cl, cr = (float(v) for v in theta)
+    c = cl if left else cr
+    p = np.asarray(points, float).reshape(len(points), -1) if len(points) else np.zeros((0, 2))
+    if not len(p) or not all(math.isfinite(v) for v in (a, b, c)):
+        return math.nan
+    r = p[:, 1] - (a * p[:, 0] ** 2 + b * p[:, 0] + c)
+    return float(np.sqrt(np.mean(r**2)))
+
+
 def center_path(theta: np.ndarray, x_s: float, x_f: float) -> np.ndarray:
     """The driving path f(x) = a x² + b x + c (paper step 3): through the middle line's points at x_s and x_f
     with the lines' tangent at x_s. Returns (a, b, c)."""

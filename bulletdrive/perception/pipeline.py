@@ -27,6 +27,7 @@ from bulletdrive.perception.fitting import (
     curvature_at,
     fit_fixed_shape,
     heading_from_path,
+    line_rms_residual,
     offset_from_path,
 )
 from bulletdrive.perception.kalman import CurvatureKalman
@@ -208,8 +209,10 @@ class Perception:
 
     def _fit_pair(self, pair: EgoPair, est: PathEstimate) -> np.ndarray | None:
         """Join the remembered dashes to ``pair`` and fit the parallel quadratics (a, b, c_l, c_r) by RLS; None
-        (with ``est.reason``) when the pair is unusable, the fit ill posed or its curvature implausible."""
+        (with ``est.reason``) when the pair is unusable, the fit ill posed, its curvature implausible or its
+        lines off this frame's points (``max_fit_residual_m``)."""
         cfg = self.config
+        own_left, own_right = pair.left, pair.right
         if not pair.ok and pair.short and self._add_memory(pair):
             # One dash per line in this frame: with the remembered dashes the lines cover enough after all.
             if np.ptp(np.r_[pair.left[:, 0], pair.right[:, 0]]) >= cfg.min_line_span_m:
@@ -231,6 +234,11 @@ class Perception:
         k_check = 2 * theta[0] / (1 + theta[1] ** 2) ** 1.5
         if abs(k_check) > cfg.max_curvature_1pm:
             est.reason = f"implausible curvature {k_check:.3f} 1/m"
+            self.rls.reset()
+            return None
+        residual = max(line_rms_residual(theta, own_left, True), line_rms_residual(theta, own_right, False))
+        if cfg.max_fit_residual_m > 0 and residual > cfg.max_fit_residual_m:
+            est.reason = f"lines do not fit two parallel quadratics (residual {residual:.2f} m)"
             self.rls.reset()
             return None
         return theta

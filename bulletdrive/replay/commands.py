@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 from pathlib import Path
 from typing import Any
 
-from bulletdrive.cli_options import add_json, add_quiet, add_runtime
+from bulletdrive.cli_options import add_json, add_quiet, add_runtime, command_line
 from bulletdrive.errors import BadInput
 from bulletdrive.io import dumps_json
 
@@ -165,7 +164,7 @@ def handle(args: argparse.Namespace) -> int:
         camera_pitch_deg=args.camera_pitch_deg,
         odometry=not args.no_odometry,
         speed_mps=args.speed_mps,
-        command="bulletdrive " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        command=command_line(),
     )
     if args.json:
         print(dumps_json(metrics))

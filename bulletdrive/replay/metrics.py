@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from bulletdrive.io import atomic_write_text
+from bulletdrive.perception.fitting import line_rms_residual
 from bulletdrive.replay.profile import ReplayProfile
 from bulletdrive.replay.reader import McapLog
 from bulletdrive.replay.sidedata import SideData
@@ -59,16 +60,8 @@ WIDTH_BAND_M = 0.3
 def line_residuals(est: Any) -> tuple[float, float]:
     """RMS lateral distance [m] of the left / right ego line's top-down points to the parallel fit
     (y = a x² + b x + c_left / c_right); NaN for a side without points or without a fit."""
-    a, b, cl, cr = (float(v) for v in est.coeffs)
-    out = []
-    for pts, c in ((est.points_left, cl), (est.points_right, cr)):
-        p = np.asarray(pts, float).reshape(-1, 2)
-        if not len(p) or not all(math.isfinite(v) for v in (a, b, c)):
-            out.append(math.nan)
-            continue
-        r = p[:, 1] - (a * p[:, 0] ** 2 + b * p[:, 0] + c)
-        out.append(float(np.sqrt(np.mean(r**2))))
-    return out[0], out[1]
+    return (line_rms_residual(est.coeffs, est.points_left, True),
+            line_rms_residual(est.coeffs, est.points_right, False))
 
 
 def _q(v: np.ndarray, q: float) -> float | None:

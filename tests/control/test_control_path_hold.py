@@ -218,3 +218,29 @@ def test_control_path_gate_sees_errors_that_cancel_at_one_distance():
     before = tr.update(VehicleState(t=0.3), None)
     local = tr.update(VehicleState(t=0.3), wrong)
     assert tr.outliers == 1 and local.e_y == pytest.approx(before.e_y, abs=1e-9)
+
+
+def test_control_lost_path_is_reacquired_only_by_two_agreeing_frames():
+    """Seed 10 on track7: after 1.5 s of erratic frames the path was lost and the next single valid frame (a
+    heading 0.2 rad off) was taken whole, steering the car out of its lane. Once the path is lost, a frame is
+    taken only when the previous one, moved by odometry, agrees with it within the outlier gate."""
+    tr = PathTracker(PathHoldConfig(hold_s=0.5))
+    st = lambda i: VehicleState(x=2.0 * i, vx=20.0, t=0.1 * i)  # noqa: E731
+    for i in range(3):
+        tr.update(st(i), PathEstimate.from_ground_truth(0.0, 0.0, 0.0, t=0.1 * i))
+    for i in range(3, 10):                                       # 0.7 s without a valid frame: lost
+        local = tr.update(st(i), PathEstimate(valid=False, reason="no lane pixels"))
+    assert local.status == "lost"
+    erratic = [(0.5, 0.2), (-0.5, -0.18), (0.4, 0.15)]
+    for k, (off, psi) in enumerate(erratic):
+        i = 10 + k
+        local = tr.update(st(i), PathEstimate.from_ground_truth(off, psi, 0.0, t=0.1 * i))
+        assert local.status == "lost" and abs(local.e_y) < 1e-9    # still the old path, not the wrong frame
+    assert tr.outliers == len(erratic)
+    i = 13
+    tr.update(st(i), PathEstimate.from_ground_truth(0.05, 0.0, 0.0, t=0.1 * i))   # disagrees with (0.4, 0.15)
+    assert tr.outliers == len(erratic) + 1
+    i = 14
+    local = tr.update(st(i), PathEstimate.from_ground_truth(0.06, 0.0, 0.0, t=0.1 * i))  # agrees: re-acquired
+    assert local.status == "fresh" and local.e_y == pytest.approx(0.06, abs=1e-6)
+    assert tr.outliers == len(erratic) + 1

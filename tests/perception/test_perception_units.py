@@ -442,6 +442,25 @@ def test_line_memory_forgets_without_odometry_or_after_a_gap() -> None:
     assert len(m) == 0
 
 
+def test_a_fit_off_its_points_is_rejected_and_kept_out_of_the_filter() -> None:
+    """``max_fit_residual_m``: lines that do not fit this frame's points (a car's wheels joined a line) make
+    the frame invalid, with the residual in the reason, and leave the curvature filter and the line memory
+    alone, so they cannot pull the next frames' fits (seed 10 of the robustness sweep)."""
+    mask = render_lane_mask(CAM, 1 / 200, 0.2, 0.0)
+    p = Perception(CAM)
+    est = p.process_probability(mask)
+    assert est.valid
+    from bulletdrive.perception.fitting import line_rms_residual
+    res = max(line_rms_residual(est.coeffs, est.points_left, True),
+              line_rms_residual(est.coeffs, est.points_right, False))
+    assert 0 < res < 0.05                                       # a clean frame fits to a few cm
+    strict = Perception(CAM, config=PerceptionConfig(max_fit_residual_m=0.5 * res))
+    first = strict.process_probability(mask)
+    assert not first.valid and first.reason.startswith("lines do not fit") and f"{res:.2f} m" in first.reason
+    assert not strict.kalman.initialised and strict.rls.frames == 0 and len(strict.memory) == 0
+    assert Perception(CAM, config=PerceptionConfig(max_fit_residual_m=0)).process_probability(mask).valid
+
+
 def test_a_blob_between_the_lines_does_not_replace_an_ego_line() -> None:
     """False-positive blobs (glare, a CNN's speckle) near the image centre: after a valid frame the lines that
     continue last frame's win over a blob nearer the centre."""
