@@ -166,12 +166,19 @@ class PerceptionConfig:
     """Assumed lateral noise of one top-down point, to weigh the data against the curvature prior [m]."""
     max_curvature_1pm: float = 0.05
     """A fit with |κ| above this (R < 20 m) is implausible and rejected [1/m]."""
-    max_fit_residual_m: float = 0.15
+    max_fit_residual_m: float = 0.3
     """A fit whose RMS lateral residual on either ego line (this frame's points out to ``x_max_m``) exceeds
-    this is rejected: the points are not two parallel lines (a car's wheels or edges joined a line). Lines
-    fit to 1-4 cm on clean frames; a fit dragged by such points is 0.2-2 m off them, and the rejection keeps
-    it out of the line memory and the curvature filter, whose prior would otherwise pull the next frames'
-    fits (seed 10 of the robustness sweep, docs/results.md); 0 disables [m]."""
+    both this and ``fit_residual_ratio`` times the median residual of the last 20 accepted fits is rejected:
+    the points are not two parallel lines the way this camera and road usually give them (a car's wheels or
+    edges joined a line). In the simulator lines fit to 1-4 cm and such a fit is 0.5-2 m off its points; the
+    rejection keeps it out of the line memory and the curvature filter, whose prior would otherwise pull the
+    next frames' fits (seed 10 of the robustness sweep, docs/results.md). A camera pitched 1° / 2° away from
+    its model bends the top-down lines to 0.16 / 0.32 m: the limit lets a car's pitching pass. Judged only
+    after 5 accepted fits and against their median, so a camera model that bends every frame's lines (an
+    uncalibrated camera: 0.5-1 m on TuSimple with the default mount) is not rejected wholesale; 0 disables
+    [m]."""
+    fit_residual_ratio: float = 4.0
+    """See ``max_fit_residual_m`` [-]."""
     rls_ridge: float = 1e-6
     """Tikhonov regularisation of the RLS information matrix (keeps short or straight lines well posed) [-]."""
 
@@ -236,6 +243,8 @@ class PerceptionConfig:
             (self.kalman_r > 0 and self.kalman_q >= 0, "kalman_r must be > 0 and kalman_q >= 0"),
             (self.min_lane_width_m < self.max_lane_width_m, "min_lane_width_m must be below max_lane_width_m"),
             (self.line_samples >= 2, "line_samples must be >= 2"),
+            (self.max_fit_residual_m >= 0, "max_fit_residual_m must be >= 0"),
+            (self.fit_residual_ratio >= 1, "fit_residual_ratio must be >= 1"),
             (all(math.isfinite(v) for v in (self.alpha, self.beta, self.lane_width_m)),
              "alpha, beta and lane_width_m must be finite"),
         ]

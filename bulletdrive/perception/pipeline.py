@@ -37,6 +37,11 @@ from bulletdrive.perception.roi import roi_offset
 from bulletdrive.sim.camera import Camera
 from bulletdrive.types import PathEstimate
 
+RESIDUAL_WINDOW = 20
+"""Accepted fits whose median line residual is the usual one (``PerceptionConfig.max_fit_residual_m``)."""
+RESIDUAL_WARMUP = 5
+"""Accepted fits needed before a fit's residual is judged."""
+
 
 class Segmenter(Protocol):
     """Anything with ``predict(rgb (H, W, 3) uint8) -> prob (H, W) float32`` at the image's resolution."""
@@ -88,6 +93,7 @@ class Perception:
         self.rls = ParallelQuadraticRLS(self.config.rls_forgetting, self.config.rls_ridge)
         self.kalman = CurvatureKalman(self.config.kalman_r, self.config.kalman_q)
         self.memory = LineMemory(self.config.memory_frames, self.config.memory_max_gap_s)
+        self._residuals: deque[float] = deque(maxlen=RESIDUAL_WINDOW)  # of the last accepted fits [m]
         self._since_fit = 10**9  # frames since the last valid fit
         self._prev_b = math.nan  # slope f'(0) of the last frame's path
 
@@ -236,12 +242,25 @@ class Perception:
             est.reason = f"implausible curvature {k_check:.3f} 1/m"
             self.rls.reset()
             return None
-        residual = max(line_rms_residual(theta, own_left, True), line_rms_residual(theta, own_right, False))
-        if cfg.max_fit_residual_m > 0 and residual > cfg.max_fit_residual_m:
-            est.reason = f"lines do not fit two parallel quadratics (residual {residual:.2f} m)"
+        if not self._fit_residual_ok(theta, own_left, own_right, est):
             self.rls.reset()
             return None
         return theta
+
+    def _fit_residual_ok(self, theta: np.ndarray, left: np.ndarray, right: np.ndarray, est: PathEstimate) -> bool:
+        """False (with ``est.reason``) when the fit is further off this frame's points than this camera and
+        road make it usually (``max_fit_residual_m``, ``fit_residual_ratio``); records accepted residuals."""
+        cfg = self.config
+        residual = max(line_rms_residual(theta, left, True), line_rms_residual(theta, right, False))
+        if not (cfg.max_fit_residual_m > 0 and math.isfinite(residual)):
+            return True
+        usual = self._residuals
+        if len(usual) >= RESIDUAL_WARMUP and residual > max(cfg.max_fit_residual_m,
+                                                            cfg.fit_residual_ratio * float(np.median(usual))):
+            est.reason = f"lines do not fit two parallel quadratics (residual {residual:.2f} m)"
+            return False
+        usual.append(residual)
+        return True
 
     def _set_path(self, est: PathEstimate, pair: EgoPair, theta: np.ndarray, own_left: np.ndarray,
                   own_right: np.ndarray) -> float:

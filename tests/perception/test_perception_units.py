@@ -443,22 +443,38 @@ def test_line_memory_forgets_without_odometry_or_after_a_gap() -> None:
 
 
 def test_a_fit_off_its_points_is_rejected_and_kept_out_of_the_filter() -> None:
-    """``max_fit_residual_m``: lines that do not fit this frame's points (a car's wheels joined a line) make
-    the frame invalid, with the residual in the reason, and leave the curvature filter and the line memory
-    alone, so they cannot pull the next frames' fits (seed 10 of the robustness sweep)."""
-    mask = render_lane_mask(CAM, 1 / 200, 0.2, 0.0)
-    p = Perception(CAM)
-    est = p.process_probability(mask)
-    assert est.valid
+    """``max_fit_residual_m``: after clean frames (lines fit to ~1 cm), a frame whose lines are 0.5-1 m off the
+    fit (here: seen by a camera pitched 3° away from the model; in seed 10 a car's wheels joined a line) is
+    invalid with the residual in the reason and leaves the curvature filter and the line memory alone, so it
+    cannot pull the next frames' fits. A camera whose every frame bends the lines so (an uncalibrated one) is
+    judged against its own usual residual and keeps its estimates."""
+    import dataclasses
+
     from bulletdrive.perception.fitting import line_rms_residual
-    res = max(line_rms_residual(est.coeffs, est.points_left, True),
-              line_rms_residual(est.coeffs, est.points_right, False))
-    assert 0 < res < 0.05                                       # a clean frame fits to a few cm
-    strict = Perception(CAM, config=PerceptionConfig(max_fit_residual_m=0.5 * res))
-    first = strict.process_probability(mask)
-    assert not first.valid and first.reason.startswith("lines do not fit") and f"{res:.2f} m" in first.reason
-    assert not strict.kalman.initialised and strict.rls.frames == 0 and len(strict.memory) == 0
-    assert Perception(CAM, config=PerceptionConfig(max_fit_residual_m=0)).process_probability(mask).valid
+
+    def residual(est):
+        return max(line_rms_residual(est.coeffs, est.points_left, True),
+                   line_rms_residual(est.coeffs, est.points_right, False))
+
+    clean = render_lane_mask(CAM, 1 / 200, 0.2, 0.0)
+    tilted_cam = CAM.with_mount(dataclasses.replace(CAM.mount, pitch_rad=CAM.mount.pitch_rad + math.radians(3)))
+    tilted = render_lane_mask(tilted_cam, 1 / 200, 0.2, 0.0)
+    p = Perception(CAM)
+    for i in range(5):                                       # standing still: the memory keeps every frame
+        est = p.process_probability(clean, t=0.1 * i, odometry=(0.0, 0.0))
+        assert est.valid and residual(est) < 0.03
+    kappa, memory = p.kalman.value, len(p.memory)
+    assert memory == 5
+    bad = p.process_probability(tilted, t=0.5, odometry=(0.0, 0.0))
+    import re
+
+    assert not bad.valid and bad.reason.startswith("lines do not fit")
+    assert float(re.search(r"residual ([0-9.]+) m", bad.reason).group(1)) > 0.3
+    assert p.kalman.value == kappa and len(p.memory) == memory and p.rls.frames == 0
+    assert p.process_probability(clean).valid
+    assert Perception(CAM, config=PerceptionConfig(max_fit_residual_m=0)).process_probability(tilted).valid
+    q = Perception(CAM)                                      # every frame bent alike: its usual residual
+    assert all(q.process_probability(tilted).valid for _ in range(8))
 
 
 def test_a_blob_between_the_lines_does_not_replace_an_ego_line() -> None:
