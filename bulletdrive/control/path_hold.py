@@ -247,9 +247,9 @@ class PathTracker:
     def _confirmed(self, quad: tuple[float, float, float], pose: tuple[float, float, float], t_img: float,
                    x0: float, x1: float) -> bool:
         """Once the path was lost (the held one is older than ``hold_s``, so there is nothing to gate on):
-        True when the previous measurement, at most ``hold_s`` old and covering the same stretch of road, agrees with this
-        one within the outlier gate once moved by odometry. A single frame of erratic perception after a
-        dropout can then not steer the car; two consistent ones (re)acquire the path."""
+        True when the previous measurement, at most ``hold_s`` old and covering the same stretch of road,
+        agrees with this one within the outlier gate once moved by odometry. A single frame of erratic
+        perception after a dropout can then not steer the car; two consistent ones re-acquire the path."""
         raw = self._raw
         if raw is None or t_img - raw[3] > self.config.hold_s or not self._saw_ahead(raw, pose):
             return False

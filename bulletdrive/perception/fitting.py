@@ -111,8 +111,8 @@ def line_rms_residual(theta: np.ndarray | tuple, points: np.ndarray, left: bool)
     parallel fit θ = (a, b, c_l, c_r); NaN without points or without a finite fit."""
     a, b, cl, cr = (float(v) for v in theta)
     c = cl if left else cr
-    p = np.asarray(points, float).reshape(len(points), -1) if len(points) else np.zeros((0, 2))
-    if not len(p) or not all(math.isfinite(v) for v in (a, b, c)):
+    p = np.asarray(points, float)
+    if p.ndim != 2 or not len(p) or not all(math.isfinite(v) for v in (a, b, c)):
         return math.nan
     r = p[:, 1] - (a * p[:, 0] ** 2 + b * p[:, 0] + c)
     return float(np.sqrt(np.mean(r**2)))
