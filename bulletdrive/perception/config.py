@@ -167,16 +167,17 @@ class PerceptionConfig:
     max_curvature_1pm: float = 0.05
     """A fit with |κ| above this (R < 20 m) is implausible and rejected [1/m]."""
     max_fit_residual_m: float = 0.3
-    """A fit whose RMS lateral residual on either ego line (this frame's points out to ``x_max_m``) exceeds
-    both this and ``fit_residual_ratio`` times the median residual of the last 20 accepted fits is rejected:
-    the points are not two parallel lines the way this camera and road usually give them (a car's wheels or
-    edges joined a line). In the simulator lines fit to 1-4 cm and such a fit is 0.5-2 m off its points; the
-    rejection keeps it out of the line memory and the curvature filter, whose prior would otherwise pull the
-    next frames' fits (seed 10 of the robustness sweep, docs/results.md). A camera pitched 1° / 2° away from
-    its model bends the top-down lines to 0.16 / 0.32 m: the limit lets a car's pitching pass. Judged only
-    after 5 accepted fits and against their median, so a camera model that bends every frame's lines (an
-    uncalibrated camera: 0.5-1 m on TuSimple with the default mount) is not rejected wholesale; 0 disables
-    [m]."""
+    """A fit whose RMS lateral residual on either ego line (this frame's fitted points: out to
+    ``fit_x_max_m`` where the near points suffice; a quadratic extrapolated past that is off a clothoid by
+    decimetres) exceeds both this and ``fit_residual_ratio`` times the median residual of the last 20
+    accepted fits is rejected: the points are not two parallel lines the way this camera and road usually
+    give them (a car's wheels or edges joined a line). In the simulator lines fit to 1-4 cm and such a fit is
+    0.5-2 m off its points; the rejection keeps it out of the line memory and the curvature filter, whose
+    prior would otherwise pull the next frames' fits (seed 10 of the robustness sweep, docs/results.md). A
+    camera pitched 1° / 2° away from its model bends the top-down lines to 0.16 / 0.32 m: the limit lets a
+    car's pitching pass. Judged only after 5 accepted fits and against their median, so a camera model that
+    bends every frame's lines (an uncalibrated camera: 0.5-1 m on TuSimple with the default mount) is not
+    rejected wholesale; 0 disables [m]."""
     fit_residual_ratio: float = 4.0
     """See ``max_fit_residual_m`` [-]."""
     rls_ridge: float = 1e-6

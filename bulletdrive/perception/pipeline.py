@@ -233,6 +233,7 @@ class Perception:
             nl, nr = fl[fl[:, 0] <= x_cut], fr[fr[:, 0] <= x_cut]
             if min(len(nl), len(nr)) >= cfg.min_line_points and np.ptp(np.r_[nl[:, 0], nr[:, 0]]) >= 10.0:
                 fl, fr = nl, nr
+                own_left, own_right = own_left[own_left[:, 0] <= x_cut], own_right[own_right[:, 0] <= x_cut]
         theta = self._fit(self.rls, fl, fr)
         if not np.isfinite(theta).all():
             est.reason = "parallel fit is ill posed"
