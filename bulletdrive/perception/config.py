@@ -174,7 +174,7 @@ class PerceptionConfig:
     give them (a car's wheels or edges joined a line). In the simulator lines fit to 1-4 cm and such a fit is
     0.5-2 m off its points; the rejection keeps it out of the line memory and the curvature filter, whose
     prior would otherwise pull the next frames' fits (seed 10 of the robustness sweep, docs/results.md). A
-    camera pitched 1° / 2° away from its model bends the top-down lines to 0.16 / 0.32 m: the limit lets a
+    camera pitched 1° / 2° away from its model bends the top-down lines to 0.13 / 0.27 m: the limit lets a
     car's pitching pass. Judged only after 5 accepted fits and against their median, so a camera model that
     bends every frame's lines (an uncalibrated camera: 0.5-1 m on TuSimple with the default mount) is not
     rejected wholesale; 0 disables [m]."""
