@@ -134,6 +134,11 @@ class PerceptionConfig:
     """Smallest plausible ego-lane width [m]."""
     max_lane_width_m: float = 5.5
     """Largest plausible ego-lane width [m]."""
+    max_width_change_m: float = 0.8
+    """After a recent fit, an ego pair whose width differs from that fit's by more than this is not taken: a
+    lane's width changes by centimetres from frame to frame, an ego line paired with a car's edge or the next
+    lane's line does not (with no pair left, the line that continues the last fit is kept with its twin at the
+    last width); 0 disables [m]."""
     single_line_max_age: int = 3
     """When only one ego line is seen, the other is placed at the lane width of a fit at most this many frames
     old (0 disables; a fresh pipeline never does it) [frames]."""
@@ -245,6 +250,7 @@ class PerceptionConfig:
             (self.min_lane_width_m < self.max_lane_width_m, "min_lane_width_m must be below max_lane_width_m"),
             (self.line_samples >= 2, "line_samples must be >= 2"),
             (self.max_fit_residual_m >= 0, "max_fit_residual_m must be >= 0"),
+            (self.max_width_change_m >= 0, "max_width_change_m must be >= 0"),
             (self.fit_residual_ratio >= 1, "fit_residual_ratio must be >= 1"),
             (all(math.isfinite(v) for v in (self.alpha, self.beta, self.lane_width_m)),
              "alpha, beta and lane_width_m must be finite"),

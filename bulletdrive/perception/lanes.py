@@ -241,8 +241,8 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
     if not clusters:
         return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
     lefts, rights = _side_candidates(clusters, grid, config, x_ref, y_ref, shape)
-    pair, res = _best_pair(clusters, _plausible_pairs(clusters, lefts, rights, config), pts, labels, config,
-                           shape)
+    pair, res = _best_pair(clusters, _plausible_pairs(clusters, lefts, rights, config, shape), pts, labels,
+                           config, shape)
     if pair is not None:
         left_p, right_p, other_p, theta = res
         weak = [len(left_p) < config.min_line_points, len(right_p) < config.min_line_points]
@@ -305,15 +305,19 @@ def _side_candidates(clusters: list, grid: RowGrid, config: PerceptionConfig, x_
     return near_prev(lefts, cl), near_prev(rights, cr)
 
 
-def _plausible_pairs(clusters: list, lefts: list[int], rights: list[int],
-                     config: PerceptionConfig) -> list[tuple[int, int]]:
-    """(left, right) candidate pairs in rank order (nearest the reference first) with a plausible width."""
+def _plausible_pairs(clusters: list, lefts: list[int], rights: list[int], config: PerceptionConfig,
+                     shape: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """(left, right) candidate pairs in rank order (nearest the reference first) with a plausible width: within
+    the lane-width bounds and, after a recent fit ``shape``, within ``max_width_change_m`` of its width."""
+    lo, hi = config.min_lane_width_m, config.max_lane_width_m
+    if shape is not None and config.max_width_change_m > 0:
+        width = float(shape[2] - shape[3])
+        lo, hi = max(lo, width - config.max_width_change_m), min(hi, width + config.max_width_change_m)
     ranked: list[tuple[int, int]] = []
     for rank in range(len(lefts) + len(rights)):
         for i in range(min(rank + 1, len(lefts))):
             j = rank - i
-            if j < len(rights) and config.min_lane_width_m <= clusters[lefts[i]][2] - clusters[rights[j]][2] \
-                    <= config.max_lane_width_m:
+            if j < len(rights) and lo <= clusters[lefts[i]][2] - clusters[rights[j]][2] <= hi:
                 ranked.append((lefts[i], rights[j]))
     return ranked
 

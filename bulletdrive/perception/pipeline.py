@@ -95,6 +95,7 @@ class Perception:
         self.memory = LineMemory(self.config.memory_frames, self.config.memory_max_gap_s)
         self._residuals: deque[float] = deque(maxlen=RESIDUAL_WINDOW)  # of the last accepted fits [m]
         self._since_fit = 10**9  # frames since the last valid fit
+        self._last_theta = np.full(4, np.nan)  # that fit (a, b, c_l, c_r), kept when a rejection resets the RLS
         self._prev_b = math.nan  # slope f'(0) of the last frame's path
 
     # ------------------------------------------------------------------ entry points
@@ -187,6 +188,7 @@ class Perception:
         self._since_fit = 0 if theta is not None else self._since_fit + 1
         if theta is not None:
             self.memory.push(own_left, own_right)
+            self._last_theta = np.array(theta, float)
         kappa = self.kalman.step(kappa_raw if theta is not None else None)
         if theta is not None and math.isfinite(kappa):
             est.curvature_1pm = kappa
@@ -361,7 +363,7 @@ class Perception:
         if len(pts) == 0:
             return None, "no lane pixels"
         recent = self._since_fit <= self.config.single_line_max_age
-        prev = self.rls.theta if recent and self.rls.frames else None
+        prev = self._last_theta if recent else None
         pair = select_ego_pair(pts, cluster_points(pts, self.config), self.grid, self.config, prev)
         return pair, pair.reason
 
