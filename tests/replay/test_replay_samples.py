@@ -63,6 +63,18 @@ def test_udacity_camera_info_carries_the_calibration() -> None:
     np.testing.assert_allclose(np.asarray(ci["k"]).reshape(3, 3)[0, 0], 1156.46, atol=0.01)
 
 
+def test_frames_outside_the_edit_list_are_not_frames_of_the_video(real_data, fake_perception, tmp_path) -> None:
+    """segC_aviad.mp4's sample table lists 135 frames, its edit list shows 125 (FFmpeg demuxes the other 10 with
+    the discard flag and decodes none of them): the log has 125 frames and replays whole, not as a corrupt log."""
+    from bulletdrive.cameras import load_camera
+
+    path = real_data / "udacity_p4" / "segC_aviad.mp4"
+    assert open_log(path).topics["/video/image"].count == 125
+    m = run_replay(path, out=tmp_path / "c", perception_factory=fake_perception, controller=None,
+                   camera=load_camera("udacity"), annotate=False, progress=False)
+    assert m["frames"] == 125 and m["complete"] and m["frames_skipped"] == 0
+
+
 def test_real_udacity_video_opens_as_a_log(real_data, capsys) -> None:
     """The real dashcam piece (../shared/data/real/udacity_p4) is a log of 200 frames at 25 fps; --info says so."""
     path = real_data / "udacity_p4" / "seg0_0-8s_hortovanyi.mp4"

@@ -48,7 +48,9 @@ class VideoLog(McapLog):
                 self.codec = s.codec_context.name
                 self.width, self.height = s.codec_context.width, s.codec_context.height
                 tb = float(s.time_base)
-                pts = sorted(p.pts for p in c.demux(s) if p.size and p.pts is not None)
+                # Packets outside the container's edit list (an MP4 cut without re-encoding) are demuxed with
+                # the discard flag and never decoded: they are not frames of this video.
+                pts = sorted(p.pts for p in c.demux(s) if p.size and p.pts is not None and not p.is_discard)
         except BadInput:
             raise
         except Exception as e:  # noqa: BLE001 - PyAV/FFmpeg errors of all kinds mean: not a readable video
