@@ -135,10 +135,11 @@ class PerceptionConfig:
     max_lane_width_m: float = 5.5
     """Largest plausible ego-lane width [m]."""
     max_width_change_m: float = 0.8
-    """After a recent fit, an ego pair whose width differs from that fit's by more than this is not taken: a
-    lane's width changes by centimetres from frame to frame, an ego line paired with a car's edge or the next
-    lane's line does not (with no pair left, the line that continues the last fit is kept with its twin at the
-    last width); 0 disables [m]."""
+    """An ego pair whose width differs by more than this from the lane's usual width (the median of the
+    two-line fits among the last 20 frames, once there are 5) is not taken: a lane's width changes by
+    centimetres from frame to frame, an ego line paired with a car's edge or the next lane's line does not
+    (with no pair left, the line that continues the last fit is kept with its twin at the last width); 0
+    disables [m]."""
     single_line_max_age: int = 3
     """When only one ego line is seen, the other is placed at the lane width of a fit at most this many frames
     old (0 disables; a fresh pipeline never does it) [frames]."""

@@ -227,13 +227,14 @@ def _fit(left: np.ndarray, right: np.ndarray, ridge: float, shape: np.ndarray | 
 
 
 def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: PerceptionConfig,
-                    prev: np.ndarray | None = None) -> EgoPair:
+                    prev: np.ndarray | None = None, width: float | None = None) -> EgoPair:
     """Pick the clusters nearest left/right of the image centre at the bottom, then grow each line with the
     other clusters (dashes further ahead) that lie on the pair's parallel fit.
 
     ``prev`` is the last frame's fit (a, b, c_l, c_r), if recent: when one ego line is missing or too short,
     the line that continues one of ``prev``'s lines is kept and the other is placed at ``prev``'s lane width
-    (``EgoPair.observed`` = 1)."""
+    (``EgoPair.observed`` = 1). ``width`` is the lane's usual width of the recent frames, if known: a pair more
+    than ``max_width_change_m`` off it is not taken."""
     empty = np.zeros((0, 3))
     x_ref, y_ref = (0.0, 0.0) if config.ego_reference == "cg" else (grid.x_near, grid.y_ref)
     shape = prev if prev is not None and np.isfinite(prev).all() else None  # the usable last fit
@@ -241,7 +242,7 @@ def select_ego_pair(pts: np.ndarray, labels: np.ndarray, grid: RowGrid, config: 
     if not clusters:
         return EgoPair(False, "no lane-line clusters", empty, empty, pts, np.full(4, np.nan))
     lefts, rights = _side_candidates(clusters, grid, config, x_ref, y_ref, shape)
-    pair, res = _best_pair(clusters, _plausible_pairs(clusters, lefts, rights, config, shape), pts, labels,
+    pair, res = _best_pair(clusters, _plausible_pairs(clusters, lefts, rights, config, width), pts, labels,
                            config, shape)
     if pair is not None:
         left_p, right_p, other_p, theta = res
@@ -306,12 +307,11 @@ def _side_candidates(clusters: list, grid: RowGrid, config: PerceptionConfig, x_
 
 
 def _plausible_pairs(clusters: list, lefts: list[int], rights: list[int], config: PerceptionConfig,
-                     shape: np.ndarray | None = None) -> list[tuple[int, int]]:
+                     width: float | None = None) -> list[tuple[int, int]]:
     """(left, right) candidate pairs in rank order (nearest the reference first) with a plausible width: within
-    the lane-width bounds and, after a recent fit ``shape``, within ``max_width_change_m`` of its width."""
+    the lane-width bounds and, where the usual ``width`` is known, within ``max_width_change_m`` of it."""
     lo, hi = config.min_lane_width_m, config.max_lane_width_m
-    if shape is not None and config.max_width_change_m > 0:
-        width = float(shape[2] - shape[3])
+    if width is not None and config.max_width_change_m > 0:
         lo, hi = max(lo, width - config.max_width_change_m), min(hi, width + config.max_width_change_m)
     ranked: list[tuple[int, int]] = []
     for rank in range(len(lefts) + len(rights)):

@@ -41,6 +41,10 @@ RESIDUAL_WINDOW = 20
 """Accepted fits whose median line residual is the usual one (``PerceptionConfig.max_fit_residual_m``)."""
 RESIDUAL_WARMUP = 5
 """Accepted fits needed before a fit's residual is judged."""
+WIDTH_WINDOW = 20
+"""Frames whose two-line fits give the lane width a new pair is judged against (``max_width_change_m``)."""
+WIDTH_WARMUP = 5
+"""Two-line fits needed among those frames before a pair's width is judged."""
 
 
 class Segmenter(Protocol):
@@ -94,6 +98,7 @@ class Perception:
         self.kalman = CurvatureKalman(self.config.kalman_r, self.config.kalman_q)
         self.memory = LineMemory(self.config.memory_frames, self.config.memory_max_gap_s)
         self._residuals: deque[float] = deque(maxlen=RESIDUAL_WINDOW)  # of the last accepted fits [m]
+        self._widths: deque[float] = deque(maxlen=WIDTH_WINDOW)  # per frame: two-line fit's width or NaN [m]
         self._since_fit = 10**9  # frames since the last valid fit
         self._last_theta = np.full(4, np.nan)  # that fit (a, b, c_l, c_r), kept when a rejection resets the RLS
         self._prev_b = math.nan  # slope f'(0) of the last frame's path
@@ -114,6 +119,7 @@ class Perception:
         except Exception as e:  # noqa: BLE001 - a segmenter failure on one frame must not end a drive
             est = self._invalid(f"segmentation failed: {type(e).__name__}: {e}", t)
             self.kalman.step(None)
+            self._widths.append(math.nan)
             self.memory.advance(t, odometry)
             est.timings_ms = {"cnn": 1e3 * (time.perf_counter() - t0), "pp": 0.0}
             est.timings_ms["total"] = est.timings_ms["cnn"]
@@ -131,6 +137,8 @@ class Perception:
         t0 = time.perf_counter()
         self.memory.advance(t, odometry)
         est = self._process(prob, t)
+        both = est.valid and est.lines_observed == 2
+        self._widths.append(est.lane_width_m if both else math.nan)
         est.timings_ms = {"pp": 1e3 * (time.perf_counter() - t0)}
         return est
 
@@ -364,8 +372,17 @@ class Perception:
             return None, "no lane pixels"
         recent = self._since_fit <= self.config.single_line_max_age
         prev = self._last_theta if recent else None
-        pair = select_ego_pair(pts, cluster_points(pts, self.config), self.grid, self.config, prev)
+        pair = select_ego_pair(pts, cluster_points(pts, self.config), self.grid, self.config, prev,
+                               self._usual_width())
         return pair, pair.reason
+
+    def _usual_width(self) -> float | None:
+        """Median width of the two-line fits among the last ``WIDTH_WINDOW`` frames, if there are
+        ``WIDTH_WARMUP`` of them: what a new pair's width is judged against. Widths of one-line frames (the twin
+        placed at the last width) never count, so a wrong width cannot keep itself alive; and a run of frames
+        whose pairs are all refused lets the judgement lapse."""
+        w = np.array([v for v in self._widths if math.isfinite(v)])
+        return float(np.median(w)) if len(w) >= WIDTH_WARMUP else None
 
     def _reduce(self, maps: deque[np.ndarray], mode: str) -> np.ndarray:
         if len(maps) == 1 or mode == "fallback":

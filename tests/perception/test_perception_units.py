@@ -495,11 +495,11 @@ def test_a_blob_between_the_lines_does_not_replace_an_ego_line() -> None:
 
 
 def test_a_car_edge_at_an_implausible_width_change_does_not_replace_a_missing_line() -> None:
-    """``max_width_change_m``: after a valid frame, the right line's dash is out of view and a car's edge in
-    the next lane (1.4 m further right) looks like a line. Paired with the left line it makes a 4.9 m lane,
-    within the absolute bounds but 1.4 m wider than the lane was a frame ago: the pipeline keeps the left line
-    and places its twin at the last width (seed 14: such pairs bent the fit and steered the car out of its
-    lane). With the rule off, the edge is taken and the offset is 0.7 m off."""
+    """``max_width_change_m``: after valid frames, the right line's dash is out of view and a car's edge in the
+    next lane (1.4 m further right) looks like a line. Paired with the left line it makes a 4.9 m lane, within
+    the absolute bounds but 1.4 m wider than the lane's usual width: the pipeline keeps the left line and places
+    its twin at the last width (seed 14: such pairs bent the fit and steered the car out of its lane). With the
+    rule off, the edge is taken and the offset is 0.7 m off."""
     from .lane_raster import paint_line
 
     good = render_lane_mask(CAM, 1 / 250, 0.2, 0.0)
@@ -508,11 +508,33 @@ def test_a_car_edge_at_an_implausible_width_change_does_not_replace_a_missing_li
     paint_line(edge, CAM, -1.75 - 1.4, 1 / 250, 0.2, 0.0)  # the car's edge
     for change, offset, width in ((0.8, 0.2, 3.5), (0.0, 0.2 + 0.7, 4.9)):
         p = Perception(CAM, config=PerceptionConfig(max_width_change_m=change))
-        assert p.process_probability(good).valid
+        assert all(p.process_probability(good).valid for _ in range(5))
         est = p.process_probability(edge)
         assert est.valid and est.offset_m == pytest.approx(offset, abs=0.05)
         assert est.lane_width_m == pytest.approx(width, abs=0.1)
         assert est.lines_observed == (1 if change else 2)
+
+
+def test_a_wrong_width_cannot_keep_itself_alive() -> None:
+    """The width a pair is judged against is the median of the recent two-line fits, not the last fit's: a
+    sequence that starts on a wrong pair (4.9 m: a line and a car's edge) refuses the right pair only until
+    those frames leave the 20-frame window (one-line frames, whose twin sits at the last width, never count),
+    then takes it; and a single wrong first frame does not set the width at all (5 two-line fits needed)."""
+    from .lane_raster import paint_line
+
+    good = render_lane_mask(CAM, 1 / 250, 0.2, 0.0)
+    edge = render_lane_mask(CAM, 1 / 250, 0.2, 0.0)
+    edge[:, int(CAM.cx):] = 0
+    paint_line(edge, CAM, -1.75 - 1.4, 1 / 250, 0.2, 0.0)
+    p = Perception(CAM)
+    assert all(p.process_probability(edge).lines_observed == 2 for _ in range(5))   # a 4.9 m "lane"
+    widths = [p.process_probability(good).lane_width_m for _ in range(20)]
+    assert widths[0] == pytest.approx(4.9, abs=0.1)                                   # refused at first ...
+    assert widths[-1] == pytest.approx(3.5, abs=0.05)                                 # ... not for ever
+    q = Perception(CAM)
+    assert q.process_probability(edge).lane_width_m == pytest.approx(4.9, abs=0.1)
+    est = q.process_probability(good)
+    assert est.lines_observed == 2 and est.lane_width_m == pytest.approx(3.5, abs=0.05)
 
 
 def test_offset_is_expressed_in_the_lane_that_contains_the_cg() -> None:
