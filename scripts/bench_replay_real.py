@@ -1,7 +1,8 @@
 """Replay speed on real 1280x720 camera frames with the default runtime: the 20 JPEG frames of the TuSimple
 clip in ``../shared/data/real/tusimple_clip_0313`` (passed through as CompressedImage payloads, repeated to
 ``--frames``) written to an MCAP log, then ``bulletdrive replay`` with its defaults (DSUNet, ``--runtime fast``)
-with and without the annotated-MCAP output. Prints frames/s and the median decode / CNN / PP times.
+with and without the annotated-MCAP output. Prints frames/s (wall, start-up included; and steady: the per-frame
+work after the first frame) and the median decode / CNN / PP times.
 
     nice -n 10 python scripts/bench_replay_real.py --frames 100 [--runtime fast] [--json]
 
@@ -45,6 +46,17 @@ def write_log(path: Path, frames: int) -> tuple[int, int]:
     return w, h
 
 
+def _steady_fps(frames_csv: Path) -> float:
+    """Frames per second of the per-frame work (decode + perception + write, frames.csv) after the first
+    frame: the rate of a long log, where start-up (imports, model compile) and the final plots do not count."""
+    import csv
+
+    with open(frames_csv, newline="") as f:
+        rows = list(csv.DictReader(f))[1:]
+    ms = sum(float(r["decode_ms"]) + float(r["perception_ms"]) + float(r["write_ms"]) for r in rows)
+    return 1e3 * len(rows) / ms if ms > 0 else float("nan")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100)
@@ -67,7 +79,8 @@ def main() -> int:
                 "wall_s": round(time.perf_counter() - t0, 2), "replay_fps": m["replay_fps"],
                 "decode_ms_median": m["decode_ms_median"], "cnn_ms_median": m["cnn_ms_median"],
                 "pp_ms_median": m["pp_ms_median"], "write_ms_median": m["write_ms_median"],
-                "decode_cnn_pp_fps": 1e3 / (m["decode_ms_median"] + m["cnn_ms_median"] + m["pp_ms_median"])}
+                "decode_cnn_pp_fps": 1e3 / (m["decode_ms_median"] + m["cnn_ms_median"] + m["pp_ms_median"]),
+                "steady_fps": _steady_fps(Path(d) / f"o{int(annotate)}" / "frames.csv")}
     from bulletdrive.models.checkpoint import load_checkpoint
     from bulletdrive.models.segmenter import resolve_checkpoint
 

@@ -368,28 +368,34 @@ def _grow(clusters: list, used: tuple[int, ...], left: list[np.ndarray], right: 
           labels: np.ndarray, config: PerceptionConfig, shape: np.ndarray | None = None
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Add the clusters that lie on the current parallel fit, nearest first, refitting after each."""
-    theta = _fit(np.concatenate(left), np.concatenate(right), config.rls_ridge, shape)
+    use_shape = shape is not None and np.isfinite(shape).all()
+
+    def fits() -> tuple[np.ndarray, np.ndarray | None, float, float]:
+        """The parallel fit of the lines so far, the fit with last frame's shape, and their x range."""
+        lp, rp = np.concatenate(left), np.concatenate(right)
+        theta = _fit(lp, rp, config.rls_ridge, shape)
+        # Also tried: last frame's shape with this frame's offsets. Seeds that are short, or a first fit
+        # bent by a dash end, extrapolate badly; the road's shape changes little between frames.
+        alt = _fit(lp, rp, config.rls_ridge, shape, force_shape=True) if use_shape else None
+        xs = np.concatenate([lp[:, 0], rp[:, 0]])
+        return theta, alt, float(xs.min()), float(xs.max())
+
+    theta, alt, x_lo, x_hi = fits()
     rest = sorted((i for i in range(len(clusters)) if i not in used), key=lambda i: clusters[i][1])
     other = [pts[labels < 0]]
     for i in rest:
         p = clusters[i][0]
-        xs_fit = np.concatenate([np.concatenate(left)[:, 0], np.concatenate(right)[:, 0]])
         # The fit is trusted less the further it is extrapolated (before or beyond the points it has seen).
-        gap = max(0.0, float(p[:, 0].min()) - float(xs_fit.max()), float(xs_fit.min()) - float(p[:, 0].max()))
+        gap = max(0.0, float(p[:, 0].min()) - x_hi, x_lo - float(p[:, 0].max()))
         tol = config.assoc_tol_m + 0.1 * gap
         tol = min(tol, 0.3 * config.min_lane_width_m + config.assoc_tol_m)
-        res_l = float(np.median(np.abs(p[:, 1] - _predict(theta, p[:, 0], True))))
-        res_r = float(np.median(np.abs(p[:, 1] - _predict(theta, p[:, 0], False))))
-        if shape is not None and np.isfinite(shape).all():
-            # Also try last frame's shape with this frame's offsets: seeds that are short, or a first fit
-            # bent by a dash end, extrapolate badly; the road's shape changes little between frames.
-            alt = _fit(np.concatenate(left)[:, :3], np.concatenate(right)[:, :3], config.rls_ridge, shape,
-                       force_shape=True)
-            res_l = min(res_l, float(np.median(np.abs(p[:, 1] - _predict(alt, p[:, 0], True)))))
-            res_r = min(res_r, float(np.median(np.abs(p[:, 1] - _predict(alt, p[:, 0], False)))))
+        # Median distance to the left and right line of each fit (one call: small-array medians are costly).
+        lines = [_predict(f, p[:, 0], side) for f in (theta, alt) if f is not None for side in (True, False)]
+        med = np.median(np.abs(p[:, 1] - np.array(lines)), axis=1)
+        res_l, res_r = float(med[0::2].min()), float(med[1::2].min())
         if min(res_l, res_r) < tol:
             (left if res_l <= res_r else right).append(p)
-            theta = _fit(np.concatenate(left), np.concatenate(right), config.rls_ridge, shape)
+            theta, alt, x_lo, x_hi = fits()
         else:
             other.append(p)
     other_p = np.concatenate(other) if other else np.zeros((0, 3))
