@@ -18,6 +18,21 @@ def _median(xs: list[float]) -> float:
     return float(np.median(a)) if a.size else math.nan
 
 
+def _worst_frame(t: np.ndarray, err: np.ndarray, ok: np.ndarray, t_steps: np.ndarray,
+                 s_steps: np.ndarray) -> dict[str, float]:
+    """The camera frame with the largest |Δ error| among those with an estimate: ``offset_error_max_m``, its
+    time ``offset_error_max_t_s`` and arc length ``offset_error_max_s_m`` (of the control step at or after
+    it; NaN without steps). Empty when no frame has an estimate."""
+    if not ok.any():
+        return {}
+    j = int(np.argmax(np.where(ok, np.abs(err), -np.inf)))
+    s = math.nan
+    if len(t_steps):
+        s = float(s_steps[min(int(np.searchsorted(t_steps, t[j])), len(t_steps) - 1)])
+    return {"offset_error_max_m": float(abs(err[j])), "offset_error_max_t_s": float(t[j]),
+            "offset_error_max_s_m": s}
+
+
 @dataclass
 class DriveLog:
     """Per-frame and per-control-step records of one drive."""
@@ -106,6 +121,9 @@ class DriveLog:
                 offset_source=_most_common([s for s in f["offset_source"] if s]),
                 perception_invalid_frames=int((~f["valid"].astype(bool)).sum()),
                 camera_blank_frames=int(f["blank"].astype(bool).sum()))
+            d_err = f["offset"].astype(float) - f["gt_offset"].astype(float)
+            out.update(_worst_frame(f["t"].astype(float), d_err, off_ok, g["t"].astype(float),
+                                    g["s"].astype(float)))
             valid = f["valid"].astype(bool)
             # A dropout is a run of consecutive frames without a valid estimate.
             starts = valid[:-1] & ~valid[1:] if n > 1 else np.zeros(0, bool)
@@ -117,8 +135,10 @@ class DriveLog:
         m = len(g["t"])
         if m:
             e = g["lat_err"].astype(float)
+            k = int(np.argmax(np.abs(e)))  # the worst control step: when and where
             out.update(lateral_error_rms_m=float(np.sqrt(np.mean(e**2))),
-                       lateral_error_max_m=float(np.abs(e).max()), lateral_error_mean_m=float(np.mean(e)))
+                       lateral_error_max_m=float(np.abs(e[k])), lateral_error_mean_m=float(np.mean(e)),
+                       lateral_error_max_t_s=float(g["t"][k]), lateral_error_max_s_m=float(g["s"][k]))
             # Departure: the body crosses a line of the host's lane (rising edges count).
             out_of_lane = np.abs(e) + self.car_half_width_m > half_lane_m
             out["lane_departures"] = int((out_of_lane[1:] & ~out_of_lane[:-1]).sum() + int(out_of_lane[0]))

@@ -45,6 +45,7 @@ def test_drive_metrics_steps_departures():
     m = log.summary(1.8)
     assert m["lane_departures"] == 2
     assert m["lateral_error_max_m"] == pytest.approx(0.95)
+    assert m["lateral_error_max_t_s"] == pytest.approx(0.04) and m["lateral_error_max_s_m"] == 2.0  # the first
     assert m["lateral_error_rms_m"] == pytest.approx(math.sqrt(np.mean(np.square(errs))))
     assert m["mpc_solve_ms_median"] == pytest.approx(0.2)
     assert m["mae_offset_tracked_m"] == pytest.approx(0.01)
@@ -57,3 +58,26 @@ def test_drive_moving_average_ignores_gaps():
     avg = moving_average(x, 3)
     np.testing.assert_allclose(avg, [1.0, 2.0, 4.0, 4.0, 5.0])
     assert np.isnan(moving_average(np.array([np.nan, np.nan]), 11)).all()
+
+
+def test_drive_metrics_name_the_worst_frame_when_and_where():
+    log = DriveLog(lane_width_m=3.6, car_half_width_m=0.9)
+    errors = [0.01, -0.30, 0.05, math.nan]        # frame 1 is the worst; frame 3 has no estimate (a far "error")
+    for i, de in enumerate(errors):
+        t = 0.1 * i
+        est = PathEstimate(valid=False, reason="no lane pixels", t=t) if math.isnan(de) else \
+            PathEstimate.from_ground_truth(0.2 + de, 0.0, 0.0, t=t)
+        log.add_frame(t, _gt(0.2, 0.0), est, 5.0, blank=False)
+    for i in range(8):                             # control steps every 0.05 s at s = 100 + 2 i
+        log.add_step(0.05 * i, VehicleState(vx=40.0, t=0.05 * i), 0.0, 100.0 + 2.0 * i, 0.0, 0.0,
+                     {"path_status": "fresh"}, {}, 0.3, None)
+    m = log.summary(1.8)
+    assert m["offset_error_max_m"] == pytest.approx(0.30)
+    assert m["offset_error_max_t_s"] == pytest.approx(0.1) and m["offset_error_max_s_m"] == pytest.approx(104.0)
+    assert "worst frame's Δ error [cm]" in format_table(m)
+
+
+def test_drive_metrics_without_an_estimate_have_no_worst_frame():
+    log = DriveLog(lane_width_m=3.6, car_half_width_m=0.9)
+    log.add_frame(0.0, _gt(0.2, 0.0), PathEstimate(valid=False, reason="no lane pixels", t=0.0), 5.0, blank=True)
+    assert "offset_error_max_m" not in log.summary(1.8)
