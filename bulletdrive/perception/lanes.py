@@ -374,8 +374,8 @@ def _grow(clusters: list, used: tuple[int, ...], left: list[np.ndarray], right: 
         """The parallel fit of the lines so far, the fit with last frame's shape, and their x range."""
         lp, rp = np.concatenate(left), np.concatenate(right)
         theta = _fit(lp, rp, config.rls_ridge, shape)
-        # Also tried: last frame's shape with this frame's offsets. Seeds that are short, or a first fit
-        # bent by a dash end, extrapolate badly; the road's shape changes little between frames.
+        # Each cluster is also tried against last frame's shape with this frame's offsets: seeds that are
+        # short, or a first fit bent by a dash end, extrapolate badly; the road's shape changes little.
         alt = _fit(lp, rp, config.rls_ridge, shape, force_shape=True) if use_shape else None
         xs = np.concatenate([lp[:, 0], rp[:, 0]])
         return theta, alt, float(xs.min()), float(xs.max())
