@@ -18,6 +18,19 @@ RENDERERS: tuple[str, ...] = ("auto", "egl", "tiny")
 """Renderer kinds (``sim.render.RENDERER_KINDS``)."""
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help that shows an option's default once: appended as ``(default: X)`` unless the help text already
+    names it, and never for a flag, a required option or one without a default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if ("default" in text or d is None or d is argparse.SUPPRESS or isinstance(d, bool) or action.required
+                or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)" if text else "(default: %(default)s)"
+
+
 def command_line() -> str:
     """This process's command line as a user would type it (``bulletdrive drive --seed 3``), for reports."""
     import shlex

@@ -29,6 +29,11 @@ PRESETS: dict[str, TrackSpec] = {
                          max_radius_m=250.0, curviness=0.75),
     "train-6": TrackSpec(seed=106, length_m=1900.0, lanes=4, lane_width_m=3.5, min_radius_m=80.0,
                          max_radius_m=300.0, curviness=0.65),
+    # highway-like training tracks (what real highway cameras see: many lanes, radii of 400 m and more)
+    "train-7": TrackSpec(seed=107, length_m=6000.0, lanes=5, lane_width_m=3.7, min_radius_m=500.0,
+                         max_radius_m=1500.0, curviness=0.7),
+    "train-8": TrackSpec(seed=108, length_m=4500.0, lanes=4, lane_width_m=3.6, min_radius_m=400.0,
+                         max_radius_m=1000.0, curviness=0.75),
     # the test track: 3 lanes, 3919 m like the paper's Track 7, curvature up to 1/60 m
     "track7": TrackSpec(seed=3, length_m=3919.0, lanes=3, lane_width_m=3.6, min_radius_m=60.0,
                         max_radius_m=150.0, curviness=0.8),

@@ -66,3 +66,16 @@ def test_every_json_quiet_runtime_renderer_option_comes_from_the_helpers():
                     seen += 1
                     assert tuple(a.choices) == cli_options.RENDERERS, name
     assert seen >= 6
+
+
+def test_help_formatter_states_each_default_once():
+    p = argparse.ArgumentParser(prog="x", formatter_class=cli_options.DefaultsHelpFormatter)
+    p.add_argument("--seed", type=int, default=0, help="run seed")
+    p.add_argument("--renderer", default="auto", help="back end (default auto)")
+    p.add_argument("--camera", default=None, help="camera preset")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    text = " ".join(p.format_help().split())
+    assert "run seed (default: 0)" in text
+    assert "back end (default auto)" in text and "(default: auto)" not in text
+    assert "camera preset" in text and "(default: None)" not in text
+    assert "(default: False)" not in text

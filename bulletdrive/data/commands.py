@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from bulletdrive.cli_options import add_json, add_quiet, add_renderer
+from bulletdrive.cli_options import DefaultsHelpFormatter, add_json, add_quiet, add_renderer
 
 
 
@@ -20,7 +20,7 @@ def register(subparsers: Any) -> None:
         "changes) among agent cars, render the ego camera and write RGB frames with exact lane labels "
         "(ego-lane mask, per-line ids, TuSimple lanes, ground truth). Deterministic for a seed whatever the "
         "worker count; resumable: rerun the same command after an interruption.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument(
         "--tracks",

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
+from bulletdrive.cli_options import DefaultsHelpFormatter
 from bulletdrive.errors import BadInput
 
 if TYPE_CHECKING:
@@ -266,7 +267,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Unsupervised adaptation from unlabelled frames (no labels are read): batch-norm "
         "statistics re-estimation (bn) and self-training on confident pseudo-labels with style "
         "augmentation (self). Writes a checkpoint usable wherever a model path is accepted.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--model", default="dsunet", help="shipped model name (dsunet, unet) or checkpoint path")
     p.add_argument("--frames", nargs="+", required=True, metavar="DIR_OR_VIDEO",
                    help="image folders (recursive), image files and/or videos")

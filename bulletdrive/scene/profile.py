@@ -251,7 +251,7 @@ PRESETS: dict[str, SceneProfile] = {
     "plain": SceneProfile(),
     "realistic": SceneProfile(
         name="realistic",
-        camera=CameraRanges(fov_y_deg=(40.0, 62.0), height_m=(1.2, 1.8), pitch_deg=(1.0, 7.0),
+        camera=CameraRanges(fov_y_deg=(20.0, 62.0), height_m=(1.2, 1.8), pitch_deg=(-2.0, 7.0),
                             roll_deg=(-1.5, 1.5)),
         road=RoadRanges(enabled=True), paint=PaintRanges(enabled=True), roadside=RoadsideRanges(enabled=True),
         light=LightRanges(enabled=True), traffic=TrafficRanges(enabled=True), effects=EffectRanges(enabled=True),
