@@ -104,3 +104,17 @@ def test_realistic_draws_are_seeded_and_in_range() -> None:
     assert min(lengths) < 5.0 and max(lengths) > 9.0  # cars, vans and trucks
     drive = SceneUnit.for_drive(prof, 5, _Track(), Camera())
     assert drive.camera == Camera()  # a drive keeps the camera its perception is calibrated to
+
+
+def test_realistic_camera_ranges_hold_the_real_camera_presets():
+    import math
+
+    from bulletdrive.cameras import load_camera
+
+    c = PRESETS["realistic"].camera
+    for name in ("tusimple", "udacity"):
+        cam = load_camera(name)
+        fov = math.degrees(2 * math.atan(0.5 * cam.height / cam.fy))
+        assert c.fov_y_deg[0] <= fov <= c.fov_y_deg[1], (name, fov)
+        assert c.pitch_deg[0] <= math.degrees(cam.mount.pitch_rad) <= c.pitch_deg[1], name
+        assert c.height_m[0] <= cam.mount.z_m <= c.height_m[1], name

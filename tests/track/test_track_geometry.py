@@ -188,3 +188,10 @@ def test_highway_is_gentle_and_training_tracks_vary():
     assert {t.n_lanes for t in train} >= {2, 3, 4}
     assert all(3.3 <= t.lane_width_m <= 3.9 and 1500 <= t.length_m <= 3000 + 1e-6 for t in train)
     assert len({round(t.max_abs_curvature, 5) for t in train}) >= 5
+
+
+def test_highway_like_training_tracks_are_wide_and_gentle():
+    for name, lanes in (("train-7", 5), ("train-8", 4)):
+        t = load_track(name)
+        assert t.n_lanes == lanes and t.max_abs_curvature <= 1 / 400.0 + 1e-12
+        assert 3.5 <= t.lane_width_m <= 3.75 and t.closure_error_m() < 1e-3
