@@ -5,6 +5,7 @@ Steps (each a `bulletdrive` command, printed before it runs, so the log is the r
 1. collect training frames on train-1..train-6 (with agents): the realistic randomised scene
    (`--scene realistic`: road textures, roadside distractors, light, camera effects, and per-unit camera
    intrinsics/mounts) at 16:9 (640x360, real highway cameras) and 4:3 (640x480) -> WORK/train_real_{169,43},
+   and at 16:9 on the highway-like tracks train-7, train-8 with 10 agents -> WORK/train_highway_169,
    plus the plain scene (domain randomisation only) once with each renderer (EGL, what `auto` picks, and
    TinyRenderer) so the weights serve both -> WORK/train_{egl,tiny}
 2. collect held-out test frames on track7 with agents (other seeds): EGL -> WORK/track7 (the headline
@@ -32,6 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 TRAIN_TRACKS = "train-1,train-2,train-3,train-4,train-5,train-6"
+HIGHWAY_TRACKS = "train-7,train-8"  # many lanes, radii >= 400 m: what real highway cameras see
 
 
 def sh(cmd: list[str]) -> None:
@@ -59,6 +61,8 @@ def main() -> int:
     ap.add_argument("--train-frames", type=int, default=1800, help="plain-scene frames per renderer")
     ap.add_argument("--real-frames", type=int, default=1800, help="realistic-scene frames at 16:9")
     ap.add_argument("--real43-frames", type=int, default=600, help="realistic-scene frames at 4:3")
+    ap.add_argument("--highway-frames", type=int, default=1000,
+                    help="realistic-scene frames at 16:9 on the highway-like tracks train-7, train-8 (10 agents)")
     ap.add_argument("--scene", default="realistic", help="scene profile of the realistic sets")
     ap.add_argument("--augment", default="transfer", choices=("basic", "transfer"))
     ap.add_argument("--init-dir", type=Path, help="start each model from <init-dir>/<model>.safetensors")
@@ -88,12 +92,14 @@ def main() -> int:
         sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(args.train_frames), "--out",
             str(d), "--workers", str(args.workers), "--seed", seed, "--agents", "6", "--renderer", renderer,
             "--quiet"])
-    for name, res, seed, n in (("train_real_169", "640x360", "21", args.real_frames),
-                               ("train_real_43", "640x480", "22", args.real43_frames)):
+    for name, tracks, res, seed, agents, n in (
+            ("train_real_169", TRAIN_TRACKS, "640x360", "21", "6", args.real_frames),
+            ("train_real_43", TRAIN_TRACKS, "640x480", "22", "6", args.real43_frames),
+            ("train_highway_169", HIGHWAY_TRACKS, "640x360", "41", "10", args.highway_frames)):
         if n > 0:
             train_dirs.append(work / name)
-            sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(n), "--out", str(work / name),
-                "--workers", str(args.workers), "--seed", seed, "--agents", "6", "--renderer", "egl",
+            sh(["bulletdrive", "collect", "--tracks", tracks, "--frames", str(n), "--out", str(work / name),
+                "--workers", str(args.workers), "--seed", seed, "--agents", agents, "--renderer", "egl",
                 "--resolution", res, "--scene", args.scene, "--frames-per-unit", "25", "--quiet"])
     for d, renderer, seed, n in ((test_dir, "egl", "7", args.test_frames),
                                  (test_tiny, "tiny", "8", args.test_tiny_frames)):
