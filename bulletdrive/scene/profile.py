@@ -101,6 +101,9 @@ class PaintRanges:
     """Probability that the leftmost (median) edge line is yellow."""
     wear: Range = (0.0, 0.7)
     """Paint wear (0 fresh, 1 patchy down to the asphalt)."""
+    dots_p: float = 0.35
+    """Probability that the dashed lane separators are Botts' dots instead (raised 10 cm markers every
+    1.22 m, as on many Californian highways; labelled like paint)."""
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -245,7 +248,7 @@ class SceneProfile:
         return dataclasses.replace(self, randomization=dataclasses.replace(self.randomization, enabled=False))
 
 
-SCENERY_VERSION = 1  # bump when the scenery builder's output changes (invalidates caches)
+SCENERY_VERSION = 2  # bump when the scenery builder's output changes (invalidates caches)
 
 PRESETS: dict[str, SceneProfile] = {
     "plain": SceneProfile(),

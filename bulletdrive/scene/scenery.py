@@ -25,6 +25,8 @@ from bulletdrive.scene import textures as tx
 from bulletdrive.scene.profile import SceneProfile
 from bulletdrive.track.mesh import (
     PAINT_LIFT_M,
+    botts_dot_centres,
+    botts_dots_mesh,
     cache_root,
     cached_build,
     mesh_cache_dir,
@@ -163,7 +165,7 @@ def _draw_side(rng: np.random.Generator, prof: SceneProfile, left: bool) -> Side
 def build_variant(track: Track, prof: SceneProfile, variant: int, out: Path) -> None:
     """Write the scenery files of ``variant`` of ``track`` under ``prof`` into ``out`` (bytes depend only on
     the three). The parts draw from one generator in a fixed order: road, paint, side layouts, verges and
-    ground, barriers, curbs and rails, props."""
+    ground, barriers, curbs and rails, props, Botts' dots."""
     rng = np.random.default_rng([int(track.spec.seed), int(variant), int(prof.scenery_digest(), 16) % 2**32])
     b = _Build(track, rng, out, stations(track), track.road_half_width_m + track.spec.shoulder_m)
     b.meta.update(variant=variant, track_geometry=_geometry_key(track)[:20])
@@ -184,6 +186,8 @@ def build_variant(track: Track, prof: SceneProfile, variant: int, out: Path) -> 
             write_textured_obj(pm, "props", "palette.png", out)
             b.files["props"] = "props.obj"
         b.meta["sides"] = {str(k): v.__dict__ for k, v in sides.items()}
+    if prof.paint.enabled:
+        b.botts_dots(prof)
     b.meta["files"] = b.files
     atomic_write_text(out / MARKER, json.dumps(b.meta, indent=2, sort_keys=True) + "\n")
 
@@ -233,13 +237,31 @@ class _Build:
         self.meta["road"] = {"shoulder": shoulder}
 
     def paint(self, prof: SceneProfile) -> None:
-        """New paint textures (the line meshes stay the track's own: exact label geometry)."""
+        """New paint textures (the line meshes stay the track's own, or become Botts' dots: :meth:`botts_dots`)."""
         pp, rng = prof.paint, self.rng
         yellow = bool(rng.random() < pp.yellow_left_p)
         wear = float(rng.uniform(*pp.wear))
         _png(self.out / "paint_white.png", tx.paint_texture(rng, yellow=False, wear=wear))
         _png(self.out / "paint_yellow.png", tx.paint_texture(rng, yellow=True, wear=wear))
         self.meta["paint"] = {"yellow_left": yellow, "wear": wear}
+
+    def botts_dots(self, prof: SceneProfile) -> None:
+        """With probability ``dots_p``, Botts' dots instead of the dashes of every dashed line (drawn last, so
+        the other parts' draws do not depend on it): meshes ``line_<j>_dots.obj`` that the loader uses as
+        those lines' bodies."""
+        dotted = bool(self.rng.random() < prof.paint.dots_p)
+        phase = float(self.rng.random())
+        lines: dict[str, str] = {}
+        if dotted:
+            image = np.asarray(Image.open(self.out / "paint_white.png").convert("RGB"))
+            for j in range(self.track.n_lanes + 1):
+                if not self.track.is_dashed(j):
+                    continue
+                mesh = botts_dots_mesh(self.track, j, botts_dot_centres(self.track, j, phase), image)
+                if mesh is not None:
+                    write_textured_obj(mesh, f"line_{j}_dots", "paint_white.png", self.out)
+                    lines[str(j)] = f"line_{j}_dots.obj"
+        self.meta["paint"] = {**dict(self.meta.get("paint") or {}), "dots": dotted, "dots_lines": lines}
 
     def verges_and_ground(self, sides: dict[int, SideLayout]) -> None:
         """A verge strip beyond each road edge and the track's ground mesh with a new texture."""
@@ -376,13 +398,17 @@ def variant_dir(track: Track, prof: SceneProfile, variant: int) -> Path:
 
 def _line_files(track: Track, vdir: Path) -> dict[int, Path]:
     """Line OBJs of ``track`` (its paint width) pointing at the variant's paint textures: copies of the track
-    cache's line meshes (same geometry) next to the variant's PNGs."""
+    cache's line meshes (same geometry) next to the variant's PNGs, or the variant's Botts' dots."""
     meta = json.loads((vdir / MARKER).read_text())
     yellow = bool(meta.get("paint", {}).get("yellow_left", False))
+    dots = {int(j): vdir / f for j, f in meta.get("paint", {}).get("dots_lines", {}).items()}
     src = mesh_cache_dir(track)
     out: dict[int, Path] = {}
     w = f"{track.spec.line_width_m:.4f}"
     for j in range(track.n_lanes + 1):
+        if j in dots:
+            out[j] = dots[j]
+            continue
         stem = f"line_{j}_w{w}"
         obj = vdir / f"{stem}.obj"
         if not obj.is_file():

@@ -40,6 +40,12 @@ _GL_W = 0.5 * _GL_W
 _N_HILLS = 2  # elevation: this many smooth hills per lap
 
 
+BOTTS_DOT_M = 0.10
+"""Side of a Botts' dot (a raised marker, drawn as a square) [m]."""
+BOTTS_SPACING_M = 1.22
+"""Distance between Botts' dots along a line [m] (4 ft, the Californian spacing)."""
+
+
 @dataclass(frozen=True)
 class MarkPiece:
     """One painted stripe of a lane line over [s0, s1] of the centerline [m]: lateral offset from the line

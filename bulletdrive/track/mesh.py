@@ -32,7 +32,7 @@ from scipy import ndimage
 from trimesh.exchange.obj import export_obj
 
 from bulletdrive.io import atomic_write_bytes, atomic_write_text
-from bulletdrive.track.geometry import Track
+from bulletdrive.track.geometry import BOTTS_DOT_M, BOTTS_SPACING_M, Track
 
 MESH_VERSION = 2  # bump when the mesher's output changes (invalidates caches)
 PAINT_LIFT_M = 0.005  # lane paint above the road surface [m]
@@ -193,6 +193,40 @@ def line_meshes(track: Track, tex: dict[str, np.ndarray]) -> dict[str, dict[int,
             png = "paint.png" if colour == "white" else f"paint_{colour}.png"
             out[colour][j] = _textured(*_merge(parts), "paint", tex[png])
     return out
+
+
+def botts_dot_centres(track: Track, j: int, phase: float = 0.0, max_gap_m: float = 15.0) -> np.ndarray:
+    """Arc lengths [m] of Botts' dots replacing the dashes of line ``j``: every ``BOTTS_SPACING_M`` over each
+    run of dashes (dashes closer than ``max_gap_m`` are one run), shifted by ``phase`` in [0, 1) spacings."""
+    iv = sorted((p.s0, p.s1) for p in track.mark_pieces(j) if p.type != "solid")
+    runs: list[list[float]] = []
+    for a, b in iv:
+        if runs and a - runs[-1][1] <= max_gap_m:
+            runs[-1][1] = max(runs[-1][1], b)
+        else:
+            runs.append([a, b])
+    half = 0.5 * BOTTS_DOT_M
+    out = [np.arange(a + half + phase * BOTTS_SPACING_M, b - half, BOTTS_SPACING_M) for a, b in runs]
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def botts_dots_mesh(track: Track, j: int, centres: np.ndarray, image: np.ndarray) -> trimesh.Trimesh | None:
+    """Square dots of side ``BOTTS_DOT_M`` centred on line ``j`` at arc lengths ``centres`` (one quad each)."""
+    if len(centres) == 0:
+        return None
+    h = 0.5 * BOTTS_DOT_M
+    d = np.asarray(track.line_d_at(j, centres), dtype=float)
+    keep = np.isfinite(d)
+    c, d = centres[keep], d[keep]
+    ss = np.stack([c - h, c - h, c + h, c + h], axis=1)
+    dd = np.stack([d - h, d + h, d - h, d + h], axis=1)
+    p = track.pose(ss, dd)
+    verts = p[..., :3].reshape(-1, 3).copy()
+    verts[:, 2] += PAINT_LIFT_M
+    uv = np.tile(np.array([[0.45, 0.45], [0.55, 0.45], [0.45, 0.55], [0.55, 0.55]]), (len(c), 1))  # one paint patch
+    a = 4 * np.arange(len(c))[:, None]
+    faces = np.concatenate([a + [0, 2, 3], a + [0, 3, 1]]).reshape(-1, 3)
+    return _textured(verts, faces, uv, "paint", image)
 
 
 def ground_mesh(track: Track, road: trimesh.Trimesh, tex: dict[str, np.ndarray]) -> trimesh.Trimesh:

@@ -30,6 +30,7 @@ import numpy as np
 from scipy.special import fresnel
 
 from bulletdrive.errors import BadInput
+from bulletdrive.track.geometry import BOTTS_DOT_M, BOTTS_SPACING_M
 
 log = logging.getLogger(__name__)
 
@@ -289,11 +290,10 @@ def _parse_mark(ctx: _Ctx, el: ET.Element, what: str, inner: int) -> RoadMark:
             stripes.append(Stripe(ctx.num(ln, "tOffset", what, 0.0), w, dash, gap,
                                   ctx.num(ln, "sOffset", what, 0.0)))
         return RoadMark(s_off, typ, colour, tuple(stripes))
-    if typ == "botts dots":
-        ctx.ignore("roadMark type 'botts dots' (painted as a broken line)")
-        kinds = ["broken"]
-    else:
-        kinds = typ.split()
+    if typ == "botts dots":  # raised markers: square dots of the mesh module's size and spacing
+        return RoadMark(s_off, typ, colour, (Stripe(0.0, BOTTS_DOT_M, BOTTS_DOT_M,
+                                                    BOTTS_SPACING_M - BOTTS_DOT_M),))
+    kinds = typ.split()
     if len(kinds) == 1:
         offs = [0.0]
     else:  # two stripes, a stripe width apart; the first is the inner (centre lane: the left) one

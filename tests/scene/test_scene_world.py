@@ -95,3 +95,39 @@ def test_drive_on_the_realistic_scene(tmp_path) -> None:
     prof.write_text('base = "realistic"\nvariants = 1\n')
     m = run_drive(model="oracle", track="track7", agents=2, distance_m=20.0, progress=False, scene=str(prof))
     assert m["completed"] and m["frames"] >= 5
+
+
+def test_botts_dots_variant_replaces_the_dashes_and_is_labelled(track) -> None:
+    import trimesh
+
+    from bulletdrive.scene.scenery import MARKER, variant_dir
+    from bulletdrive.sim.labels import make_labels
+    from bulletdrive.sim.render import Renderer
+    from bulletdrive.sim.world import World, WorldConfig
+    from bulletdrive.track.geometry import BOTTS_DOT_M, BOTTS_SPACING_M
+
+    dots = dataclasses.replace(SMALL_SCENE, name="test-dots",
+                               paint=dataclasses.replace(SMALL_SCENE.paint, dots_p=1.0))
+    su = SceneUnit.draw(dots, np.random.SeedSequence(4), track, Camera().scaled(160, 120))
+    vdir = variant_dir(track, dots, su.variant)
+    paint = json.loads((vdir / MARKER).read_text())["paint"]
+    dashed = [j for j in range(track.n_lanes + 1) if track.is_dashed(j)]
+    assert paint["dots"] and sorted(map(int, paint["dots_lines"])) == dashed and dashed
+    j = dashed[0]
+    v = trimesh.load(vdir / paint["dots_lines"][str(j)], force="mesh", process=False).vertices
+    s, d = track.frenet(v[:, :2])
+    assert np.abs(d - track.line_d(j)).max() <= 0.5 * BOTTS_DOT_M + 1e-3   # on the line, 10 cm wide
+    centres = np.sort(s.reshape(-1, 4).mean(axis=1))
+    gaps = np.diff(centres)
+    assert np.median(gaps) == pytest.approx(BOTTS_SPACING_M, abs=1e-3)  # every 1.22 m ...
+    assert len(centres) >= 0.9 * track.length_m / BOTTS_SPACING_M      # ... over the whole line
+    with World(su.track_for(track), su.world_config(WorldConfig(renderer="auto", n_agents=0))) as w:
+        host = w.spawn_host(40.0, 0)
+        su.dress(w)
+        assert len(w.line_bodies) == track.n_lanes + 1
+        cam = su.camera
+        r = Renderer(w, cam, w.render_kind)
+        res = r.render(host.pose_matrix(), depth=True)
+        lab = make_labels(w, host, cam, res.seg)
+        assert (lab.lanes > 0).sum() == np.isin(res.seg, list(w.line_bodies)).sum() > 0  # dots are labelled
+        r.close()

@@ -164,3 +164,20 @@ def test_import_command_writes_a_loadable_folder(tmp_path) -> None:
     assert summary["route"] == ["A+", "B+"] and summary["ignored"] == ["<signals>"]
     assert (out / "track.json").is_file() and (out / "meshes" / "line_1_yellow.obj").is_file()
     assert isinstance(load_track(out), RoadTrack)
+
+
+def test_botts_dots_road_mark_is_a_row_of_dots(tmp_path) -> None:
+    from bulletdrive.track.geometry import BOTTS_DOT_M, BOTTS_SPACING_M
+
+    text = (DATA / "two_roads.xodr").read_text()
+    assert text.count('type="broken" color="yellow"') >= 1
+    f = tmp_path / "dots.xodr"
+    f.write_text(text.replace('type="broken" color="yellow"', 'type="botts dots" color="standard"'))
+    tr = road_from_xodr(f)
+    pieces = tr.mark_pieces(1)
+    assert {pc.type for pc in pieces} == {"botts dots"} and {pc.colour for pc in pieces} == {"white"}
+    assert all(pc.width_m == BOTTS_DOT_M and pc.s1 - pc.s0 == pytest.approx(BOTTS_DOT_M) for pc in pieces[:-1])
+    starts = np.array([pc.s0 for pc in pieces])
+    gaps = np.diff(starts)   # every 1.22 m (the pattern restarts where road B begins)
+    assert np.median(gaps) == pytest.approx(BOTTS_SPACING_M) and gaps.max() <= BOTTS_SPACING_M + 1e-9
+    assert len(pieces) >= 0.95 * tr.length_m / BOTTS_SPACING_M and tr.is_dashed(1)
