@@ -143,7 +143,8 @@ def plot_curve(history: dict, path: Path, title: str) -> None:
         ax.plot(steps[k - 1:], smooth, color="C0", label=f"loss ({k}-step mean)")
     ax.set_xlabel("step")
     ax.set_ylabel("eq. 1 loss")
-    ax.set_yscale("log")
+    if (loss > 0).any():  # a log axis needs a positive value (a run of zero-loss steps has none)
+        ax.set_yscale("log")
     ax.set_title(title)
     if history["val"]:
         ax2 = ax.twinx()
