@@ -290,7 +290,7 @@ def _parse_mark(ctx: _Ctx, el: ET.Element, what: str, inner: int) -> RoadMark:
             stripes.append(Stripe(ctx.num(ln, "tOffset", what, 0.0), w, dash, gap,
                                   ctx.num(ln, "sOffset", what, 0.0)))
         return RoadMark(s_off, typ, colour, tuple(stripes))
-    if typ == "botts dots":  # raised markers: square dots of the mesh module's size and spacing
+    if typ == "botts dots":  # raised markers: a row of square dots (track.geometry: size, spacing)
         return RoadMark(s_off, typ, colour, (Stripe(0.0, BOTTS_DOT_M, BOTTS_DOT_M,
                                                     BOTTS_SPACING_M - BOTTS_DOT_M),))
     kinds = typ.split()
