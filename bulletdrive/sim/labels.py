@@ -7,8 +7,11 @@ never labelled. From that:
 - ``lanes``: per-pixel line ids relative to the host's lane k (docs/architecture.md): 1 ego-left (line k+1),
   2 ego-right (line k), 3 next left (k+2), 4 next right (k-1), 5 (k+3), 6 (k-2), ...; 0 background.
 - ``mask``: 1 where ``lanes`` is 1 or 2 (the two lines bounding the ego lane, the paper's label).
-- TuSimple lanes: for each visible line, the x of the centroid of its pixels in each ``h_samples`` row
-  (-2 where the row shows none of it), lines ordered left to right.
+- TuSimple lanes, in the TuSimple convention (a lane is the line's course, not its paint: the real
+  benchmark's labels run through the gaps between dashes): for each visible line, x of its exact projected
+  geometry at each ``h_samples`` row, from the farthest row where its paint is seen down to where it leaves
+  the image (-2 outside that extent), lines ordered left to right (:func:`tusimple_course`).
+  :func:`tusimple_from_lanes` gives the paint-only samples (the centroid of the line's pixels per row).
 - ``gt``: the host's exact lane-relative state from the track geometry (``World.ground_truth``).
 
 On imported roads (the general road model) line indices may skip lanes that do not exist at the host's s (a
@@ -52,7 +55,8 @@ class FrameLabels:
     lanes: np.ndarray
     """Per-pixel line ids (see module docstring), 0 background."""
     tusimple_lanes: list[list[int]]
-    """Per visible line (left to right): x [px] per ``h_samples`` row, -2 where not visible."""
+    """Per visible line (left to right): x [px] of the line's course per ``h_samples`` row, -2 beyond its
+    visible extent (:func:`tusimple_course`)."""
     h_samples: list[int]
     """Image rows of the TuSimple samples [px]."""
     gt: LaneGroundTruth
@@ -136,6 +140,49 @@ def tusimple_from_lanes(
     return [out[i] for i in order], order
 
 
+#: How far ahead [m] of the host a line's course is projected for the TuSimple lanes.
+COURSE_RANGE_M = 400.0
+
+
+def tusimple_course(track: Any, camera: Camera, T_world_vehicle: np.ndarray, s_host: float,
+                    lines: dict[int, int], lanes: np.ndarray, h_samples: list[int],
+                    step_m: float = 0.5) -> dict[int, list[int]]:
+    """TuSimple lanes of the listed lines (``lanes`` id -> line j): x [px] where line j's exact course (the
+    track geometry through ``camera`` on the vehicle at ``T_world_vehicle``, lens distortion included)
+    crosses each ``h_samples`` row, nearest crossing first; -2 above the farthest row where the id's paint
+    is visible in ``lanes``, outside the image (unless the row shows the paint: then the border column), or
+    where the course does not reach the row. Gaps between
+    dashes and occlusions are bridged, as in the TuSimple benchmark's labels."""
+    W = camera.width
+    rows = np.asarray(h_samples, dtype=float)
+    s = s_host + np.arange(0.0, COURSE_RANGE_M + step_m, step_m)
+    if not getattr(track, "closed", True):
+        s = s[s <= float(track.length_m)]
+    out: dict[int, list[int]] = {}
+    for lid, j in lines.items():
+        vis = np.nonzero((lanes == lid).any(axis=1))[0]
+        xs = np.full(len(rows), -2, dtype=int)
+        if len(vis) and len(s) >= 2:
+            pts = track.pose(s, track.line_d_at(j, s))[:, :3]
+            uv, depth = camera.project_world(pts, T_world_vehicle)
+            ok = depth > 0.1
+            u, v = uv[:, 0], uv[:, 1]
+            top = int(vis.min())
+            for k, r in enumerate(rows):
+                if r < top:
+                    continue
+                a, b = v[:-1] - r, v[1:] - r
+                seg = np.nonzero(ok[:-1] & ok[1:] & (a * b <= 0) & (a != b))[0]
+                if not len(seg):
+                    continue
+                i = int(seg[0])
+                x = u[i] + (u[i + 1] - u[i]) * (r - v[i]) / (v[i + 1] - v[i])
+                if -0.5 <= x < W - 0.5 or (lanes[int(r)] == lid).any():  # (paint seen: a centre just outside)
+                    xs[k] = min(max(int(math.floor(x + 0.5)), 0), W - 1)
+        out[lid] = xs.tolist()
+    return out
+
+
 def make_labels(
     world: Any, host: Any, camera: Camera, seg: np.ndarray, h_samples: list[int] | None = None
 ) -> FrameLabels:
@@ -153,7 +200,12 @@ def make_labels(
     hs = list(h_samples) if h_samples is not None else default_h_samples(camera)
     # Left to right in the world: highest line rank first.
     order = list(dict.fromkeys(line_label_id(r, rank) for r in sorted(set(ranks.values()), reverse=True)))
-    tl, ids = tusimple_from_lanes(lanes, hs, line_order=order)
+    seen = set(np.unique(lanes).tolist()) - {0}  # any paint of the line, not only in sample rows (dots)
+    line_of = {line_label_id(r, rank): j for j, r in ranks.items()}
+    course = tusimple_course(track, camera, host.pose_matrix(), float(gt.s_m),
+                             {i: line_of[i] for i in order if i in seen and i in line_of}, lanes, hs)
+    ids = [i for i in order if i in course and sum(x >= 0 for x in course[i]) >= 2]
+    tl = [course[i] for i in ids]
     return FrameLabels(mask=mask, lanes=lanes, tusimple_lanes=tl, h_samples=hs, gt=gt, tusimple_ids=ids)
 
 

@@ -82,6 +82,32 @@ def test_export_reads_back_like_tusimple(tusimple_export: Path) -> None:
         assert data.ground_truth(i)["offset_m"] == native.ground_truth(i)["offset_m"]
 
 
+def test_export_lanes_follow_the_course_through_dash_gaps(tusimple_export: Path) -> None:
+    """The exported lanes are the lines' courses (the TuSimple convention): wherever a line's paint is seen
+    in a sample row, the course is within a pixel and a half of the paint's centroid; rows between dashes
+    hold points too, and no lane starts above its farthest visible paint."""
+    from bulletdrive.sim.labels import tusimple_from_lanes
+
+    native = open_dataset(tusimple_export)
+    bridged = 0
+    for i in range(len(native)):
+        ts = native.frames[i]["tusimple"]
+        paint, pids = tusimple_from_lanes(native.lanes(i), ts["h_samples"])
+        for lid, lane in zip(ts["ids"], ts["lanes"]):
+            c = np.array(lane)
+            assert (c >= 0).sum() >= 2
+            if lid not in pids:
+                continue
+            p = np.array(paint[pids.index(lid)])
+            seen = p >= 0
+            assert np.all(c[seen] >= 0)
+            assert np.abs(c[seen] - p[seen]).max() <= 1.5
+            farthest_paint_row = np.nonzero((native.lanes(i) == lid).any(axis=1))[0].min()
+            assert ts["h_samples"][np.nonzero(c >= 0)[0].min()] >= farthest_paint_row
+            bridged += int(((c >= 0) & ~seen).sum())
+    assert bridged > 0
+
+
 def test_real_tusimple_labels_load(real_data: Path) -> None:
     root = real_data / "tusimple_0601"
     data = open_dataset(root)
