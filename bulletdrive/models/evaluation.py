@@ -97,7 +97,7 @@ class RealFrameScorer:
         h, w = prob.shape
         pts, ids = ds.lane_points(i)
         ego = [pts[ids.index(k)] for k in (1, 2) if k in ids]
-        pair = ego_pair_from_prob(prob, self.threshold)
+        pair = ego_pair_from_prob(prob, self.threshold, camera=self.camera_for(w, h))
         rec: dict[str, Any] = {"frame": ds.frames[i].get("raw_file", i)}
         if getattr(ds, "kind", "") == "tusimple":
             f = ds.frames[i]

@@ -162,25 +162,49 @@ def _runs(row: np.ndarray) -> np.ndarray:
     return 0.5 * (s + e - 1)
 
 
-def ego_pair_from_prob(prob: np.ndarray, threshold: float = 0.5, row_step: int = 1, gate_frac: float = 0.03,
-                       min_points: int = 6, max_gap_frac: float = 0.25) -> EgoPair:
+def ego_pair_from_prob(prob: np.ndarray, threshold: float = 0.5, camera: Any | None = None, row_step: int = 1,
+                       gate_frac: float = 0.03, min_points: int = 6, max_gap_frac: float = 0.4,
+                       window_frac: float = 0.1) -> EgoPair:
     """Decode the ego-left and ego-right lanes from a probability map (H, W): lane pixels at ``threshold``,
     runs per row, tracked from the bottom row up (each line starts at the run nearest the image centre on its
-    side, then follows the run nearest its linear prediction within ``gate_frac``·W; at most ``max_gap_frac``·H
-    rows without a run, so dashes are bridged); a quadratic x(y) is then fitted to each line's points and drawn
-    from its topmost point down to the bottom row (as a lane detector outputs a continuous lane)."""
+    side, then follows the run nearest the straight line fitted to its points of the last ``window_frac``·H
+    rows, within ``gate_frac``·W; at most ``max_gap_frac``·H rows without a run, so the gaps between dashes
+    are bridged). Each line is drawn as a lane detector outputs it: continuous, from its topmost point down to
+    the bottom row.
+
+    With ``camera`` (a flat road seen through a pinhole, lens distortion undone first) both lines are fitted
+    together by the lane model that shares the horizon row v_h: x = A/(v - v_h) + B + C_i (v - v_h) (a
+    parabolic lane on flat ground: A from the curvature, B from the heading, C_i from each line's offset), so
+    one dash per line still gives the lane's course. Without a camera each line gets its own quadratic x(v).
+    The choices (model, window, gap) were measured on simulated TuSimple-camera frames with exact labels
+    (docs/results.md), never on real labels."""
     H, W = prob.shape
-    lane = prob >= threshold
-    rows = np.arange(H - 1, -1, -row_step)
+    tracks = _track_lines(prob >= threshold, row_step, max(4.0, gate_frac * W), max_gap_frac * H,
+                          window_frac * H)
+    rows = np.arange(H, dtype=float)
+    pts = [np.array(tr) if len(tr) >= min_points else np.zeros((0, 2)) for tr in tracks]
+    if camera is not None and math.isfinite(camera.horizon_v()):
+        left, right = _shared_horizon_fit(pts, camera, H, W, min_points)
+    else:
+        left, right = (_quadratic_line(p, H, W) for p in pts)
+    both = np.isfinite(left) & np.isfinite(right)
+    crossed = both & (left >= right)
+    left[crossed] = np.nan
+    right[crossed] = np.nan
+    return EgoPair(rows.astype(int), left, right)
+
+
+def _track_lines(lane: np.ndarray, row_step: int, gate: float, max_gap: float,
+                 window: float) -> list[list[tuple[float, float]]]:
+    """The ego-left and ego-right lines' (x, v) points, tracked from the bottom row up (see
+    :func:`ego_pair_from_prob`)."""
+    H, W = lane.shape
     cx = (W - 1) / 2
-    gate = max(4.0, gate_frac * W)
     tracks: list[list[tuple[float, float]]] = [[], []]
     gaps = [0, 0]
     dead = [False, False]
-    for v in rows:
+    for v in range(H - 1, -1, -row_step):
         xs = _runs(lane[v])
-        if not len(xs):
-            gaps = [g + row_step for g in gaps]
         taken = set()
         for side in (0, 1):
             if dead[side]:
@@ -189,15 +213,12 @@ def ego_pair_from_prob(prob: np.ndarray, threshold: float = 0.5, row_step: int =
             if not tr:
                 cand = xs[xs < cx] if side == 0 else xs[xs >= cx]
                 if len(cand):
-                    x = cand.max() if side == 0 else cand.min()
-                    tr.append((float(x), float(v)))
+                    tr.append((float(cand.max() if side == 0 else cand.min()), float(v)))
                     gaps[side] = 0
                 continue
-            if len(tr) >= 2:
-                (x1, v1), (x2, v2) = tr[-2], tr[-1]
-                pred = x2 + (x2 - x1) * (v - v2) / (v2 - v1) if v2 != v1 else x2
-            else:
-                pred = tr[-1][0]
+            p = np.array(tr)
+            p = p[p[:, 1] <= p[-1, 1] + window]
+            pred = float(np.polyval(np.polyfit(p[:, 1], p[:, 0], 1), v)) if np.ptp(p[:, 1]) >= 2 else tr[-1][0]
             if len(xs):
                 k = int(np.argmin(np.abs(xs - pred)))
                 if abs(xs[k] - pred) <= gate and k not in taken:
@@ -205,28 +226,61 @@ def ego_pair_from_prob(prob: np.ndarray, threshold: float = 0.5, row_step: int =
                     taken.add(k)
                     gaps[side] = 0
                     continue
-            gaps[side] += row_step if len(xs) else 0
-            if gaps[side] > max_gap_frac * H:
+            gaps[side] += row_step
+            if gaps[side] > max_gap:
                 dead[side] = True
-    out = []
-    all_rows = np.arange(H, dtype=float)
-    for tr in tracks:
-        x = np.full(H, np.nan)
-        if len(tr) >= min_points:
-            p = np.array(tr)
-            deg = 2 if np.ptp(p[:, 1]) > 0.1 * H else 1
-            coef = np.polyfit(p[:, 1], p[:, 0], deg)
-            top = int(p[:, 1].min())
-            xs = np.polyval(coef, all_rows[top:])
-            xs[(xs < 0) | (xs > W - 1)] = np.nan
-            x[top:] = xs
-        out.append(x)
-    left, right = out
-    both = np.isfinite(left) & np.isfinite(right)
-    crossed = both & (left >= right)
-    left[crossed] = np.nan
-    right[crossed] = np.nan
-    return EgoPair(all_rows.astype(int), left, right)
+    return tracks
+
+
+def _quadratic_line(p: np.ndarray, H: int, W: int) -> np.ndarray:
+    """x per row of one line's own quadratic x(v) through its points ``p`` (N, 2), from its topmost point down."""
+    x = np.full(H, np.nan)
+    if len(p):
+        deg = 2 if np.ptp(p[:, 1]) > 0.1 * H else 1
+        coef = np.polyfit(p[:, 1], p[:, 0], deg)
+        top = int(p[:, 1].min())
+        xs = np.polyval(coef, np.arange(top, H, dtype=float))
+        xs[(xs < 0) | (xs > W - 1)] = np.nan
+        x[top:] = xs
+    return x
+
+
+def _shared_horizon_fit(pts: list[np.ndarray], camera: Any, H: int, W: int, min_points: int,
+                        margin_px: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """x per row of both lines from the shared-horizon lane model (see :func:`ego_pair_from_prob`), fitted by
+    least squares in undistorted pixels; the curvature term only where the points span 10 % of the rows."""
+    cam = camera.scaled(W, H) if (camera.width, camera.height) != (W, H) else camera
+    vh = cam.horizon_v()
+    ideal = [cam.undistort_pixels(p) if len(p) and cam.distorted else p for p in pts]
+    ideal = [p[p[:, 1] > vh + margin_px] if len(p) else p for p in ideal]
+    sides = [i for i in (0, 1) if len(ideal[i]) >= min_points]
+    out = [np.full(H, np.nan), np.full(H, np.nan)]
+    if not sides:
+        return out[0], out[1]
+    blocks, rhs = [], []
+    for k, i in enumerate(sides):
+        d = ideal[i][:, 1] - vh
+        a = np.zeros((len(d), 2 + len(sides)))
+        a[:, 0], a[:, 1], a[:, 2 + k] = 1.0 / d, 1.0, d
+        blocks.append(a)
+        rhs.append(ideal[i][:, 0])
+    A = np.vstack(blocks)
+    if max(np.ptp(ideal[i][:, 1]) for i in sides) < 0.1 * H:
+        A[:, 0] = 0.0
+    theta = np.linalg.lstsq(A, np.concatenate(rhs), rcond=None)[0]
+    for k, i in enumerate(sides):
+        top = float(pts[i][:, 1].min())
+        v = np.linspace(max(float(ideal[i][:, 1].min()), vh + margin_px), 2.0 * H, 4 * H)
+        d = v - vh
+        curve = np.column_stack([theta[0] / d + theta[1] + theta[2 + k] * d, v])
+        if cam.distorted:
+            curve = cam.distort_pixels(curve)
+        order = np.argsort(curve[:, 1])
+        r = np.arange(int(math.ceil(top)), H, dtype=float)
+        x = np.interp(r, curve[order, 1], curve[order, 0], left=np.nan, right=np.nan)
+        x[(x < 0) | (x > W - 1)] = np.nan
+        out[i][r.astype(int)] = x
+    return out[0], out[1]
 
 
 # ---------------------------------------------------------------------- paint-width labels

@@ -92,6 +92,52 @@ def test_ego_pair_decoding_bridges_dashes() -> None:
     assert np.nanmax(np.abs(pair.right[rows] - (xr + 0.5))) < 2.0
 
 
+def _dashed_lane(cam, a: float, heading: float, paint_m: float = 3.0, gap_m: float = 9.0, phase_m: float = 5.0):
+    """Paint mask of a curved lane's two dashed lines (y = a x^2 + heading x +- 1.85 in the vehicle frame, paint
+    0.15 m wide) through ``cam``, and each line's exact course x per image row (NaN where not in view)."""
+    import cv2
+
+    H, W = cam.height, cam.width
+    prob = np.zeros((H, W), np.float32)
+    x = np.linspace(2.0, 150.0, 3000)
+    course = []
+    for c in (1.85, -1.85):
+        y = a * x**2 + heading * x + c
+        uv, depth = cam.project_vehicle(np.column_stack([x, y, np.zeros_like(x)]))
+        for k in range(len(x) - 1):
+            if (x[k] + phase_m) % (paint_m + gap_m) < paint_m and depth[k] > 0:
+                ends = []
+                for dy in (-0.075, 0.075):
+                    q, _ = cam.project_vehicle(np.array([[x[k], y[k] + dy, 0], [x[k + 1], y[k + 1] + dy, 0]]))
+                    ends.append(q)
+                poly = np.array([ends[0][0], ends[0][1], ends[1][1], ends[1][0]])
+                cv2.fillConvexPoly(prob, np.round(poly).astype(np.int32), 1.0)
+        order = np.argsort(uv[:, 1])
+        xs = np.interp(np.arange(H), uv[order, 1], uv[order, 0], left=np.nan, right=np.nan)
+        course.append(xs)
+    return prob, course
+
+
+def test_ego_pair_with_the_camera_follows_the_lane_through_the_dash_gaps() -> None:
+    """A narrow camera (the TuSimple-like preset at 640x360) sees one or two dashes per line: with the camera
+    the shared-horizon lane model draws both lines' courses through the gaps, down to the bottom row."""
+    from bulletdrive.cameras import load_camera
+
+    cam = load_camera("tusimple").pinhole().scaled(640, 360)
+    prob, (left, right) = _dashed_lane(cam, a=1.0 / 3000, heading=0.01)
+    pair = ego_pair_from_prob(prob, camera=cam)
+    rows = np.arange(int(cam.horizon_v()) + 30, cam.height)
+    rows = rows[np.isfinite(left[rows]) & np.isfinite(right[rows])]
+    assert len(rows) > 100
+    assert np.isfinite(pair.left[rows]).all() and np.isfinite(pair.right[rows]).all()
+    assert np.abs(pair.left[rows] - left[rows]).max() < 1.0
+    assert np.abs(pair.right[rows] - right[rows]).max() < 1.0
+    # Without the camera each line's own quadratic is drawn: still a continuous lane, but looser.
+    free = ego_pair_from_prob(prob)
+    err_free = np.nanmax(np.abs(free.left[rows] - left[rows]))
+    assert err_free > np.abs(pair.left[rows] - left[rows]).max()
+
+
 def test_paint_width_labels_follow_the_camera() -> None:
     from bulletdrive.sim.camera import Camera
 
