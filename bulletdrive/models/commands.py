@@ -188,7 +188,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "TuSimple/CULane folders also the official TuSimple and CULane lane metrics of the ego "
                        "pair and the pixel metrics at the paint's projected width.")
     p.add_argument("--model", default="dsunet", help="shipped model name (dsunet, unet) or checkpoint path")
-    p.add_argument("--data", nargs="+", required=True, metavar="DIR")
+    p.add_argument("--data", nargs="+", required=True, metavar="DIR",
+                   help="dataset folder(s): bulletdrive, TuSimple or CULane; or a TuSimple label file (the "
+                   "label_data.json of a --format tusimple export is scored like TuSimple)")
     p.add_argument("--out", metavar="DIR", help="folder for metrics.json")
     add_runtime(p, "torch", names=BASE_RUNTIMES, restrict=True)
     p.add_argument("--max-frames", type=int, help="score at most N frames")
@@ -196,7 +198,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--raw", action="store_true",
                    help="score the raw sigmoid/softmax output (no class-prior logit correction)")
     p.add_argument("--camera", metavar="PRESET|FILE",
-                   help="camera of real frames: the paint-width labels project 0.15 m through it")
+                   help="camera of the labelled frames: the paint-width labels project 0.15 m through it and "
+                   "the ego pair is decoded by the lane model through it")
     p.add_argument("--contact-sheet", metavar="PNG", help="write the predictions over the frames as one PNG")
     add_json(p, help="print JSON on stdout (table on stderr)")
     add_quiet(p)

@@ -22,7 +22,9 @@ class LaneFrames(Protocol):
 
 
 def open_lane_data(path: str | Path) -> LaneFrames:
-    """Open a bulletdrive dataset or TuSimple folder; BadInput if missing or empty."""
+    """Open a bulletdrive dataset or TuSimple folder, or a TuSimple label file (``label_data.json`` of our
+    ``--format tusimple`` export: scored as TuSimple, whereas its folder opens as the native dataset); BadInput
+    if missing or empty."""
     try:
         from bulletdrive.data import open_dataset
     except ImportError:  # the reader lives in bulletdrive.data.dataset; the package may not re-export it
@@ -31,8 +33,8 @@ def open_lane_data(path: str | Path) -> LaneFrames:
     p = Path(path)
     if not p.exists():
         raise BadInput(f"--data {p}: folder not found")
-    if not p.is_dir():
-        raise BadInput(f"--data {p}: expected a dataset folder, got a file")
+    if not p.is_dir() and p.suffix.lower() != ".json":
+        raise BadInput(f"--data {p}: expected a dataset folder or a TuSimple label file (.json), got a file")
     ds = open_dataset(p)
     if len(ds) == 0:
         raise BadInput(f"--data {p}: dataset has no frames")

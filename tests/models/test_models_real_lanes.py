@@ -44,3 +44,22 @@ def test_bad_contact_sheet_and_camera(real_data, tmp_path) -> None:
         run_eval_seg("dsunet", real_data / "culane_night", contact_sheet=tmp_path / "x.jpg", progress=False)
     with pytest.raises(BadInput, match="cannot describe"):
         run_eval_seg("dsunet", real_data / "culane_night", camera="tusimple", max_frames=1, progress=False)
+
+
+def test_our_tusimple_export_is_scored_like_tusimple(tmp_path) -> None:
+    """A ``--format tusimple`` export's label file goes through the same TuSimple / CULane scoring as the real
+    folders (its folder opens as the native dataset, scored on pixels only); a JSON that is no TuSimple label
+    file is refused with one line."""
+    from bulletdrive.data.collect import run_collect
+
+    out = tmp_path / "ts"
+    run_collect(out=out, tracks="train-7", frames=3, camera="tusimple", resolution=(320, 180), agents=0,
+                format="tusimple", frames_per_unit=3, seed=3, progress=False)
+    res = run_eval_seg("dsunet", out / "label_data.json", camera="tusimple", progress=False)
+    t = res["lanes"]["tusimple"]
+    assert res["frames"] == 3 and t["frames"] == 3 and 0.0 <= t["accuracy"] <= 1.0
+    assert "lanes" not in run_eval_seg("dsunet", out, progress=False)
+    bad = tmp_path / "other.json"
+    bad.write_text('{"a": 1}\n')
+    with pytest.raises(BadInput, match="lanes"):
+        run_eval_seg("dsunet", bad, progress=False)
