@@ -129,14 +129,7 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("models", help="list the segmentation networks: conv layers, parameters, MACs",
-                       description="Table of the registered networks with conv-layer count, parameters and "
-                       "multiply-accumulates at --input, beside the paper's figures.")
-    p.add_argument("--input", default="128x256", metavar="HxW", help="network input size (default 128x256)")
-    add_json(p, help="print JSON instead of the table")
-    p.set_defaults(func=_models)
-
+def _register_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a lane-segmentation network (eq. 1 loss, Adam)",
                        description="Train unet/dsunet on bulletdrive datasets or TuSimple folders. Writes "
                        "OUT (best validation F1), OUT's .last.safetensors, .state.pt (for --resume), "
@@ -182,6 +175,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_quiet(p)
     p.set_defaults(func=_train)
 
+
+def _register_eval_seg(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval-seg", help="pixel accuracy/precision/recall/F1 of a network (paper Table 2)",
                        description="Score a network on dataset folders at camera resolution against the "
                        "exact labels (threshold 0.5); prints the paper's Table 2 rows, writes metrics.json. On "
@@ -204,6 +199,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_json(p, help="print JSON on stdout (table on stderr)")
     add_quiet(p)
     p.set_defaults(func=_eval_seg)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("models", help="list the segmentation networks: conv layers, parameters, MACs",
+                       description="Table of the registered networks with conv-layer count, parameters and "
+                       "multiply-accumulates at --input, beside the paper's figures.")
+    p.add_argument("--input", default="128x256", metavar="HxW", help="network input size (default 128x256)")
+    add_json(p, help="print JSON instead of the table")
+    p.set_defaults(func=_models)
+    _register_train(sub)
+    _register_eval_seg(sub)
 
     p = sub.add_parser("export", help="export a network to ONNX", description="Export a checkpoint to ONNX "
                        "(input: normalised (N, 3, h, w) float32; output 'prob' (N, h, w)).")
