@@ -144,41 +144,48 @@ def tusimple_from_lanes(
 COURSE_RANGE_M = 400.0
 
 
+def course_offsets(step_m: float = 0.5, near_m: float = 60.0, growth: float = 1.02) -> np.ndarray:
+    """Arc lengths ahead of the host [m] at which a line's course is sampled: every ``step_m`` up to
+    ``near_m``, then steps growing by ``growth`` (a fixed share of the distance, so a fraction of a pixel
+    apart in the image) up to :data:`COURSE_RANGE_M`."""
+    near = np.arange(0.0, near_m, step_m)
+    far = near_m * growth ** np.arange(int(math.ceil(math.log(COURSE_RANGE_M / near_m) / math.log(growth))) + 1)
+    return np.concatenate([near, far])
+
+
 def tusimple_course(track: Any, camera: Camera, T_world_vehicle: np.ndarray, s_host: float,
-                    lines: dict[int, int], lanes: np.ndarray, h_samples: list[int],
-                    step_m: float = 0.5) -> dict[int, list[int]]:
+                    lines: dict[int, int], lanes: np.ndarray, h_samples: list[int]) -> dict[int, list[int]]:
     """TuSimple lanes of the listed lines (``lanes`` id -> line j): x [px] where line j's exact course (the
     track geometry through ``camera`` on the vehicle at ``T_world_vehicle``, lens distortion included)
     crosses each ``h_samples`` row, nearest crossing first; -2 above the farthest row where the id's paint
     is visible in ``lanes``, outside the image (unless the row shows the paint: then the border column), or
-    where the course does not reach the row. Gaps between
-    dashes and occlusions are bridged, as in the TuSimple benchmark's labels."""
+    where the course does not reach the row. Gaps between dashes and occlusions are bridged, as in the
+    TuSimple benchmark's labels."""
     W = camera.width
     rows = np.asarray(h_samples, dtype=float)
-    s = s_host + np.arange(0.0, COURSE_RANGE_M + step_m, step_m)
+    s = s_host + course_offsets()
     if not getattr(track, "closed", True):
         s = s[s <= float(track.length_m)]
-    out: dict[int, list[int]] = {}
-    for lid, j in lines.items():
-        vis = np.nonzero((lanes == lid).any(axis=1))[0]
+    out: dict[int, list[int]] = {lid: [-2] * len(rows) for lid in lines}
+    todo = [(lid, j, np.nonzero((lanes == lid).any(axis=1))[0]) for lid, j in lines.items()]
+    todo = [t for t in todo if len(t[2])]
+    if not todo or len(s) < 2:
+        return out
+    n = len(s)
+    d = np.concatenate([np.broadcast_to(track.line_d_at(j, s), (n,)) for _, j, _ in todo])
+    uv, depth = camera.project_world(track.pose(np.tile(s, len(todo)), d)[:, :3], T_world_vehicle)
+    for m, (lid, _, vis) in enumerate(todo):
+        u, v, ok = uv[m * n:(m + 1) * n, 0], uv[m * n:(m + 1) * n, 1], depth[m * n:(m + 1) * n] > 0.1
+        with np.errstate(invalid="ignore"):
+            a, b = v[:-1, None] - rows[None, :], v[1:, None] - rows[None, :]
+            cross = (ok[:-1] & ok[1:])[:, None] & (a * b <= 0) & (a != b) & (rows >= vis.min())[None, :]
+        k = np.nonzero(cross.any(axis=0))[0]  # sample rows the course reaches
+        i = cross[:, k].argmax(axis=0)  # its nearest crossing of each
+        x = u[i] + (u[i + 1] - u[i]) * (rows[k] - v[i]) / (v[i + 1] - v[i])
+        seen = (lanes[rows[k].astype(int)] == lid).any(axis=1)  # paint seen: a centre just outside is kept
+        keep = ((x >= -0.5) & (x < W - 0.5)) | seen
         xs = np.full(len(rows), -2, dtype=int)
-        if len(vis) and len(s) >= 2:
-            pts = track.pose(s, track.line_d_at(j, s))[:, :3]
-            uv, depth = camera.project_world(pts, T_world_vehicle)
-            ok = depth > 0.1
-            u, v = uv[:, 0], uv[:, 1]
-            top = int(vis.min())
-            for k, r in enumerate(rows):
-                if r < top:
-                    continue
-                a, b = v[:-1] - r, v[1:] - r
-                seg = np.nonzero(ok[:-1] & ok[1:] & (a * b <= 0) & (a != b))[0]
-                if not len(seg):
-                    continue
-                i = int(seg[0])
-                x = u[i] + (u[i + 1] - u[i]) * (r - v[i]) / (v[i + 1] - v[i])
-                if -0.5 <= x < W - 0.5 or (lanes[int(r)] == lid).any():  # (paint seen: a centre just outside)
-                    xs[k] = min(max(int(math.floor(x + 0.5)), 0), W - 1)
+        xs[k[keep]] = np.clip(np.floor(x[keep] + 0.5), 0, W - 1).astype(int)
         out[lid] = xs.tolist()
     return out
 
