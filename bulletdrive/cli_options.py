@@ -13,7 +13,7 @@ BASE_RUNTIMES: tuple[str, ...] = ("torch", "torch-fused", "torch-bf16", "onnxrun
 """The segmenter runtimes that need only torch and onnxruntime (``models.segmenter.RUNTIMES``)."""
 RUNTIMES: tuple[str, ...] = BASE_RUNTIMES + ("openvino", "openvino-bf16", "openvino-int8", "onnxruntime-nospin",
                                              "fast")
-"""Every segmenter runtime name (``models.segmenter.all_runtimes()``); ``fast`` is the fastest installed."""
+"""Every segmenter runtime name (``models.segmenter.all_runtimes()``); ``fast``: see ``models.fast``."""
 RENDERERS: tuple[str, ...] = ("auto", "egl", "tiny")
 """Renderer kinds (``sim.render.RENDERER_KINDS``)."""
 

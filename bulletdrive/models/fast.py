@@ -13,8 +13,9 @@ segmenter looks them up in :data:`RUNTIMES` by name, e.g. ``load_segmenter("dsun
 - ``onnxruntime-nospin``: ONNX Runtime as the base ``onnxruntime`` runtime (all graph optimisations), but
   with intra-op thread spinning off, so that idle inference threads do not steal a core from rendering and
   physics in the closed loop on a 2-core machine.
-- ``fast``: the fastest of these that is available: ``openvino-int8`` where OpenVINO is installed and an int8
-  file matches the weights, else ``openvino-bf16``, else ``onnxruntime-nospin``.
+- ``fast``: the first of these that is available: ``openvino-int8`` where OpenVINO is installed and an int8
+  file matches the weights, else ``openvino-bf16``, else ``onnxruntime-nospin`` (the fastest on CPUs with
+  VNNI/AMX; on AVX2-only CPUs int8 UNet is slower than float32: docs/benchmarks.md).
 
 Every session takes the normalised input (N, 3, h, w) float32 and returns the probability (N, h, w) float32,
 like the ONNX Runtime session the segmenter already uses (``session.run(["prob"], {"input": x})``).
@@ -178,7 +179,8 @@ def warn_once(message: str) -> None:
 
 def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
           logit_offset: float = 0.0) -> object:
-    """The fastest available runtime; an int8 file that cannot be compiled is refused with one warning and the
+    """The ``fast`` runtime (see the module docstring); an int8 file that cannot be compiled is refused with
+    one warning and the
     next runtime (``openvino-bf16``) is used."""
     name = fast_backend(model, hw, logit_offset)
     try:
