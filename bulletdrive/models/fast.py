@@ -180,8 +180,7 @@ def warn_once(message: str) -> None:
 def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
           logit_offset: float = 0.0) -> object:
     """The ``fast`` runtime (see the module docstring); an int8 file that cannot be compiled is refused with
-    one warning and the
-    next runtime (``openvino-bf16``) is used."""
+    one warning and the next runtime (``openvino-bf16``) is used."""
     name = fast_backend(model, hw, logit_offset)
     try:
         return RUNTIMES[name](model, output, hw, threads, logit_offset=logit_offset)
