@@ -18,6 +18,8 @@ Figures (medians; design §14 keys first):
 - ``drive_realtime_factor``: simulated / wall seconds of a short closed-loop ``drive`` (camera 10 Hz, 6 agents)
   with DSUNet (shipped weights) on the ``fast`` runtime, or oracle perception without shipped weights.
 - ``collect_fps``: labelled frames/s of a fresh 2-worker ``collect`` (:func:`bulletdrive.data.benchmark.bench_collect`).
+- ``collect_fps_realistic`` / ``drive_realtime_factor_realistic``: the same two on the ``realistic`` scene
+  profile (same section, right after the plain figure, so the ratio holds; ``BenchPlan.realistic``).
 
 Plus ``machine``, ``load_average_start``/``load_average_end`` (the machine may be shared), per-section
 details and ``errors`` (a section that fails is reported as null with its error, the others still run).
@@ -81,6 +83,8 @@ class BenchPlan:
     """``dsunet``/``unet`` (shipped weights; falls back to ``oracle`` without them), ``oracle`` or a path."""
     drive_runtime: str = "fast"
     drive_agents: int = 6
+    realistic: bool = True
+    """Also time ``collect`` and ``drive`` on the ``realistic`` scene (``*_realistic`` keys)."""
 
 
 FULL = BenchPlan()
@@ -328,9 +332,14 @@ def bench_render_section(plan: BenchPlan) -> dict[str, Any]:
 def bench_collect_section(plan: BenchPlan, work: Path) -> dict[str, Any]:
     from bulletdrive.data.benchmark import bench_collect
 
-    r = bench_collect(frames=plan.collect_frames, workers=plan.collect_workers, tracks=plan.collect_tracks,
-                      resolution=(640, 480), image_format="png", renderer="egl", out=work)
-    return {"collect_fps": r["collect_fps"], "collect_detail": r}
+    out: dict[str, Any] = {}
+    for scene in ("plain", "realistic") if plan.realistic else ("plain",):
+        r = bench_collect(frames=plan.collect_frames, workers=plan.collect_workers, tracks=plan.collect_tracks,
+                          resolution=(640, 480), image_format="png", renderer="egl",
+                          out=work if scene == "plain" else work / scene, scene=scene)
+        suffix = "" if scene == "plain" else f"_{scene}"
+        out.update({f"collect_fps{suffix}": r["collect_fps"], f"collect_detail{suffix}": r})
+    return out
 
 
 def bench_pp_section(plan: BenchPlan, work: Path) -> dict[str, Any]:
@@ -362,20 +371,22 @@ def bench_drive_section(plan: BenchPlan) -> dict[str, Any]:
         note = f"no shipped {model} weights: oracle perception instead"
         model = "oracle"
     torch.set_num_threads(plan.threads)
-    setup = DriveSetup(track="track7", agents=plan.drive_agents, distance_m=plan.drive_distance_m,
-                       camera_hz=10.0, renderer="auto", runtime=runtime)
-    res = run_drive_loop(model, setup, progress=False)
-    m = res.metrics
-    frames = int(m.get("frames") or 0)
-    wall = float(m["wall_time_s"])
     keys = ("realtime_factor", "sim_time_s", "wall_time_s", "frames", "distance_m", "completed", "renderer",
             "render_ms_median", "cnn_ms_median", "pp_ms_median", "perception_ms_median", "control_ms_median",
             "mpc_solve_ms_median", "camera_hz", "control_hz")
-    detail = {k: m.get(k) for k in keys}
-    detail.update(model=model, runtime=runtime if model != "oracle" else None, note=note)
-    if frames:
-        detail["wall_ms_per_frame"] = 1e3 * wall / frames
-    return {"drive_realtime_factor": m["realtime_factor"], "drive_detail": detail}
+    out: dict[str, Any] = {}
+    for scene in ("plain", "realistic") if plan.realistic else ("plain",):
+        setup = DriveSetup(track="track7", agents=plan.drive_agents, distance_m=plan.drive_distance_m,
+                           camera_hz=10.0, renderer="auto", runtime=runtime, scene=scene)
+        m = run_drive_loop(model, setup, progress=False).metrics
+        frames = int(m.get("frames") or 0)
+        detail = {k: m.get(k) for k in keys}
+        detail.update(model=model, runtime=runtime if model != "oracle" else None, note=note, scene=scene)
+        if frames:
+            detail["wall_ms_per_frame"] = 1e3 * float(m["wall_time_s"]) / frames
+        suffix = "" if scene == "plain" else f"_{scene}"
+        out.update({f"drive_realtime_factor{suffix}": m["realtime_factor"], f"drive_detail{suffix}": detail})
+    return out
 
 
 # -- the run ------------------------------------------------------------------------------------------------
@@ -396,7 +407,8 @@ def run_bench(quick: bool = False, out: str | Path | None = None, sections: tupl
         "machine": machine_info(), "load_average_start": load_average(), "quick": bool(quick),
         "sections": list(sections), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "cli_help_user_s": None, "render_ms": {}, "render_rgb_ms": {}, "cnn_fps": {}, "pp_ms_median": None, "mpc_ms_median": None,
-        "drive_realtime_factor": None, "collect_fps": None, "errors": {}, "section_s": {},
+        "drive_realtime_factor": None, "collect_fps": None, "drive_realtime_factor_realistic": None,
+        "collect_fps_realistic": None, "errors": {}, "section_s": {},
         "load_average_per_section": {},
     }
     t_all = time.perf_counter()
@@ -472,7 +484,9 @@ def format_table(r: dict[str, Any]) -> str:
     d = r.get("drive_detail", {})
     label = f"drive real-time factor ({d.get('model', '?')}" + (f", {d['runtime']})" if d.get("runtime") else ")")
     lines.append(f"{label:40s} {_fmt(r.get('drive_realtime_factor'), 'x', 2):>14s}")
+    lines.append(f"{'  same, realistic scene':40s} {_fmt(r.get('drive_realtime_factor_realistic'), 'x', 2):>14s}")
     lines.append(f"{'collect (640x480 PNG, EGL)':40s} {_fmt(r.get('collect_fps'), ' fps'):>14s}")
+    lines.append(f"{'  same, realistic scene':40s} {_fmt(r.get('collect_fps_realistic'), ' fps'):>14s}")
     gpu = m.get("gpu", {})
     if not gpu.get("available"):
         lines.append(f"GPU: not measured ({gpu.get('reason', 'none')})")

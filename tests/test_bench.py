@@ -45,6 +45,7 @@ def test_cnn_and_mpc_sections_keys_and_consistency(tmp_path):
     assert r["mpc_detail"]["solves"] == 20  # 0.4 s at 50 Hz
     # sections not run stay present with null values (stable keys)
     assert r["pp_ms_median"] is None and r["drive_realtime_factor"] is None and r["render_ms"] == {}
+    assert r["collect_fps_realistic"] is None and r["drive_realtime_factor_realistic"] is None
     assert len(r["load_average_start"]) == 3 and len(r["load_average_end"]) == 3
     assert r["machine"]["cpu_count"] >= 1 and "gpu" in r["machine"]
     saved = json.loads((tmp_path / "b" / "metrics.json").read_text())
@@ -86,7 +87,15 @@ def test_all_sections_give_every_design_key(tmp_path):
     d = r["drive_detail"]
     assert _positive(r["drive_realtime_factor"])
     assert r["drive_realtime_factor"] == pytest.approx(d["sim_time_s"] / d["wall_time_s"])
-    assert d["model"] == "oracle" and d["frames"] >= 1 and d["camera_hz"] == 10.0
+    assert d["model"] == "oracle" and d["frames"] >= 1 and d["camera_hz"] == 10.0 and d["scene"] == "plain"
+    # the realistic scene's collection and drive, same sections
+    assert _positive(r["collect_fps_realistic"]) and r["collect_detail_realistic"]["scene"] == "realistic"
+    assert r["collect_detail"]["scene"] == "plain"
+    dr = r["drive_detail_realistic"]
+    assert dr["scene"] == "realistic" and dr["frames"] >= 1
+    assert r["drive_realtime_factor_realistic"] == pytest.approx(dr["sim_time_s"] / dr["wall_time_s"])
+    table = format_table(r)
+    assert table.count("same, realistic scene") == 2 and "n/a" not in table.split("drive real-time")[1]
     assert (tmp_path / "metrics.json").is_file()
 
 

@@ -101,8 +101,10 @@ def bench_collect(
     image_format: str = "png",
     renderer: str = "tiny",
     out: Path | None = None,
+    scene: str = "plain",
 ) -> dict[str, Any]:
-    """Labelled frames per second of a fresh ``run_collect`` (world creation and file writing included)."""
+    """Labelled frames per second of a fresh ``run_collect`` (world creation and file writing included) on
+    the ``scene`` profile."""
     from bulletdrive.data.collect import run_collect
 
     tmp = Path(tempfile.mkdtemp(prefix="bulletdrive-bench-")) if out is None else Path(out)
@@ -118,6 +120,7 @@ def bench_collect(
             image_format=image_format,
             progress=False,
             contact_sheet=False,
+            scene=scene,
         )
         elapsed = time.perf_counter() - t0
     finally:
@@ -131,6 +134,7 @@ def bench_collect(
         "resolution": f"{resolution[0]}x{resolution[1]}",
         "image_format": image_format,
         "renderer": renderer,
+        "scene": scene,
     }
 
 
