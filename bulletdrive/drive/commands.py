@@ -37,8 +37,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--camera", default=None, metavar="PRESET|FILE",
                    help="host camera: preset (bulletdrive camera list) or camera file, scaled to 640 px wide")
     p.add_argument("--perception-config", default=None, metavar="TOML", help="perception config file")
-    add_runtime(p, "fast", help="fast: OpenVINO int8 where installed (the fastest on CPUs with VNNI/AMX; "
-                "on AVX2-only CPUs UNet runs faster with onnxruntime)")
+    add_runtime(p, "fast", help="fast: OpenVINO int8 where an int8 file of the weights is installed, else "
+                "OpenVINO bf16 on CPUs with bf16 units, float32 elsewhere")
     p.add_argument("--report", default=None, metavar="DIR",
                    help="write metrics.json, CSV logs, Fig. 4, the trajectory map and report.md here")
     p.add_argument("--video", default=None, metavar="FILE", help="write the Fig. 2 panels per frame (.mp4)")

@@ -14,14 +14,16 @@ segmenter looks them up in :data:`RUNTIMES` by name, e.g. ``load_segmenter("dsun
   with intra-op thread spinning off, so that idle inference threads do not steal a core from rendering and
   physics in the closed loop on a 2-core machine.
 - ``fast``: the first of these that is available: ``openvino-int8`` where OpenVINO is installed and an int8
-  file matches the weights, else ``openvino-bf16``, else ``onnxruntime-nospin`` (the fastest on CPUs with
-  VNNI/AMX; on AVX2-only CPUs int8 UNet is slower than float32: docs/benchmarks.md).
+  file matches the weights, else ``openvino-bf16`` where the CPU has bf16 units (OpenVINO reports ``BF16``:
+  AMX or AVX512-BF16), else ``openvino`` (float32: emulated bf16 is 4x slower, docs/benchmarks.md), else
+  ``onnxruntime-nospin``. The int8 model runs its float layers in bf16 only on such CPUs too.
 
 Every session takes the normalised input (N, 3, h, w) float32 and returns the probability (N, h, w) float32,
 like the ONNX Runtime session the segmenter already uses (``session.run(["prob"], {"input": x})``).
 """
 from __future__ import annotations
 
+import functools
 import os
 import tempfile
 from collections.abc import Callable
@@ -56,6 +58,23 @@ def _onnx(model: nn.Module, output: str, hw: tuple[int, int], logit_offset: floa
     data = onnx_bytes(model, output, hw, **kw)
     _LAST_EXPORT[:] = [(weakref.ref(model), key, data)]
     return data
+
+
+@functools.lru_cache(maxsize=1)
+def bf16_supported() -> bool:
+    """True if OpenVINO can run bfloat16 natively on this CPU (``BF16`` in the CPU plugin's
+    ``OPTIMIZATION_CAPABILITIES``: AMX or AVX512-BF16); elsewhere a bf16 hint is emulated, and slower than
+    float32."""
+    try:
+        import openvino as ov
+
+        return "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    except Exception:  # noqa: BLE001 - no OpenVINO or no CPU plugin: nothing runs bf16 through it
+        return False
+
+
+def _native_precision() -> str:
+    return "bf16" if bf16_supported() else "f32"
 
 
 def openvino_available() -> bool:
@@ -157,7 +176,7 @@ def _openvino_int8(model: nn.Module, output: str, hw: tuple[int, int], threads: 
         raise BadInput(f"--runtime openvino-int8: no int8 model made from these weights at {hw[0]}x{hw[1]} in "
                        f"{', '.join(map(str, int8_folders()))}; make one with scripts/quantize_int8.py")
     try:
-        return OpenVinoSession(path.read_bytes(), hw, "bf16", threads)
+        return OpenVinoSession(path.read_bytes(), hw, _native_precision(), threads)
     except BadInput:
         raise
     except Exception as e:  # noqa: BLE001 - OpenVINO's errors for a corrupt graph are of its own types
@@ -180,21 +199,22 @@ def warn_once(message: str) -> None:
 def _fast(model: nn.Module, output: str, hw: tuple[int, int], threads: int,
           logit_offset: float = 0.0) -> object:
     """The ``fast`` runtime (see the module docstring); an int8 file that cannot be compiled is refused with
-    one warning and the next runtime (``openvino-bf16``) is used."""
+    one warning and the next runtime (``openvino-bf16`` or ``openvino``) is used."""
     name = fast_backend(model, hw, logit_offset)
     try:
         return RUNTIMES[name](model, output, hw, threads, logit_offset=logit_offset)
     except BadInput as e:
         if name != "openvino-int8":
             raise
-        warn_once(f"runtime fast: {' '.join(str(e).split())}; using openvino-bf16 instead")
-        return RUNTIMES["openvino-bf16"](model, output, hw, threads, logit_offset=logit_offset)
+        fallback = fast_backend()
+        warn_once(f"runtime fast: {' '.join(str(e).split())}; using {fallback} instead")
+        return RUNTIMES[fallback](model, output, hw, threads, logit_offset=logit_offset)
 
 
 def fast_backend(model: nn.Module | None = None, hw: tuple[int, int] | None = None,
                  logit_offset: float = 0.0) -> str:
-    """The runtime that ``fast`` resolves to on this installation (for ``model`` at input ``hw``: int8 only
-    where a matching int8 file exists)."""
+    """The runtime that ``fast`` resolves to on this installation and CPU (for ``model`` at input ``hw``: int8
+    only where a matching int8 file exists)."""
     if not openvino_available():
         return "onnxruntime-nospin"
     if model is not None and hw is not None:
@@ -202,7 +222,7 @@ def fast_backend(model: nn.Module | None = None, hw: tuple[int, int] | None = No
 
         if find_int8_model(model, hw, int8_folders(), logit_offset) is not None:
             return "openvino-int8"
-    return "openvino-bf16"
+    return "openvino-bf16" if bf16_supported() else "openvino"
 
 
 RUNTIMES: dict[str, SessionFactory] = {

@@ -57,7 +57,7 @@ def register(subparsers: Any) -> None:
         help="image compression for --record-dataset (default jpeg; h264: foxglove_msgs/CompressedVideo)",
     )
     p.add_argument("--model", default="dsunet", help="dsunet | unet | a checkpoint path (default dsunet)")
-    add_runtime(p, "fast", help="fast: OpenVINO int8 where installed, as for drive")
+    add_runtime(p, "fast", help="fast: OpenVINO int8 / bf16 / float32 by weights and CPU, as for drive")
     p.add_argument("--camera-topic", metavar="T", help="camera topic (default: found by schema)")
     p.add_argument(
         "--profile",

@@ -104,7 +104,12 @@ def test_int8_runtime_uses_only_a_file_made_from_the_same_weights(tmp_path, monk
 
     monkeypatch.setenv("BULLETDRIVE_INT8_DIR", str(tmp_path))
     assert fast.fast_backend(model, (32, 64)) == "openvino-int8"
+    # without a matching int8 file: bf16 only where the CPU has bf16 units, else float32 OpenVINO
+    monkeypatch.setattr(fast, "bf16_supported", lambda: True)
     assert fast.fast_backend(other, (32, 64)) == "openvino-bf16"
+    monkeypatch.setattr(fast, "bf16_supported", lambda: False)
+    assert fast.fast_backend(other, (32, 64)) == "openvino"
+    assert fast._native_precision() == "f32"
     x = np.random.default_rng(4).standard_normal((2, 3, 32, 64)).astype(np.float32)
     ref = Segmenter(model, _meta("dsunet"), "torch", threads=1).predict_small(x)
     got = Segmenter(model, _meta("dsunet"), "openvino-int8", threads=1).predict_small(x)
