@@ -329,15 +329,19 @@ def bench_render_section(plan: BenchPlan) -> dict[str, Any]:
                                     if "rgb_scene_ms_median" in v}, "render_detail": detail}
 
 
+def _scenes(plan: BenchPlan) -> list[tuple[str, str]]:
+    """(scene profile, result-key suffix) pairs of the collect and drive sections."""
+    return [("plain", ""), ("realistic", "_realistic")] if plan.realistic else [("plain", "")]
+
+
 def bench_collect_section(plan: BenchPlan, work: Path) -> dict[str, Any]:
     from bulletdrive.data.benchmark import bench_collect
 
     out: dict[str, Any] = {}
-    for scene in ("plain", "realistic") if plan.realistic else ("plain",):
+    for scene, suffix in _scenes(plan):
         r = bench_collect(frames=plan.collect_frames, workers=plan.collect_workers, tracks=plan.collect_tracks,
                           resolution=(640, 480), image_format="png", renderer="egl",
                           out=work if scene == "plain" else work / scene, scene=scene)
-        suffix = "" if scene == "plain" else f"_{scene}"
         out.update({f"collect_fps{suffix}": r["collect_fps"], f"collect_detail{suffix}": r})
     return out
 
@@ -375,7 +379,7 @@ def bench_drive_section(plan: BenchPlan) -> dict[str, Any]:
             "render_ms_median", "cnn_ms_median", "pp_ms_median", "perception_ms_median", "control_ms_median",
             "mpc_solve_ms_median", "camera_hz", "control_hz")
     out: dict[str, Any] = {}
-    for scene in ("plain", "realistic") if plan.realistic else ("plain",):
+    for scene, suffix in _scenes(plan):
         setup = DriveSetup(track="track7", agents=plan.drive_agents, distance_m=plan.drive_distance_m,
                            camera_hz=10.0, renderer="auto", runtime=runtime, scene=scene)
         m = run_drive_loop(model, setup, progress=False).metrics
@@ -384,7 +388,6 @@ def bench_drive_section(plan: BenchPlan) -> dict[str, Any]:
         detail.update(model=model, runtime=runtime if model != "oracle" else None, note=note, scene=scene)
         if frames:
             detail["wall_ms_per_frame"] = 1e3 * float(m["wall_time_s"]) / frames
-        suffix = "" if scene == "plain" else f"_{scene}"
         out.update({f"drive_realtime_factor{suffix}": m["realtime_factor"], f"drive_detail{suffix}": detail})
     return out
 
