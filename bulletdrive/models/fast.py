@@ -14,8 +14,8 @@ segmenter looks them up in :data:`RUNTIMES` by name, e.g. ``load_segmenter("dsun
   with intra-op thread spinning off, so that idle inference threads do not steal a core from rendering and
   physics in the closed loop on a 2-core machine.
 - ``fast``: the first of these that is available: ``openvino-int8`` where OpenVINO is installed and an int8
-  file matches the weights, else ``openvino-bf16`` where the CPU has bf16 units (OpenVINO reports ``BF16``:
-  AMX or AVX512-BF16), else ``openvino`` (float32: emulated bf16 is 4x slower, docs/benchmarks.md), else
+  file matches the weights, else ``openvino-bf16`` where the CPU has bf16 units (AMX or AVX512-BF16:
+  :func:`bf16_supported`), else ``openvino`` (float32: emulated bf16 is 4x slower, docs/benchmarks.md), else
   ``onnxruntime-nospin``. The int8 model runs its float layers in bf16 only on such CPUs too.
 
 Every session takes the normalised input (N, 3, h, w) float32 and returns the probability (N, h, w) float32,
@@ -23,7 +23,6 @@ like the ONNX Runtime session the segmenter already uses (``session.run(["prob"]
 """
 from __future__ import annotations
 
-import functools
 import os
 import tempfile
 from collections.abc import Callable
@@ -60,17 +59,12 @@ def _onnx(model: nn.Module, output: str, hw: tuple[int, int], logit_offset: floa
     return data
 
 
-@functools.lru_cache(maxsize=1)
 def bf16_supported() -> bool:
-    """True if OpenVINO can run bfloat16 natively on this CPU (``BF16`` in the CPU plugin's
-    ``OPTIMIZATION_CAPABILITIES``: AMX or AVX512-BF16); elsewhere a bf16 hint is emulated, and slower than
-    float32."""
-    try:
-        import openvino as ov
+    """True if the CPU has bf16 units (:func:`bulletdrive.models.training.cpu_has_bf16`, the rule of
+    ``train --precision auto``); elsewhere OpenVINO emulates a bf16 hint, slower than float32."""
+    from bulletdrive.models.training import cpu_has_bf16
 
-        return "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-    except Exception:  # noqa: BLE001 - no OpenVINO or no CPU plugin: nothing runs bf16 through it
-        return False
+    return cpu_has_bf16()
 
 
 def _native_precision() -> str:

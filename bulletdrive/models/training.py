@@ -84,7 +84,10 @@ class TrainConfig:
                               width=self.input_hw[1])
 
 
-def _cpu_has_bf16() -> bool:
+def cpu_has_bf16() -> bool:
+    """True if this CPU has bfloat16 units (``amx_bf16`` or ``avx512_bf16`` in /proc/cpuinfo): where bf16
+    autocast (training, ``torch-bf16``) and OpenVINO's bf16 precision (the ``fast`` runtime) pay off; elsewhere
+    bf16 is emulated and slower than float32."""
     try:
         flags = Path("/proc/cpuinfo").read_text().split("flags", 2)[1].split("\n", 1)[0].split()
     except (OSError, IndexError):
@@ -105,7 +108,7 @@ def use_bf16(precision: str, device: torch.device) -> bool:
     if precision not in ("auto", "fp32", "bf16"):
         raise BadInput(f"--precision: expected auto, fp32 or bf16, got {precision!r}")
     if precision == "auto":
-        return device.type == "cuda" or _cpu_has_bf16()
+        return device.type == "cuda" or cpu_has_bf16()
     return precision == "bf16"
 
 
