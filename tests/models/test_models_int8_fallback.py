@@ -1,5 +1,5 @@
 """A corrupt ``*.int8.onnx`` never breaks the default runtime: ``fast`` refuses it with one warning line and
-uses the next runtime (openvino-bf16); asked for explicitly (``openvino-int8``) it is one BadInput line."""
+uses the next runtime (openvino-bf16, or float32 openvino on a CPU without bf16 units); asked for explicitly (``openvino-int8``) it is one BadInput line."""
 from __future__ import annotations
 
 import logging
@@ -36,16 +36,20 @@ def _corrupt_match(monkeypatch, tmp_path, data: bytes):
     return bad
 
 
-def test_uncompilable_int8_falls_back_with_one_warning(tiny, tmp_path, monkeypatch, caplog) -> None:
+@pytest.mark.parametrize("bf16, runtime, precision", [(True, "openvino-bf16", "bf16"), (False, "openvino", "f32")])
+def test_uncompilable_int8_falls_back_with_one_warning(tiny, tmp_path, monkeypatch, caplog, bf16, runtime,
+                                                       precision) -> None:
+    from bulletdrive.models import fast
     from bulletdrive.models.segmenter import Segmenter
 
+    monkeypatch.setattr(fast, "bf16_supported", lambda: bf16)  # a CPU with / without bf16 units
     _corrupt_match(monkeypatch, tmp_path, b"\x08\x07" + bytes(range(256)) * 4)
     with caplog.at_level(logging.WARNING):
         seg = Segmenter(*tiny, runtime="fast")
         prob = seg.predict(np.zeros((72, 96, 3), np.uint8))
     warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
-    assert len(warnings) == 1 and "using openvino-bf16 instead" in warnings[0] and "\n" not in warnings[0]
-    assert seg._session.precision == "bf16" and prob.shape == (72, 96)
+    assert len(warnings) == 1 and f"using {runtime} instead" in warnings[0] and "\n" not in warnings[0]
+    assert seg._session.precision == precision and prob.shape == (72, 96)
 
 
 def test_explicit_int8_runtime_with_a_corrupt_file_is_bad_input(tiny, tmp_path, monkeypatch) -> None:
