@@ -12,6 +12,7 @@ no file is ever seen half written.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -22,6 +23,7 @@ import shutil
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -40,6 +42,7 @@ from bulletdrive.data.units import (
     track_digest,
     unit_files,
     worker_init,
+    worker_ready,
     worker_run,
     write_unit,
 )
@@ -103,24 +106,26 @@ def check_disk_space(out: Path, need: int) -> None:
         )
 
 
-def resolve_renderer(kind: str) -> str:
-    """The back end ``kind`` resolves to in this environment (probed in a throwaway client)."""
-    import pybullet as p
-
-    from bulletdrive.sim.render import RENDERER_KINDS, RendererUnavailable, prepare_client, release_client
+def resolve_renderer(kind: str, pool: _Pool | None = None) -> str:
+    """The back end ``kind`` resolves to in this environment: as the ``pool``'s workers prepared their
+    clients, else probed in a client of this process (then kept for a unit run here)."""
+    from bulletdrive.sim.render import RENDERER_KINDS, RendererUnavailable, connect_client, disconnect_client
 
     if kind not in RENDERER_KINDS:
         raise BadInput(f"--renderer: expected one of {', '.join(RENDERER_KINDS)}, got {kind!r}")
     if kind == "tiny":
         return "tiny"
-    client = p.connect(p.DIRECT)
+    if pool is not None:
+        resolved = pool.renderer()
+        if resolved.startswith("error: "):
+            raise BadInput(f"--renderer egl: {resolved[7:]}")
+        return resolved
     try:
-        return prepare_client(client, kind)
+        client, resolved = connect_client(kind)
     except RendererUnavailable as e:
         raise BadInput(f"--renderer egl: {e}") from None
-    finally:
-        release_client(client)
-        p.disconnect(client)
+    disconnect_client(client, resolved, keep=True)
+    return resolved
 
 
 def _check_agents_fit(tracks: list[Any], agents: int) -> None:
@@ -244,40 +249,43 @@ def run_collect(
         raise BadInput(f"--workers: expected a positive number, got {workers}")
     cfg = make_config(tracks, frames, seed, renderer, resolution, agents, format, image_format,
                       frames_per_unit, frame_interval_s, split, randomize, camera, scene)
-    track_objs = load_tracks(cfg.tracks)
-    _check_agents_fit(track_objs, cfg.agents)
-    kind = resolve_renderer(renderer)
-    out = Path(out)
-    identity = _identity(cfg, track_objs, kind)
-    with locked_output(out, "collection"):
-        _check_output(out, identity)
-        units = plan_units(cfg)
-        done = {u.index: recs for u in units if (recs := load_manifest(out, u)) is not None}
-        remaining = [u for u in units if u.index not in done]
-        check_disk_space(out, estimate_bytes(cfg) * sum(u.n_frames for u in remaining) // cfg.frames)
-        write_json(out / STATE_DIR / "identity.json", identity)
-        _clean_temp_files(out)
-        n_done = sum(len(r) for r in done.values())
-        where = f"{workers} worker(s)" if backend == "local" else f"Ray ({address or 'local'})"
-        log.info("collect: %d frames in %d units (%d already done), renderer %s, %s",
-                 cfg.frames, len(units), n_done, kind, where)
-        _run_units(cfg, remaining, out, kind, workers, backend, address, progress, n_done, done)
-        records = [r for u in units for r in done[u.index]]
-        _write_dataset(cfg, track_objs, kind, records, out, contact_sheet)
-        elapsed = time.perf_counter() - t0
-        produced = cfg.frames - n_done
-        run_info = {
-            "frames": cfg.frames,
-            "produced": produced,
-            "elapsed_s": elapsed,
-            "workers": workers,
-            "backend": backend,
-            "fps": produced / elapsed if elapsed > 0 else math.nan,
-            "renderer": kind,
-        }
-        write_json(out / STATE_DIR / "last_run.json", run_info)
-    log.info("collect: %d frames in %s (%.1f new frames/s)", cfg.frames, out, run_info["fps"])
-    return out
+    n_workers = min(int(workers), len(plan_units(cfg))) if backend == "local" else 1
+    # the workers start now: their start-up (imports, EGL) runs beside the checks below
+    with _worker_pool(n_workers, renderer) as pool:
+        track_objs = load_tracks(cfg.tracks)
+        _check_agents_fit(track_objs, cfg.agents)
+        kind = resolve_renderer(renderer, pool)
+        out = Path(out)
+        identity = _identity(cfg, track_objs, kind)
+        with locked_output(out, "collection"):
+            _check_output(out, identity)
+            units = plan_units(cfg)
+            done = {u.index: recs for u in units if (recs := load_manifest(out, u)) is not None}
+            remaining = [u for u in units if u.index not in done]
+            check_disk_space(out, estimate_bytes(cfg) * sum(u.n_frames for u in remaining) // cfg.frames)
+            write_json(out / STATE_DIR / "identity.json", identity)
+            _clean_temp_files(out)
+            n_done = sum(len(r) for r in done.values())
+            where = f"{workers} worker(s)" if backend == "local" else f"Ray ({address or 'local'})"
+            log.info("collect: %d frames in %d units (%d already done), renderer %s, %s",
+                     cfg.frames, len(units), n_done, kind, where)
+            _run_units(cfg, remaining, out, kind, pool, backend, address, progress, n_done, done)
+            records = [r for u in units for r in done[u.index]]
+            _write_dataset(cfg, track_objs, kind, records, out, contact_sheet)
+            elapsed = time.perf_counter() - t0
+            produced = cfg.frames - n_done
+            run_info = {
+                "frames": cfg.frames,
+                "produced": produced,
+                "elapsed_s": elapsed,
+                "workers": workers,
+                "backend": backend,
+                "fps": produced / elapsed if elapsed > 0 else math.nan,
+                "renderer": kind,
+            }
+            write_json(out / STATE_DIR / "last_run.json", run_info)
+        log.info("collect: %d frames in %s (%.1f new frames/s)", cfg.frames, out, run_info["fps"])
+        return out
 
 
 def make_config(
@@ -342,12 +350,60 @@ def make_config(
     )
 
 
+class _Pool:
+    """Collect worker processes (spawned) and the queue their frame ticks arrive on."""
+
+    def __init__(self, n: int, renderer: str) -> None:
+        ctx = mp.get_context("spawn")
+        self.progress = ctx.Queue()
+        self.executor = ProcessPoolExecutor(n, mp_context=ctx, initializer=worker_init,
+                                            initargs=(self.progress, renderer))
+        # the executor spawns a process per task waiting: start them all now
+        self._ready = [self.executor.submit(worker_ready) for _ in range(n)]
+
+    def renderer(self) -> str:
+        """What the workers' renderer resolved to (``worker_ready``; waits for the first worker)."""
+        done, _ = wait(self._ready, return_when=FIRST_COMPLETED)
+        try:
+            return next(iter(done)).result()
+        except BrokenProcessPool as e:
+            raise WorkFailed(f"a collect worker died while starting ({e})") from e
+
+    def close(self, abort: bool) -> None:
+        """Shut the workers down (idempotent); ``abort``: kill them first (a stop signal or a failure)."""
+        if self.executor is None:
+            return
+        if abort:
+            for proc in mp.active_children():
+                proc.terminate()
+            self.executor.shutdown(wait=False, cancel_futures=True)
+        else:
+            self.executor.shutdown(wait=True)
+        self.executor = None
+        self.progress.close()
+
+
+@contextlib.contextmanager
+def _worker_pool(n: int, renderer: str) -> Iterator[_Pool | None]:
+    """``n`` > 1 collect workers for the block (None for a run in this process); killed when it raises."""
+    if n <= 1:
+        yield None
+        return
+    pool = _Pool(n, renderer)
+    abort = True
+    try:
+        yield pool
+        abort = False
+    finally:
+        pool.close(abort)
+
+
 def _run_units(
     cfg: CollectConfig,
     remaining: list[WorkUnit],
     out: Path,
     kind: str,
-    workers: int,
+    pool: _Pool | None,
     backend: str,
     address: str | None,
     progress: bool,
@@ -364,10 +420,10 @@ def _run_units(
         with _StopFlag() as flag:
             if backend == "ray":
                 _run_ray(cfg, remaining, out, kind, address, flag, bar, done)
-            elif workers == 1 or len(remaining) <= 1:
+            elif pool is None or len(remaining) <= 1:
                 _run_serial(cfg, remaining, out, kind, flag, bar, done)
             else:
-                _run_pool(cfg, remaining, out, kind, min(workers, len(remaining)), flag, bar, done)
+                _run_pool(cfg, remaining, out, kind, pool, flag, bar, done)
             if flag.stop:
                 log.warning(
                     "collect: stopped by signal %s; %d of %d frames kept, rerun the same command to finish",
@@ -455,23 +511,20 @@ def _run_pool(
     remaining: list[WorkUnit],
     out: Path,
     kind: str,
-    workers: int,
+    pool: _Pool,
     flag: _StopFlag,
     bar: Any,
     done: dict[int, list[dict[str, Any]]],
 ) -> None:
-    """Run ``remaining`` units on ``workers`` spawned processes. A worker that raises or dies (a crash in the
-    simulator) stops the run with WorkFailed; a stop signal terminates the workers (finished units stay)."""
-    ctx = mp.get_context("spawn")
-    progress = ctx.Queue()
-    ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=worker_init, initargs=(progress,))
-    futures = {ex.submit(worker_run, (cfg.to_dict(), u, str(out), kind)): u for u in remaining}
+    """Run ``remaining`` units on the ``pool``'s processes. A worker that raises or dies (a crash in the
+    simulator) stops the run with WorkFailed; a stop signal ends it; either way the workers are killed
+    before the output is unlocked (finished units stay)."""
+    futures = {pool.executor.submit(worker_run, (cfg.to_dict(), u, str(out), kind)): u for u in remaining}
     pending = set(futures)
-    abort = True
     try:
         while pending and not flag.stop:
             finished, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
-            _drain(progress, bar)
+            _drain(pool.progress, bar)
             for fut in finished:
                 unit = futures[fut]
                 try:
@@ -486,16 +539,10 @@ def _run_pool(
                 if recs is None:
                     raise WorkFailed(f"unit {unit.index}: manifest missing after the worker finished")
                 done[unit.index] = recs
-        abort = bool(pending)
     finally:
-        if abort:  # stop signal or failure: kill the workers now, their unfinished units are redone later
-            for proc in mp.active_children():
-                proc.terminate()
-            ex.shutdown(wait=False, cancel_futures=True)
-        else:
-            ex.shutdown(wait=True)
-        _drain(progress, bar)
-        progress.close()
+        _drain(pool.progress, bar)
+        if pending:
+            pool.close(abort=True)
 
 
 def _drain(progress: Any, bar: Any) -> None:

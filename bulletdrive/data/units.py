@@ -153,6 +153,7 @@ class Stopped(Exception):
 
 
 _WORKER_PROGRESS: Any = None
+_WORKER_RENDERER = "tiny"
 _TRACK_CACHE: dict[str, Any] = {}
 
 
@@ -266,7 +267,7 @@ def produce_unit(
     world_cfg = scene.world_config(
         WorldConfig(n_agents=cfg.agents, seed=int(world_ss.generate_state(1)[0]), renderer=renderer))
     records: list[dict[str, Any]] = []
-    with World(scene.track_for(track), world_cfg) as world:
+    with World(scene.track_for(track), world_cfg, reuse_client=True) as world:
         if world.render_kind != renderer:
             raise WorkFailed(f"unit {unit.index}: renderer {renderer} unavailable in this worker")
         drive = _HostDrive(world, track, cfg, unit, rng, agent_ss, scene)
@@ -332,14 +333,36 @@ class _HostDrive:
             self.steps += 1
 
 
-def worker_init(progress: Any) -> None:
+def worker_init(progress: Any, renderer: str = "auto") -> None:
     """Initialiser of a collect worker process: Ctrl-C is the parent's business, and the worker dies with
-    its parent (:func:`die_with_parent`)."""
+    its parent (:func:`die_with_parent`). It then does its start-up work while the parent still checks the
+    run: the imports of :func:`produce_unit` and a PyBullet client prepared for ``renderer``, kept for the
+    first unit's World (``reuse_client``)."""
     global _WORKER_PROGRESS
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent()
     _WORKER_PROGRESS = progress
+    import bulletdrive.scene.session  # noqa: F401
+    import bulletdrive.sim.labels  # noqa: F401
+    import bulletdrive.sim.world  # noqa: F401
+    import bulletdrive.track  # noqa: F401
+    from bulletdrive.sim.render import RendererUnavailable, connect_client, disconnect_client
+
+    global _WORKER_RENDERER
+    try:
+        client, kind = connect_client(renderer)
+    except RendererUnavailable as e:
+        _WORKER_RENDERER = f"error: {e}"
+        return
+    disconnect_client(client, kind, keep=True)
+    _WORKER_RENDERER = kind
+
+
+def worker_ready() -> str:
+    """The task the parent submits once per worker so that all start at once: the renderer the worker's
+    client resolved to ("egl", "tiny"), or "error: why" when it could not be prepared."""
+    return _WORKER_RENDERER
 
 
 def worker_run(args: tuple[dict[str, Any], WorkUnit, str, str]) -> int:

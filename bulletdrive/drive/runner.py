@@ -247,7 +247,7 @@ class ClosedLoop:
 
         self.scene = SceneUnit.for_drive(load_scene(setup.scene), setup.seed, self.track, self.camera)
         self.world = World(self.scene.track_for(self.track), self.scene.world_config(
-            WorldConfig(n_agents=setup.agents, seed=setup.seed, renderer=setup.renderer)))
+            WorldConfig(n_agents=setup.agents, seed=setup.seed, renderer=setup.renderer)), reuse_client=True)
         try:
             self._spawn(lateral)
             self._open_sinks(video, record)

@@ -15,6 +15,7 @@ Do not mix renderers inside one dataset: they differ in colour and shading.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import logging
 import os
@@ -181,14 +182,85 @@ def prepare_client(client: int, kind: RendererKind | str = "auto") -> str:
 
 
 def release_client(client: int) -> None:
-    """Unload the EGL plugin of ``client`` (no-op when none is loaded or the client is gone)."""
+    """Unload the EGL plugin of ``client`` (no-op when none is loaded or the client is gone).
+
+    Unloading one client's EGL plugin ends the process's EGL display for every other client that has it
+    loaded (measured: the next render in such a client crashes the process; unloading it is safe), so the
+    spare clients (:func:`disconnect_client` with ``keep``) are disconnected with it. Two Worlds rendering
+    with EGL at the same time in one process have the same problem once either closes: use one at a time."""
     plugin = _EGL_PLUGINS.pop(client, None)
-    if plugin is not None:
-        with _quiet_fds():
-            try:
-                p.unloadPlugin(plugin, physicsClientId=client)
-            except p.error:
-                pass
+    if plugin is None:
+        return
+    with _quiet_fds():
+        try:
+            p.unloadPlugin(plugin, physicsClientId=client)
+        except p.error:
+            pass
+    for spare in _SPARE_CLIENTS.pop("egl", []):
+        release_client(spare)
+        _disconnect(spare)
+
+
+# Clients kept for reuse: resolved kind -> reset clients. A collection worker builds one World per work unit;
+# taking a reset client with the EGL plugin already loaded saves the connect and the plugin load (about 0.15 s
+# of a unit's 0.3 s world set-up, docs/benchmarks.md), and a drive's next World (a Gym reset) the same.
+_SPARE_CLIENTS: dict[str, list[int]] = {}
+
+
+def connect_client(kind: RendererKind | str = "auto") -> tuple[int, str]:
+    """A DIRECT client prepared for ``kind`` (:func:`prepare_client`): ``(client, resolved kind)``. A client
+    of that kind that :func:`disconnect_client` kept is taken first (an empty simulation, as
+    ``p.resetSimulation`` leaves it, with its EGL plugin loaded): it renders exactly what a new one would,
+    and the process then holds one EGL plugin, not two (see :func:`release_client`)."""
+    spare = _SPARE_CLIENTS.get(kind if kind != "auto" else default_auto_kind())
+    if spare:
+        return spare.pop(), (kind if kind != "auto" else default_auto_kind())
+    client = p.connect(p.DIRECT)
+    try:
+        return client, prepare_client(client, kind)
+    except BaseException:
+        _disconnect(client)
+        raise
+
+
+def disconnect_client(client: int, kind: str, keep: bool = False) -> None:
+    """End ``client`` (from :func:`connect_client`): ``keep`` resets its simulation and keeps it for the next
+    :func:`connect_client` of ``kind`` in this process (until exit); else its plugin is unloaded and it is
+    disconnected."""
+    global _SPARES_AT_EXIT
+    if keep:
+        try:
+            p.resetSimulation(physicsClientId=client)
+        except p.error:
+            pass
+        else:
+            if not _SPARES_AT_EXIT:
+                atexit.register(close_spare_clients)
+                _SPARES_AT_EXIT = True
+            _SPARE_CLIENTS.setdefault(kind, []).append(client)
+            return
+    release_client(client)
+    _disconnect(client)
+
+
+_SPARES_AT_EXIT = False
+
+
+def _disconnect(client: int) -> None:
+    try:
+        p.disconnect(physicsClientId=client)
+    except p.error:
+        pass
+
+
+def close_spare_clients() -> None:
+    """Disconnect the clients kept for reuse (run at exit)."""
+    for clients in list(_SPARE_CLIENTS.values()):
+        while clients:
+            c = clients.pop()
+            release_client(c)
+            _disconnect(c)
+    _SPARE_CLIENTS.clear()
 
 
 class Renderer:
@@ -213,6 +285,8 @@ class Renderer:
         self.camera = camera
         self.lighting = lighting or Lighting()
         prepared = self.client in _EGL_PLUGINS
+        self._owns_plugin = False
+        """Whether this renderer loaded the client's EGL plugin (and so unloads it at :meth:`close`)."""
         if kind == "egl" and not prepared:
             n_bodies = p.getNumBodies(physicsClientId=self.client)
             if n_bodies:
@@ -221,7 +295,7 @@ class Renderer:
                     f"{n_bodies} bodies"
                 )
             prepare_client(self.client, "egl")
-            prepared = True
+            prepared = self._owns_plugin = True
         if kind == "auto" and not prepared:
             log.debug("renderer auto -> tiny (client %d not prepared for EGL)", self.client)
         self.kind: str = "egl" if kind != "tiny" and prepared else "tiny"
@@ -274,9 +348,11 @@ class Renderer:
         return RenderResult(rgb=rgb, seg=ids, depth=z)
 
     def close(self) -> None:
-        """Release the client's EGL plugin (a no-op for TinyRenderer)."""
-        if self.kind == "egl":
+        """Unload the client's EGL plugin if this renderer loaded it (the World that prepared its client
+        unloads it otherwise)."""
+        if self._owns_plugin:
             release_client(self.client)
+            self._owns_plugin = False
 
     def __enter__(self) -> Renderer:
         return self

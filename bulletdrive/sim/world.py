@@ -154,19 +154,24 @@ class Vehicle:
 class World:
     """One simulated world (see the module docstring). Use as a context manager or call :meth:`close`."""
 
-    def __init__(self, track: Track, config: WorldConfig = WorldConfig()) -> None:
+    def __init__(self, track: Track, config: WorldConfig = WorldConfig(), reuse_client: bool = False) -> None:
+        """The world takes a reset PyBullet client this process kept, if there is one of its renderer
+        (:func:`sim.render.connect_client`); ``reuse_client`` keeps its own at :meth:`close` for the next
+        World instead of disconnecting it (for a process that builds one world after another: a collection
+        worker, Gym resets)."""
         self.track = track
         self.config = config
-        self.client = p.connect(p.DIRECT)
+        self._reuse_client = reuse_client
+        self.client, self.render_kind = _render.connect_client(config.renderer)
         try:
             self._setup()
         except BaseException:
+            self._reuse_client = False  # a half-built world is not worth keeping
             self.close()
             raise
 
     def _setup(self) -> None:
         config, track = self.config, self.track
-        self.render_kind = _render.prepare_client(self.client, config.renderer)
         self.t = 0.0
         self._k = 0
         self.rng = np.random.default_rng(config.seed)
@@ -207,13 +212,9 @@ class World:
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
+        """Disconnect the PyBullet client, or keep it for reuse (idempotent)."""
         if self.client is not None and self.client >= 0:
-            _render.release_client(self.client)
-            try:
-                p.disconnect(physicsClientId=self.client)
-            except p.error:
-                pass
+            _render.disconnect_client(self.client, self.render_kind, keep=self._reuse_client)
             self.client = -1
 
     def __enter__(self) -> World:

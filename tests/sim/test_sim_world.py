@@ -219,3 +219,64 @@ def test_too_many_agents_is_a_bad_input() -> None:
         pytest.raises(BadInput, match="agents: only 18 of 30"),
     ):
         w.spawn_agents(30)
+
+
+@pytest.mark.parametrize("kind", ["egl", "tiny"])
+def test_a_reused_client_renders_what_a_fresh_one_renders(track7, kind: str) -> None:
+    """``reuse_client``: the next World takes the reset client (its EGL plugin kept) and renders the same
+    image and segmentation as a World on a new client, after a different world lived on it."""
+    from bulletdrive.sim import render
+
+    def frame(track, reuse: bool, seed: int) -> tuple[int, np.ndarray, np.ndarray]:
+        with World(track, WorldConfig(renderer=kind, n_agents=3, seed=seed), reuse_client=reuse) as w:
+            host = w.spawn_host(120.0, 0, speed_mps=15.0)
+            w.spawn_agents(3, rng=np.random.default_rng(seed))
+            w.step(20)
+            with render.Renderer(w, Camera().scaled(160, 120), kind) as r:
+                res = r.render(host.pose_matrix())
+            return w.client, res.rgb, res.seg
+
+    render.close_spare_clients()
+    try:
+        first, _, _ = frame(load_track("train-2"), True, 1)  # another track and cars on the client first
+        assert render._SPARE_CLIENTS[kind] == [first]
+        again, rgb, seg = frame(track7, True, 5)
+        assert again == first and render._SPARE_CLIENTS[kind] == [first]
+        if kind == "egl":
+            assert first in render._EGL_PLUGINS  # kept loaded, not reloaded
+        render.close_spare_clients()
+        assert not render._SPARE_CLIENTS
+        with pytest.raises(p.error):
+            p.getNumBodies(physicsClientId=first)
+        _, rgb_new, seg_new = frame(track7, False, 5)  # a new client, disconnected at close
+        assert not render._SPARE_CLIENTS
+        np.testing.assert_array_equal(rgb, rgb_new)
+        np.testing.assert_array_equal(seg, seg_new)
+    finally:
+        render.close_spare_clients()
+
+
+def test_unloading_an_egl_plugin_disconnects_the_spare_clients(track7) -> None:
+    """Unloading one client's EGL plugin ends the process's EGL display for the others (a render there then
+    crashes): a spare client is disconnected with it, and the next World gets a working new one."""
+    from bulletdrive.sim import render
+
+    render.close_spare_clients()
+    try:
+        with World(track7, WorldConfig(renderer="egl", scenery=False), reuse_client=True) as w:
+            kept = w.client
+        assert render._SPARE_CLIENTS["egl"] == [kept]
+        raw = p.connect(p.DIRECT)  # a client of its own, its plugin loaded and unloaded by a Renderer
+        try:
+            with render.Renderer(raw, Camera().scaled(64, 48), "egl") as r:
+                assert r.kind == "egl" and kept in render._EGL_PLUGINS and raw in render._EGL_PLUGINS
+        finally:
+            p.disconnect(raw)
+        assert not render._SPARE_CLIENTS.get("egl") and kept not in render._EGL_PLUGINS
+        with World(track7, WorldConfig(renderer="egl", n_agents=1)) as w:
+            host = w.spawn_host(120.0, 0)
+            w.spawn_agents(1, rng=np.random.default_rng(0))
+            with render.Renderer(w, Camera().scaled(64, 48), "egl") as r:
+                assert (r.render(host.pose_matrix()).seg >= 0).any()
+    finally:
+        render.close_spare_clients()
