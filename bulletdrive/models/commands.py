@@ -88,7 +88,7 @@ def _eval_seg(args: argparse.Namespace) -> int:
     res = run_eval_seg(model=args.model, data=args.data, out=args.out, runtime=args.runtime,
                        max_frames=args.max_frames, batch=args.batch, progress=not args.quiet,
                        logit_offset=0.0 if args.raw else None, camera=args.camera,
-                       contact_sheet=args.contact_sheet)
+                       contact_sheet=args.contact_sheet, lane_threshold=args.lane_threshold)
     rows = {f"{res['architecture']} (ours)": res}
     if "lanes" in res:
         rows[f"{res['architecture']} paint width"] = res["lanes"]["paint_width"]
@@ -195,6 +195,9 @@ def _register_eval_seg(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", metavar="PRESET|FILE",
                    help="camera of the labelled frames: the paint-width labels project 0.15 m through it and "
                    "the ego pair is decoded by the lane model through it")
+    p.add_argument("--lane-threshold", type=float, metavar="P",
+                   help="probability at which the ego-pair decoder of the lane metrics takes a pixel as lane "
+                        "(default 0.3, chosen on simulated frames; the pixel metrics use 0.5)")
     p.add_argument("--contact-sheet", metavar="PNG", help="write the predictions over the frames as one PNG")
     add_json(p, help="print JSON on stdout (table on stderr)")
     add_quiet(p)

@@ -66,11 +66,14 @@ class RealFrameScorer:
     thumbnails for the contact sheet."""
 
     def __init__(self, camera: Any | None = None, threshold: float = 0.5, sheet: bool = False,
-                 thumb_width: int = 480) -> None:
-        from bulletdrive.models.lane_metrics import LaneScores
+                 thumb_width: int = 480, lane_threshold: float | None = None) -> None:
+        from bulletdrive.models.lane_metrics import LANE_THRESHOLD, LaneScores
 
         self.camera = camera
         self.threshold = threshold
+        """Pixel threshold of the pixel metrics (paint width) and of the contact sheet's red pixels."""
+        self.lane_threshold = LANE_THRESHOLD if lane_threshold is None else lane_threshold
+        """Pixel threshold of the ego-pair decoder (TuSimple and CULane metrics)."""
         self.scores = LaneScores()
         self.paint = SegmentationCounts(threshold=threshold)
         self.thumbs: list[np.ndarray] = []
@@ -97,7 +100,7 @@ class RealFrameScorer:
         h, w = prob.shape
         pts, ids = ds.lane_points(i)
         ego = [pts[ids.index(k)] for k in (1, 2) if k in ids]
-        pair = ego_pair_from_prob(prob, self.threshold, camera=self.camera_for(w, h))
+        pair = ego_pair_from_prob(prob, self.lane_threshold, camera=self.camera_for(w, h))
         rec: dict[str, Any] = {"frame": ds.frames[i].get("raw_file", i)}
         if getattr(ds, "kind", "") == "tusimple":
             f = ds.frames[i]
@@ -141,6 +144,7 @@ class RealFrameScorer:
         res["paint_width"] = {**self.paint.as_dict(),
                               "rule": ("0.15 m on the ground through the camera" if self.camera is not None
                                        else "0.15/3.7 of the labelled lane width"), "min_px": 2}
+        res["lane_threshold"] = self.lane_threshold
         res["per_frame"] = self.scores.per_frame
         return res
 
@@ -168,14 +172,16 @@ def lanes_text(lanes: dict[str, Any]) -> str:
                    f"FN {t['fn']:.3f}")
     out.append(f"CULane (ego pair, {c['width_px']} px, IoU>{c['iou']}): F1 {c['f1']:.3f}  precision "
                f"{c['precision']:.3f}  recall {c['recall']:.3f}  (TP {c['tp']} FP {c['fp']} FN {c['fn']})")
-    out.append(f"paint-width labels: {lanes['paint_width']['rule']}")
+    out.append(f"paint-width labels: {lanes['paint_width']['rule']}; ego-pair decoder at probability "
+               f"{lanes['lane_threshold']}")
     return "\n".join(out)
 
 
 def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str | Path | None = None,
                  runtime: Runtime = "torch", max_frames: int | None = None, batch: int = 8,
                  threshold: float = 0.5, progress: bool = True, logit_offset: float | None = None,
-                 camera: str | Path | None = None, contact_sheet: str | Path | None = None) -> dict:
+                 camera: str | Path | None = None, contact_sheet: str | Path | None = None,
+                 lane_threshold: float | None = None) -> dict:
     """Evaluate ``model`` (shipped name or checkpoint path) on one or more dataset folders.
 
     Returns (and writes to ``out/metrics.json`` when ``out`` is given) the design §14 keys ``model``,
@@ -183,7 +189,9 @@ def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str |
     the raw counts, ``resolution`` and ``seconds``. On TuSimple/CULane folders also ``lanes``: the TuSimple
     metric (``tusimple``: accuracy, fp, fn), the CULane metric (``culane``: tp, fp, fn, precision, recall, f1)
     and the paint-width pixel metrics (``paint_width``), all on the ego pair; ``camera`` (preset name or camera
-    file) sets the paint-width projection; ``contact_sheet`` writes a PNG of the predictions."""
+    file) sets the paint-width projection; ``contact_sheet`` writes a PNG of the predictions.
+    ``threshold``: the pixel metrics'; ``lane_threshold``: the ego-pair decoder's (default
+    ``lane_metrics.LANE_THRESHOLD``)."""
     dirs = [data] if isinstance(data, (str, Path)) else list(data)
     if not dirs:
         raise BadInput("--data: at least one dataset folder is needed")
@@ -207,7 +215,9 @@ def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str |
         if left is not None:
             left -= n
     t0 = time.perf_counter()
-    real = RealFrameScorer(cam, threshold, sheet=contact_sheet is not None)
+    if lane_threshold is not None and not 0.0 < lane_threshold < 1.0:
+        raise BadInput(f"--lane-threshold: expected a probability in (0, 1), got {lane_threshold}")
+    real = RealFrameScorer(cam, threshold, sheet=contact_sheet is not None, lane_threshold=lane_threshold)
     counts = evaluate(seg, sources, batch=batch, threshold=threshold, progress=progress, on_frame=real)
     rgb0 = datasets[0][0].image(0)
     res = counts.as_dict()

@@ -26,6 +26,12 @@ CULANE_WIDTH_PX = 30
 CULANE_IOU = 0.5
 PAINT_WIDTH_M = 0.15
 MIN_PAINT_PX = 2.0
+LANE_THRESHOLD = 0.3
+"""Probability at which :func:`ego_pair_from_prob` takes a pixel as lane for the lane metrics (the pixel
+metrics keep the paper's 0.5): a lane detector's decoder may use more of the map than a pixel classifier.
+Chosen on the simulated TuSimple-camera set C (0.2 / 0.25 / 0.3 / 0.35 / 0.4 / 0.5, TuSimple accuracy of
+r7 0.547 / 0.547 / 0.600 / 0.597 / 0.581 / 0.554; the shipped DSUNet 0.550 at 0.3 against 0.517 at 0.5), set C2
+scored afterwards (r7 0.649 against 0.621); never on real labels (docs/results.md)."""
 
 
 # ---------------------------------------------------------------------- TuSimple (LaneEval)
@@ -162,7 +168,7 @@ def _runs(row: np.ndarray) -> np.ndarray:
     return 0.5 * (s + e - 1)
 
 
-def ego_pair_from_prob(prob: np.ndarray, threshold: float = 0.5, camera: Any | None = None, row_step: int = 1,
+def ego_pair_from_prob(prob: np.ndarray, threshold: float = LANE_THRESHOLD, camera: Any | None = None, row_step: int = 1,
                        gate_frac: float = 0.03, min_points: int = 6, max_gap_frac: float = 0.4,
                        window_frac: float = 0.1) -> EgoPair:
     """Decode the ego-left and ego-right lanes from a probability map (H, W): lane pixels at ``threshold``,

@@ -167,3 +167,36 @@ def test_paint_width_labels_follow_the_camera() -> None:
     m2 = rasterise_paint(lanes, (720, 1280), None)
     inter = (m & m2).sum() / max(1, (m | m2).sum())
     assert inter > 0.8
+
+
+def test_lane_metrics_decode_at_the_lane_threshold_pixel_metrics_at_half() -> None:
+    """A map whose lines sit at probability 0.4: the ego-pair decoder of the lane metrics takes them at its
+    own threshold (``LANE_THRESHOLD`` 0.3), the paper's pixel metrics (paint width) count them at 0.5 only."""
+    from bulletdrive.models.evaluation import RealFrameScorer
+    from bulletdrive.models.lane_metrics import LANE_THRESHOLD
+
+    assert 0.0 < LANE_THRESHOLD < 0.4
+    H, W = 360, 640
+    rows = np.arange(150, H)
+    lanes = [np.stack([320 - 0.9 * (rows - 150) - 10, rows], 1), np.stack([320 + 1.1 * (rows - 150) + 10, rows], 1)]
+    prob = np.zeros((H, W))
+    for lane in lanes:
+        for x, r in lane:
+            prob[int(r), int(x) - 2:int(x) + 3] = 0.4
+
+    class _Frames:  # a CULane-like source: ego lanes 1 (left) and 2 (right)
+        frames = [{"raw_file": "f0"}]
+
+        def lane_points(self, i):
+            return lanes, [1, 2]
+
+    results = {}
+    for thr in (None, 0.5):
+        scorer = RealFrameScorer(lane_threshold=thr)
+        scorer(_Frames(), 0, np.zeros((H, W, 3), np.uint8), prob, np.zeros((H, W), bool))
+        results[thr] = scorer.results()
+    assert results[None]["lane_threshold"] == LANE_THRESHOLD
+    assert results[None]["culane"]["tp"] == 2 and results[None]["culane"]["fp"] == 0
+    assert results[0.5]["culane"]["tp"] == 0 and results[0.5]["culane"]["fn"] == 2
+    for r in results.values():  # the pixel metrics: nothing reaches 0.5
+        assert r["paint_width"]["tp"] == 0 and r["paint_width"]["fn"] > 0
