@@ -338,7 +338,7 @@ def worker_init(progress: Any, renderer: str = "auto") -> None:
     its parent (:func:`die_with_parent`). It then does its start-up work while the parent still checks the
     run: the imports of :func:`produce_unit` and a PyBullet client prepared for ``renderer``, kept for the
     first unit's World (``reuse_client``)."""
-    global _WORKER_PROGRESS
+    global _WORKER_PROGRESS, _WORKER_RENDERER
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent()
@@ -349,7 +349,6 @@ def worker_init(progress: Any, renderer: str = "auto") -> None:
     import bulletdrive.track  # noqa: F401
     from bulletdrive.sim.render import RendererUnavailable, connect_client, disconnect_client
 
-    global _WORKER_RENDERER
     try:
         client, kind = connect_client(renderer)
     except RendererUnavailable as e:

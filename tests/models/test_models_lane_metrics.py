@@ -176,6 +176,11 @@ def test_lane_metrics_decode_at_the_lane_threshold_pixel_metrics_at_half() -> No
     from bulletdrive.models.lane_metrics import LANE_THRESHOLD
 
     assert 0.0 < LANE_THRESHOLD < 0.4
+    from bulletdrive.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices["eval-seg"]
+    opt = next(a for a in sub._actions if a.dest == "lane_threshold")
+    assert opt.default is None and f"default {LANE_THRESHOLD}" in opt.help  # the help names the constant's value
     H, W = 360, 640
     rows = np.arange(150, H)
     lanes = [np.stack([320 - 0.9 * (rows - 150) - 10, rows], 1), np.stack([320 + 1.1 * (rows - 150) + 10, rows], 1)]
