@@ -197,6 +197,8 @@ def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str |
         raise BadInput("--data: at least one dataset folder is needed")
     if max_frames is not None and max_frames <= 0:
         raise BadInput(f"--max-frames: expected a positive count, got {max_frames}")
+    if lane_threshold is not None and not 0.0 < lane_threshold < 1.0:
+        raise BadInput(f"--lane-threshold: expected a probability in (0, 1), got {lane_threshold}")
     if contact_sheet is not None and Path(contact_sheet).suffix.lower() != ".png":
         raise BadInput(f"--contact-sheet {contact_sheet}: expected a .png file name")
     cam = None
@@ -215,8 +217,6 @@ def run_eval_seg(model: str, data: str | Path | Sequence[str | Path], out: str |
         if left is not None:
             left -= n
     t0 = time.perf_counter()
-    if lane_threshold is not None and not 0.0 < lane_threshold < 1.0:
-        raise BadInput(f"--lane-threshold: expected a probability in (0, 1), got {lane_threshold}")
     real = RealFrameScorer(cam, threshold, sheet=contact_sheet is not None, lane_threshold=lane_threshold)
     counts = evaluate(seg, sources, batch=batch, threshold=threshold, progress=progress, on_frame=real)
     rgb0 = datasets[0][0].image(0)

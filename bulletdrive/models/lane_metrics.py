@@ -168,8 +168,8 @@ def _runs(row: np.ndarray) -> np.ndarray:
     return 0.5 * (s + e - 1)
 
 
-def ego_pair_from_prob(prob: np.ndarray, threshold: float = LANE_THRESHOLD, camera: Any | None = None, row_step: int = 1,
-                       gate_frac: float = 0.03, min_points: int = 6, max_gap_frac: float = 0.4,
+def ego_pair_from_prob(prob: np.ndarray, threshold: float = LANE_THRESHOLD, camera: Any | None = None,
+                       row_step: int = 1, gate_frac: float = 0.03, min_points: int = 6, max_gap_frac: float = 0.4,
                        window_frac: float = 0.1) -> EgoPair:
     """Decode the ego-left and ego-right lanes from a probability map (H, W): lane pixels at ``threshold``,
     runs per row, tracked from the bottom row up (each line starts at the run nearest the image centre on its

@@ -197,8 +197,7 @@ def release_client(client: int) -> None:
         except p.error:
             pass
     for spare in _SPARE_CLIENTS.pop("egl", []):
-        release_client(spare)
-        _disconnect(spare)
+        _end(spare)
 
 
 # Clients kept for reuse: resolved kind -> reset clients. A collection worker builds one World per work unit;
@@ -212,9 +211,10 @@ def connect_client(kind: RendererKind | str = "auto") -> tuple[int, str]:
     of that kind that :func:`disconnect_client` kept is taken first (an empty simulation, as
     ``p.resetSimulation`` leaves it, with its EGL plugin loaded): it renders exactly what a new one would,
     and the process then holds one EGL plugin, not two (see :func:`release_client`)."""
-    spare = _SPARE_CLIENTS.get(kind if kind != "auto" else default_auto_kind())
+    want = kind if kind != "auto" else default_auto_kind()
+    spare = _SPARE_CLIENTS.get(want)
     if spare:
-        return spare.pop(), (kind if kind != "auto" else default_auto_kind())
+        return spare.pop(), want
     client = p.connect(p.DIRECT)
     try:
         return client, prepare_client(client, kind)
@@ -239,8 +239,7 @@ def disconnect_client(client: int, kind: str, keep: bool = False) -> None:
                 _SPARES_AT_EXIT = True
             _SPARE_CLIENTS.setdefault(kind, []).append(client)
             return
-    release_client(client)
-    _disconnect(client)
+    _end(client)
 
 
 _SPARES_AT_EXIT = False
@@ -253,14 +252,17 @@ def _disconnect(client: int) -> None:
         pass
 
 
+def _end(client: int) -> None:
+    """Unload ``client``'s plugin (if any) and disconnect it."""
+    release_client(client)
+    _disconnect(client)
+
+
 def close_spare_clients() -> None:
     """Disconnect the clients kept for reuse (run at exit)."""
-    for clients in list(_SPARE_CLIENTS.values()):
-        while clients:
-            c = clients.pop()
-            release_client(c)
-            _disconnect(c)
-    _SPARE_CLIENTS.clear()
+    while _SPARE_CLIENTS:
+        for c in _SPARE_CLIENTS.popitem()[1]:
+            _end(c)
 
 
 class Renderer:

@@ -205,3 +205,12 @@ def test_lane_metrics_decode_at_the_lane_threshold_pixel_metrics_at_half() -> No
     assert results[0.5]["culane"]["tp"] == 0 and results[0.5]["culane"]["fn"] == 2
     for r in results.values():  # the pixel metrics: nothing reaches 0.5
         assert r["paint_width"]["tp"] == 0 and r["paint_width"]["fn"] > 0
+
+
+@pytest.mark.parametrize("value", ["1.5", "0", "nan"])
+def test_eval_seg_refuses_a_lane_threshold_outside_0_1(value, tmp_path, capsys) -> None:
+    from bulletdrive.cli import main
+
+    assert main(["eval-seg", "--data", str(tmp_path), "--lane-threshold", value, "--quiet"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "--lane-threshold" in err[0] and "Traceback" not in err[0]
