@@ -28,10 +28,13 @@ FORMAT_VERSION = 1
 DATASET_JSON = "dataset.json"
 FRAMES_JSONL = "frames.jsonl"
 
-#: PNG parameters used for every image written (fixed, so the bytes are reproducible). zlib level 1 with the
-#: RLE strategy: on rendered 640x480 frames 10 ms and 143 kB per image against 14 ms and 163 kB for level 1's
-#: default strategy (masks: the same time, half the size).
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+#: PNG parameters used for every image written (fixed, so the bytes are reproducible for one OpenCV build):
+#: zlib level 1, the RLE strategy and, where OpenCV has the option (4.11+), libpng's SUB filter on every row
+#: instead of its adaptive choice. On rendered 640x480 frames (2026-12-17, AMX VM): RGB 5.7 ms / 150 kB
+#: against 9.3 ms / 152 kB for the adaptive filter (level 1's default strategy: 10.1 ms / 163 kB); label
+#: PNGs 0.5 ms against 1.7 ms. Lossless either way (tests/data/test_data_dataset.py round-trips).
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE] + (
+    [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB] if hasattr(cv2, "IMWRITE_PNG_FILTER_SUB") else [])
 JPEG_PARAMS = [cv2.IMWRITE_JPEG_QUALITY, 95]
 
 

@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as p
-import trimesh
 from PIL import Image
 
 from bulletdrive.io import atomic_write_bytes, atomic_write_text
@@ -36,6 +35,8 @@ from bulletdrive.track.mesh import (
 )
 
 if TYPE_CHECKING:  # pragma: no cover
+    import trimesh  # imported where a variant is built: loading a cached one does not need it
+
     from bulletdrive.track import Track
 
 MARKER = "scenery.json"
@@ -97,6 +98,8 @@ class _Parts:
     def mesh(self, image: np.ndarray, name: str) -> trimesh.Trimesh | None:
         if not self.v:
             return None
+        import trimesh
+
         mat = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(image), name=name)
         return trimesh.Trimesh(np.vstack(self.v), np.vstack(self.f),
                                visual=trimesh.visual.TextureVisuals(uv=np.vstack(self.uv), material=mat),
@@ -121,6 +124,8 @@ def _extrude(track: Track, s: np.ndarray, profile: np.ndarray, d0: float, side: 
     faces = np.concatenate([np.stack([a, b, cc], 1), np.stack([a, cc, dd], 1)])
     if side < 0:
         faces = faces[:, ::-1]
+    import trimesh
+
     mat = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(image), name=name)
     return trimesh.Trimesh(verts, faces, visual=trimesh.visual.TextureVisuals(uv=uv, material=mat), process=False)
 

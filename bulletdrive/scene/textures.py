@@ -8,7 +8,6 @@ material. Images are (rows, cols, 3) uint8 with row 0 at v = 0.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from bulletdrive.track.mesh import tileable_noise
 

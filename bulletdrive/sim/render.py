@@ -142,6 +142,58 @@ def _load_egl_plugin(client: int) -> int:
     return plugin
 
 
+_SHADOW_SWITCH: list[Any] = []  # [] until looked up, then [ctypes.c_bool or None]
+
+
+def egl_shadow_switch() -> Any:
+    """The EGL plugin's shadow-map switch as a ``ctypes.c_bool`` in the loaded plugin, or None.
+
+    PyBullet's EGL plugin ignores ``getCameraImage(shadow=...)``: its OpenGL renderer draws a shadow map from
+    the light before every frame while its global ``useShadowMap`` is true, the default. On llvmpipe that pass
+    costs more than the frame itself (measured: 29.5 -> 17.7 ms a 640x480 realistic render with it off; the
+    image changes by 0.17 / 255 on average, on the vertical faces the map shades near the world origin;
+    docs/benchmarks.md), so :meth:`Renderer.render` sets the switch to ``Lighting.shadow`` (False unless asked).
+    The flag is a local symbol of the plugin: found in the plugin file's symbol table (pyelftools) and read
+    at the library's load address (``dlinfo``). None (renders keep the plugin's shadow pass) when the plugin
+    is not loaded in this process, its symbols are stripped, or the flag does not read as a bool."""
+    if _SHADOW_SWITCH:
+        return _SHADOW_SWITCH[0]
+    switch = None
+    try:
+        switch = _find_shadow_switch(_egl_plugin_path())
+    except Exception as e:  # noqa: BLE001 - any failure leaves the plugin as it is
+        log.debug("EGL shadow switch not found: %s", e)
+    if switch is not None:
+        _SHADOW_SWITCH.append(switch)
+    return switch
+
+
+def _find_shadow_switch(path: str) -> Any:
+    import ctypes
+    import ctypes.util
+
+    from elftools.elf.elffile import ELFFile
+
+    with open(path, "rb") as fh:
+        symtab = ELFFile(fh).get_section_by_name(".symtab")
+        syms = symtab.get_symbol_by_name("useShadowMap") if symtab is not None else None
+        if not syms or syms[0]["st_info"]["type"] != "STT_OBJECT" or syms[0]["st_size"] != 1:
+            return None
+        offset = int(syms[0]["st_value"])
+    try:  # the plugin must already be in memory (RTLD_NOLOAD): p.loadPlugin dlopen()ed this file
+        handle = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NOW)._handle
+    except OSError:
+        return None
+    libdl = ctypes.CDLL(ctypes.util.find_library("dl") or None)
+    link_map = ctypes.c_void_p()
+    rtld_di_linkmap = 2
+    if libdl.dlinfo(ctypes.c_void_p(handle), rtld_di_linkmap, ctypes.byref(link_map)) != 0 or not link_map.value:
+        return None
+    load_bias = ctypes.c_size_t.from_address(link_map.value).value  # struct link_map's first field, l_addr
+    byte = ctypes.c_uint8.from_address(load_bias + offset)
+    return ctypes.c_bool.from_address(load_bias + offset) if byte.value in (0, 1) else None
+
+
 def default_auto_kind() -> str:
     """What ``auto`` tries first: ``BULLETDRIVE_RENDERER`` when set to egl/tiny, else ``egl`` (measured
     faster than TinyRenderer on a track scene even on Mesa llvmpipe, docs/benchmarks.md)."""
@@ -318,6 +370,8 @@ class Renderer:
         # TinyRenderer samples pixel corners, not centres: measured +0.5 px in u and -0.5 px in v against the
         # camera model (tests/sim/test_sim_camera.py); shifting the principal point cancels it.
         proj_cam = replace(cam, cx=cam.cx - 0.5, cy=cam.cy + 0.5) if self.kind == "tiny" else cam
+        if self.kind == "egl" and (switch := egl_shadow_switch()) is not None:
+            switch.value = bool(light.shadow)
         quiet = _quiet_fds() if self.kind == "egl" else contextlib.nullcontext()
         with quiet:  # the EGL plugin prints its GL vendor on every render
             _, _, rgba, zbuf, seg = p.getCameraImage(

@@ -24,15 +24,16 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 from PIL import Image
-from scipy import ndimage
-from trimesh.exchange.obj import export_obj
 
 from bulletdrive.io import atomic_write_bytes, atomic_write_text
 from bulletdrive.track.geometry import BOTTS_DOT_M, BOTTS_SPACING_M, Track
+
+if TYPE_CHECKING:  # pragma: no cover
+    import trimesh  # imported where a mesh is built: loading cached meshes (every World) does not need it
 
 MESH_VERSION = 2  # bump when the mesher's output changes (invalidates caches)
 PAINT_LIFT_M = 0.005  # lane paint above the road surface [m]
@@ -70,6 +71,8 @@ class TrackMeshes:
 def _tileable_noise(rng: np.random.Generator, size: int, scales: tuple[int, ...],
                     weights: tuple[float, ...]) -> np.ndarray:
     """Periodic (seamlessly tiling) value noise in [0, 1]-ish: random k x k grids upsampled with wrap."""
+    from scipy import ndimage
+
     out = np.zeros((size, size))
     for k, w in zip(scales, weights):
         g = rng.random((k, k))
@@ -148,6 +151,8 @@ def _strip(track: Track, s: np.ndarray, d: np.ndarray, lift: float, v_tile: floa
 
 
 def _textured(verts: np.ndarray, faces: np.ndarray, uv: np.ndarray, name: str, image: np.ndarray) -> trimesh.Trimesh:
+    import trimesh
+
     mat = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(image), name=name,
                                                  diffuse=[255, 255, 255, 255], ambient=[255, 255, 255, 255],
                                                  specular=[20, 20, 20, 255])
@@ -271,6 +276,8 @@ def _png_bytes(image: np.ndarray) -> bytes:
 
 
 def _obj_text(mesh: trimesh.Trimesh, stem: str, texture: str) -> tuple[str, str]:
+    from trimesh.exchange.obj import export_obj
+
     text, _ = export_obj(mesh, include_normals=True, include_texture=True, return_texture=True,
                          mtl_name=f"{stem}.mtl", digits=_DIGITS, header=f"bulletdrive track mesh {stem}")
     mtl = (f"# bulletdrive track material {stem}\nnewmtl {stem}\nKa 1.0 1.0 1.0\nKd 1.0 1.0 1.0\n"

@@ -69,6 +69,8 @@ def test_png_encoding_is_lossless_and_stable() -> None:
 
     back = cv2.cvtColor(cv2.imdecode(np.frombuffer(a, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     assert np.array_equal(back, img)
+    ids = rng.integers(0, 9, (30, 40), dtype=np.uint8)  # a label image (line ids)
+    assert np.array_equal(cv2.imdecode(np.frombuffer(encode_image(ids), np.uint8), cv2.IMREAD_UNCHANGED), ids)
 
 
 def test_broken_folders_are_clear_errors(small_dataset: Path, tmp_path: Path) -> None:

@@ -4,6 +4,7 @@ when EGL cannot load, lighting changes shading, and the segmentation decoder han
 from __future__ import annotations
 
 import logging
+import sys
 
 import numpy as np
 import pybullet as p
@@ -148,6 +149,30 @@ def test_lighting_changes_shading_not_segmentation(client: int) -> None:
     ground = a.seg == 0
     assert a.rgb[ground].mean() > b.rgb[ground].mean() + 10
     assert Lighting.from_dict(Lighting(direction=(1, 2, 3)).to_dict()) == Lighting(direction=(1, 2, 3))
+
+
+def test_egl_shadow_map_pass_follows_lighting_shadow(client: int) -> None:
+    """The EGL plugin ignores getCameraImage's shadow flag; the renderer sets the plugin's own switch from
+    Lighting.shadow (off by default: the pass costs more than the frame on llvmpipe) and the labels stay."""
+    render.prepare_client(client, "egl")
+    _scene(client)
+    r = Renderer(client, CAM, "egl")
+    T = vehicle_pose_matrix(0.0, 1.0, 0.1)
+    off = r.render(T)
+    switch = render.egl_shadow_switch()
+    assert switch is not None and switch.value is False
+    on = r.render(T, lighting=Lighting(shadow=True))
+    assert switch.value is True
+    again = r.render(T)
+    assert switch.value is False
+    np.testing.assert_array_equal(again.rgb, off.rgb)
+    np.testing.assert_array_equal(on.seg, off.seg)
+    diff = np.abs(on.rgb.astype(int) - off.rgb)
+    assert diff.mean() < 2.0, diff.mean()
+
+
+def test_shadow_switch_lookup_refuses_a_file_without_the_flag() -> None:
+    assert render._find_shadow_switch(sys.executable) is None
 
 
 def test_render_is_deterministic(client: int) -> None:
