@@ -158,13 +158,16 @@ def egl_shadow_switch() -> Any:
     is not loaded in this process, its symbols are stripped, or the flag does not read as a bool."""
     if _SHADOW_SWITCH:
         return _SHADOW_SWITCH[0]
+    if not _EGL_PLUGINS:  # not loaded yet: look again once a client has it
+        return None
     switch = None
     try:
         switch = _find_shadow_switch(_egl_plugin_path())
     except Exception as e:  # noqa: BLE001 - any failure leaves the plugin as it is
         log.debug("EGL shadow switch not found: %s", e)
-    if switch is not None:
-        _SHADOW_SWITCH.append(switch)
+    if switch is None:
+        log.debug("EGL shadow switch not found; EGL frames keep the plugin's shadow-map pass")
+    _SHADOW_SWITCH.append(switch)
     return switch
 
 
@@ -229,6 +232,7 @@ def prepare_client(client: int, kind: RendererKind | str = "auto") -> str:
             raise RendererUnavailable(f"EGL renderer unavailable: {e}") from e
         log.warning("renderer auto: EGL unavailable (%s); falling back to TinyRenderer", e)
         return "tiny"
+    egl_shadow_switch()  # looked up once per process, here rather than in the first frame
     log.debug("renderer %s -> egl", kind)
     return "egl"
 

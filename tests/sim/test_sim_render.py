@@ -167,8 +167,8 @@ def test_egl_shadow_map_pass_follows_lighting_shadow(client: int) -> None:
     assert switch.value is False
     np.testing.assert_array_equal(again.rgb, off.rgb)
     np.testing.assert_array_equal(on.seg, off.seg)
-    diff = np.abs(on.rgb.astype(int) - off.rgb)
-    assert diff.mean() < 2.0, diff.mean()
+    # this scene lies at the world origin, inside the light's shadow map: the pass shades it differently
+    assert np.abs(on.rgb.astype(int) - off.rgb).mean() > 1.0
 
 
 def test_shadow_switch_lookup_refuses_a_file_without_the_flag() -> None:
