@@ -29,7 +29,7 @@ DATASET_JSON = "dataset.json"
 FRAMES_JSONL = "frames.jsonl"
 
 #: PNG parameters used for every image written (fixed, so the bytes are reproducible for one OpenCV build):
-#: zlib level 1, the RLE strategy and, where OpenCV has the option (4.11+), libpng's SUB filter on every row
+#: zlib level 1, the RLE strategy and, where the OpenCV build has the option, libpng's SUB filter on every row
 #: instead of its adaptive choice. On rendered 640x480 frames (2026-12-17, AMX VM): RGB 5.7 ms / 150 kB
 #: against 9.3 ms / 152 kB for the adaptive filter (level 1's default strategy: 10.1 ms / 163 kB); label
 #: PNGs 0.5 ms against 1.7 ms. Lossless either way (tests/data/test_data_dataset.py round-trips).
