@@ -151,7 +151,7 @@ def egl_shadow_switch() -> Any:
     PyBullet's EGL plugin ignores ``getCameraImage(shadow=...)``: its OpenGL renderer draws a shadow map from
     the light before every frame while its global ``useShadowMap`` is true, the default. On llvmpipe that pass
     costs more than the frame itself (measured: 29.5 -> 17.7 ms a 640x480 realistic render with it off; the
-    image changes by 0.17 / 255 on average, on the vertical faces the map shades near the world origin;
+    image changes by 0.17 / 255 on average, mostly on vertical faces, more near the world origin where the map lies;
     docs/benchmarks.md), so :meth:`Renderer.render` sets the switch to ``Lighting.shadow`` (False unless asked).
     The flag is a local symbol of the plugin: found in the plugin file's symbol table (pyelftools) and read
     at the library's load address (``dlinfo``). None (renders keep the plugin's shadow pass) when the plugin
