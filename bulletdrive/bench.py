@@ -319,6 +319,7 @@ def bench_cli_section(plan: BenchPlan) -> dict[str, Any]:
 
 def bench_render_section(plan: BenchPlan) -> dict[str, Any]:
     from bulletdrive.data.benchmark import bench_render
+    from bulletdrive.sim.render import egl_shadow_pass
 
     detail = bench_render(kinds=plan.renderers, sizes=plan.sizes, n=plan.render_n)
     if "egl" in plan.renderers and (640, 480) in plan.sizes:  # the realistic scene, same section, same minute
@@ -326,7 +327,8 @@ def bench_render_section(plan: BenchPlan) -> dict[str, Any]:
     return {"render_ms": {k: v.get("render_ms_median") for k, v in detail.items()},
             "render_rgb_ms": {k: v.get("rgb_only_ms_median") for k, v in detail.items()},
             "render_scene_rgb_ms": {k: v["rgb_scene_ms_median"] for k, v in detail.items()
-                                    if "rgb_scene_ms_median" in v}, "render_detail": detail}
+                                    if "rgb_scene_ms_median" in v}, "render_detail": detail,
+            "render_egl_shadow_pass": egl_shadow_pass() if "egl" in plan.renderers else None}
 
 
 def _scenes(plan: BenchPlan) -> list[tuple[str, str]]:
@@ -475,6 +477,8 @@ def format_table(r: dict[str, Any]) -> str:
         lines.append(f"{'render ' + k:40s} {_fmt(v, ' ms'):>14s}")
     for k, v in sorted(r.get("render_rgb_ms", {}).items()):
         lines.append(f"{'render ' + k + ', RGB only':40s} {_fmt(v, ' ms'):>14s}")
+    if r.get("render_egl_shadow_pass") is not None:
+        lines.append(f"{'  EGL shadow-map pass':40s} {'on' if r['render_egl_shadow_pass'] else 'off':>14s}")
     ms = r.get("cnn_ms", {})
     for k, v in r.get("cnn_fps", {}).items():
         lines.append(f"{'cnn ' + k:40s} {_fmt(v, ' fps'):>14s}  ({_fmt(ms.get(k), ' ms')})")

@@ -82,6 +82,7 @@ def test_all_sections_give_every_design_key(tmp_path):
     assert set(r["render_ms"]) == {"tiny_80x60"} and _positive(r["render_ms"]["tiny_80x60"])
     assert set(r["render_rgb_ms"]) == {"tiny_80x60"} and _positive(r["render_rgb_ms"]["tiny_80x60"])
     assert "render tiny_80x60, RGB only" in format_table(r)
+    assert r["render_egl_shadow_pass"] is None  # no EGL render in this plan
     assert _positive(r["pp_ms_median"]) and r["pp_detail"]["frames"] == 2
     assert _positive(r["collect_fps"]) and r["collect_detail"]["frames"] == 2
     d = r["drive_detail"]

@@ -171,6 +171,13 @@ def egl_shadow_switch() -> Any:
     return switch
 
 
+def egl_shadow_pass() -> bool | None:
+    """Whether this process's EGL frames draw the plugin's shadow-map pass when ``Lighting.shadow`` is False:
+    False once :func:`egl_shadow_switch` was found (renders turn the pass off), True where it was not (the
+    plugin's default stays), None before an EGL plugin was loaded here. ``bulletdrive bench`` records it."""
+    return None if not _SHADOW_SWITCH else _SHADOW_SWITCH[0] is None
+
+
 def _find_shadow_switch(path: str) -> Any:
     import ctypes
     import ctypes.util

@@ -161,6 +161,7 @@ def test_egl_shadow_map_pass_follows_lighting_shadow(client: int) -> None:
     off = r.render(T)
     switch = render.egl_shadow_switch()
     assert switch is not None and switch.value is False
+    assert render.egl_shadow_pass() is False  # what bench records
     on = r.render(T, lighting=Lighting(shadow=True))
     assert switch.value is True
     again = r.render(T)
