@@ -53,7 +53,8 @@ class Lighting:
     specular: float = 0.05
     """Specular coefficient."""
     shadow: bool = False
-    """Cast shadows (slower)."""
+    """Cast shadows (slower): TinyRenderer's shadows; with EGL the plugin's own shadow-map pass
+    (:func:`egl_shadow_switch`), which only shades near the world origin and costs about a frame on llvmpipe."""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -150,9 +151,9 @@ def egl_shadow_switch() -> Any:
 
     PyBullet's EGL plugin ignores ``getCameraImage(shadow=...)``: its OpenGL renderer draws a shadow map from
     the light before every frame while its global ``useShadowMap`` is true, the default. On llvmpipe that pass
-    costs more than the frame itself (measured: 29.5 -> 17.7 ms a 640x480 realistic render with it off; the
-    image changes by 0.17 / 255 on average, mostly on vertical faces, more near the world origin where the map lies;
-    docs/benchmarks.md), so :meth:`Renderer.render` sets the switch to ``Lighting.shadow`` (False unless asked).
+    costs about as much as the frame itself (``scripts/bench_egl_shadow_pass.py``: a 640x480 realistic RGB render
+    27.3 -> 18.0 ms with it off, the image changing by 0.17 / 255 on average, mostly on vertical faces and near
+    the world origin where the map lies; docs/benchmarks.md), so :meth:`Renderer.render` sets the switch to ``Lighting.shadow`` (False unless asked).
     The flag is a local symbol of the plugin: found in the plugin file's symbol table (pyelftools) and read
     at the library's load address (``dlinfo``). None (renders keep the plugin's shadow pass) when the plugin
     is not loaded in this process, its symbols are stripped, or the flag does not read as a bool."""
