@@ -104,6 +104,17 @@ class UnitRandomization:
         data["spec"] = {**data["spec"], "line_width_m": self.paint_width_m}
         return type(track).from_json(data)
 
+    def with_contrast(self, road_luma: float, paint_luma: float, ratio: float) -> UnitRandomization:
+        """This draw with the paint at least ``ratio`` times as bright as the road (``paint_luma`` x paint
+        brightness >= ``ratio`` x ``road_luma`` x tone): the paint brightness raised, up to 1, then the
+        tone lowered; unchanged where the draw already meets it."""
+        need = ratio * road_luma * self.asphalt_tone
+        if ratio <= 0 or paint_luma * self.paint_brightness >= need:
+            return self
+        b = min(1.0, need / paint_luma)
+        return dataclasses.replace(self, paint_brightness=b,
+                                   asphalt_tone=min(self.asphalt_tone, paint_luma * b / (ratio * road_luma)))
+
     def apply(self, world: Any) -> None:
         """Tone the road/ground bodies and wear the paint bodies of ``world`` (multiplies their colours)."""
         c = world.client

@@ -263,7 +263,6 @@ def produce_unit(
     nominal = cfg.base_camera()
     scene = SceneUnit.draw(cfg.scene, dr_ss, track, nominal)
     h_samples = default_h_samples(scene.camera)
-    unit_dr = scene.unit_dr
     world_cfg = scene.world_config(
         WorldConfig(n_agents=cfg.agents, seed=int(world_ss.generate_state(1)[0]), renderer=renderer))
     records: list[dict[str, Any]] = []
@@ -288,7 +287,7 @@ def produce_unit(
             res = scene.finish(res, world, host, cam, T, fx)
             labels = make_labels(world, host, cam, res.seg, h_samples=h_samples)
             records.append(_emit_frame(cfg, unit, unit.first_id + k, emit, world, host, res, labels,
-                                       {**unit_dr.to_dict(), **fr.to_dict(), **scene.to_dict()},
+                                       {**scene.unit_dr.to_dict(), **fr.to_dict(), **scene.to_dict()},
                                        drive.plan.state(world.t), cam))
             on_frame()
         renderer_obj.close()

@@ -104,9 +104,16 @@ class PaintRanges:
     dots_p: float = 0.35
     """Probability that the dashed lane separators are Botts' dots instead (raised 10 cm markers every
     1.22 m, as on many Californian highways; labelled like paint)."""
+    min_contrast: float = 1.3
+    """With the road drawn too: the white paint's mean luma at least this multiple of the travel lanes'
+    under the unit's tones (its paint brightness raised, up to 1, then its road tone lowered), so labelled
+    paint is paint a camera can see (white paint on pale concrete at low brightness was darker than the
+    road); 0 turns the bound off."""
 
     def __post_init__(self) -> None:
         _validate(self)
+        if self.min_contrast != 0 and not 1.0 <= self.min_contrast <= 3.0:
+            raise ValueError(f"min_contrast: expected 0 or 1-3, got {self.min_contrast}")
 
 
 @dataclass(frozen=True)
@@ -248,7 +255,7 @@ class SceneProfile:
         return dataclasses.replace(self, randomization=dataclasses.replace(self.randomization, enabled=False))
 
 
-SCENERY_VERSION = 2  # bump when the scenery builder's output changes (invalidates caches)
+SCENERY_VERSION = 3  # bump when the scenery builder's output changes (invalidates caches)
 
 PRESETS: dict[str, SceneProfile] = {
     "plain": SceneProfile(),

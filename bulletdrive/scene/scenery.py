@@ -239,16 +239,21 @@ class _Build:
         cols_d = np.array([-edge] + lane_d + [edge])
         self.obj(textured_strip(track, self.s, cols_d, 0.0, v_tile, 2 * edge, -edge, "road", img), "road",
                  "road.png")
-        self.meta["road"] = {"shoulder": shoulder}
+        d_m = -edge + (np.arange(cols) + 0.5) / cols * 2 * edge
+        lanes = img[:, np.abs(d_m) <= track.road_half_width_m].reshape(-1, 3)
+        self.meta["road"] = {"shoulder": shoulder, "luma": round(tx.luma(lanes), 3),
+                             "lane_rgb": [round(float(c), 3) for c in lanes.mean(axis=0)]}
 
     def paint(self, prof: SceneProfile) -> None:
         """New paint textures (the line meshes stay the track's own, or become Botts' dots: :meth:`botts_dots`)."""
         pp, rng = prof.paint, self.rng
         yellow = bool(rng.random() < pp.yellow_left_p)
         wear = float(rng.uniform(*pp.wear))
-        _png(self.out / "paint_white.png", tx.paint_texture(rng, yellow=False, wear=wear))
-        _png(self.out / "paint_yellow.png", tx.paint_texture(rng, yellow=True, wear=wear))
-        self.meta["paint"] = {"yellow_left": yellow, "wear": wear}
+        under = tuple(self.meta["road"]["lane_rgb"]) if "road" in self.meta else (90.0, 90.0, 92.0)
+        white = tx.paint_texture(rng, yellow=False, wear=wear, under=under)
+        _png(self.out / "paint_white.png", white)
+        _png(self.out / "paint_yellow.png", tx.paint_texture(rng, yellow=True, wear=wear, under=under))
+        self.meta["paint"] = {"yellow_left": yellow, "wear": wear, "luma": round(tx.luma(white), 3)}
 
     def botts_dots(self, prof: SceneProfile) -> None:
         """With probability ``dots_p``, Botts' dots instead of the dashes of every dashed line (drawn last, so
@@ -401,6 +406,15 @@ def variant_dir(track: Track, prof: SceneProfile, variant: int) -> Path:
     return cached_build(cache_root() / "scenes" / key, MARKER, lambda tmp: build_variant(track, prof, variant, tmp))
 
 
+def variant_contrast(track: Track, prof: SceneProfile, variant: int) -> tuple[float, float] | None:
+    """(travel-lane luma, white-paint luma) of the textures of ``variant`` (building it if needed), or None
+    when the profile does not draw both road and paint."""
+    if not (prof.road.enabled and prof.paint.enabled):
+        return None
+    meta = json.loads((variant_dir(track, prof, variant) / MARKER).read_text())
+    return float(meta["road"]["luma"]), float(meta["paint"]["luma"])
+
+
 def _line_files(track: Track, vdir: Path) -> dict[int, Path]:
     """Line OBJs of ``track`` (its paint width) pointing at the variant's paint textures: copies of the track
     cache's line meshes (same geometry) next to the variant's PNGs, or the variant's Botts' dots."""
@@ -461,4 +475,4 @@ class SceneryLoader:
         return bodies, line_bodies
 
 
-__all__ = ["SceneryLoader", "build_variant", "variant_dir", "PAINT_LIFT_M"]
+__all__ = ["SceneryLoader", "build_variant", "variant_contrast", "variant_dir", "PAINT_LIFT_M"]

@@ -164,7 +164,15 @@ class SceneUnit:
         return dataclasses.replace(base, scenery_loader=SceneryLoader(self.profile, self.variant))
 
     def dress(self, world: Any) -> None:
-        """Apply the unit's colours to ``world``: road/paint tones (domain randomisation) and agent paint."""
+        """Apply the unit's colours to ``world``: road/paint tones (domain randomisation, first bounded by the
+        profile's ``paint.min_contrast`` for the variant's textures; ``unit_dr`` then holds what was applied)
+        and agent paint."""
+        if self.profile.paint.min_contrast > 0 and self.profile.builds_scenery:
+            from bulletdrive.scene.scenery import variant_contrast
+
+            lumas = variant_contrast(world.track, self.profile, self.variant)
+            if lumas is not None:
+                self.unit_dr = self.unit_dr.with_contrast(*lumas, self.profile.paint.min_contrast)
         self.unit_dr.apply(world)
         if self.agent_colors:
             import pybullet as p

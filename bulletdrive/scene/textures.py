@@ -95,15 +95,21 @@ def road_texture(rng: np.random.Generator, *, rows: int, cols: int, edge_m: floa
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def paint_texture(rng: np.random.Generator, *, yellow: bool, wear: float, size: int = 64) -> np.ndarray:
-    """White or yellow paint worn by ``wear`` in [0, 1] (0: fresh; 1: half of it down to the asphalt)."""
+def paint_texture(rng: np.random.Generator, *, yellow: bool, wear: float, size: int = 64,
+                  under: tuple[float, float, float] = (90.0, 90.0, 92.0)) -> np.ndarray:
+    """White or yellow paint worn by ``wear`` in [0, 1] (0: fresh; 1: half of it down to the road surface,
+    whose mean colour ``under`` shows where the paint is gone)."""
     w = tileable_noise(rng, size, (4, 8, 32), (0.5, 0.3, 0.2))
     speck = rng.random((size, size))
     color = np.array([225.0, 185.0, 60.0]) if yellow else np.array([235.0, 235.0, 228.0])
     worn = np.clip((w - (1.0 - 0.6 * wear)) * 5.0, 0.0, 1.0)[..., None]
-    asphalt = np.array([90.0, 90.0, 92.0])
-    img = color * (1 - worn) + asphalt * worn - 18 * speck[..., None]
+    img = color * (1 - worn) + np.asarray(under, dtype=float) * worn - 18 * speck[..., None]
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def luma(img: np.ndarray) -> float:
+    """Mean Rec. 601 luma of an RGB image or of an (n, 3) pixel array [0-255]."""
+    return float(np.asarray(img, dtype=float).reshape(-1, 3).mean(axis=0) @ (0.299, 0.587, 0.114))
 
 
 def verge_texture(rng: np.random.Generator, kind: str, size: int = 256) -> np.ndarray:

@@ -70,6 +70,18 @@ def test_apply_multiplies_colours(track) -> None:
     assert np.allclose(after[line][:3], np.array(before[line][:3]) * [0.8, 0.8, 0.6])
 
 
+def test_with_contrast_raises_paint_then_lowers_the_tone() -> None:
+    u = UnitRandomization(asphalt_tone=1.0, paint_width_m=0.15, paint_brightness=0.6, paint_yellow=0.0)
+    assert u.with_contrast(80.0, 230.0, 1.3) is u  # dark asphalt: already met
+    assert u.with_contrast(160.0, 230.0, 0.0) is u  # no bound
+    raised = u.with_contrast(160.0, 230.0, 1.3)  # pale concrete: brightness up to 1.3 * 160 / 230
+    assert raised.paint_brightness == pytest.approx(1.3 * 160 / 230) and raised.asphalt_tone == 1.0
+    capped = u.with_contrast(200.0, 230.0, 1.3)  # even full paint is too dim: the road gets darker
+    assert capped.paint_brightness == 1.0 and capped.asphalt_tone == pytest.approx(230 / (1.3 * 200))
+    for v in (raised, capped):
+        assert 230.0 * v.paint_brightness == pytest.approx(1.3 * (200.0 if v is capped else 160.0) * v.asphalt_tone)
+
+
 class _Driver:
     def __init__(self) -> None:
         self.calls: list[tuple[str, float]] = []

@@ -69,6 +69,46 @@ def test_scenery_bodies_labels_and_hood(track) -> None:
             assert np.abs(d).min() >= edge - 0.02, name
 
 
+@pytest.mark.parametrize("min_contrast", [1.3, 0.0])
+def test_labelled_paint_is_brighter_than_the_road(track, min_contrast) -> None:
+    """The worst draw for contrast (pale concrete, dim paint, bright tone): with the profile's bound the
+    labelled paint renders brighter than the lanes beside it; without it the same draw renders darker."""
+    from bulletdrive.data.randomize import DomainRandomization
+    from bulletdrive.scene.scenery import variant_contrast
+    from bulletdrive.sim.render import Renderer
+    from bulletdrive.sim.world import World, WorldConfig
+
+    base = PRESETS["realistic"]
+    prof = dataclasses.replace(
+        base, name="test-contrast", variants=1,
+        road=dataclasses.replace(base.road, concrete_p=1.0, tone=(1.25, 1.25), patches=(0.0, 0.0),
+                                 cracks=(0.0, 0.0), tyre=(0.0, 0.0), tar_seams_p=0.0),
+        paint=dataclasses.replace(base.paint, wear=(0.0, 0.0), dots_p=0.0, min_contrast=min_contrast),
+        randomization=dataclasses.replace(DomainRandomization(), paint_brightness=(0.6, 0.6),
+                                          asphalt_tone=(1.15, 1.15)))
+    su = SceneUnit.draw(prof, np.random.SeedSequence(1), track, Camera().scaled(320, 240))
+    with World(su.track_for(track), su.world_config(WorldConfig(renderer="auto", n_agents=0))) as w:
+        host = w.spawn_host(40.0, 0)
+        su.dress(w)
+        road_luma, paint_luma = variant_contrast(w.track, prof, su.variant)
+        ratio = paint_luma * su.unit_dr.paint_brightness / (road_luma * su.unit_dr.asphalt_tone)
+        r = Renderer(w, su.camera, w.render_kind)
+        res = r.render(host.pose_matrix())
+        r.close()
+        grey = res.rgb.astype(float) @ (0.299, 0.587, 0.114)
+        paint = np.isin(res.seg, list(w.line_bodies))
+        road = res.seg == w.scenery_bodies["road"]
+    rows = np.flatnonzero(paint.any(axis=1) & road.any(axis=1))
+    assert len(rows) > 20
+    gain = np.median([grey[i][paint[i]].mean() / grey[i][road[i]].mean() for i in rows])
+    if min_contrast:
+        assert ratio == pytest.approx(1.3) and su.unit_dr.paint_brightness > 0.6
+        assert gain > 1.15
+    else:
+        assert ratio < 1.0 and su.unit_dr.paint_brightness == 0.6
+        assert gain < 1.0
+
+
 @pytest.mark.slow
 def test_realistic_collect_is_byte_identical_across_workers(tmp_path) -> None:
     from bulletdrive.data.collect import run_collect
