@@ -35,7 +35,8 @@ def execute_run(run: dict[str, Any]) -> dict[str, Any]:
                 distance_m=run["distance_m"], controller=run["controller"], seed=run["seed"],
                 camera_hz=run["camera_hz"], perception_latency_s=run["perception_latency_s"],
                 renderer=run["renderer"], runtime=run["runtime"],
-                perception_config=run["perception_config"] or None, progress=False)
+                perception_config=run["perception_config"] or None, scene=run.get("scene", "plain"),
+                progress=False)
         else:
             from bulletdrive.perception.evaluate import run_eval
 
@@ -76,6 +77,13 @@ def check_runs(spec: SweepSpec) -> None:
             if m not in list_models():
                 raise BadInput(f"models: {m!r} is neither oracle, exact, a model ({', '.join(list_models())}) "
                                f"nor an existing checkpoint file")
+    for scene in sorted({r["scene"] for r in runs if "scene" in r}):
+        from bulletdrive.scene import load_scene
+
+        try:
+            load_scene(scene)
+        except BadInput as e:
+            raise BadInput(f"drive.scenes: {e}") from None
     for r in runs:
         if r["kind"] == "eval" and not Path(r["data"]).is_dir():
             raise BadInput(f"eval.data: {r['data']}: no such dataset folder")

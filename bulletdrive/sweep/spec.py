@@ -12,7 +12,7 @@ import itertools
 import json
 import math
 import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,9 @@ DRIVE_METRICS = ("lateral_error_rms_m", "lateral_error_max_m", "mae_offset_m", "
                  "avail_offset_pct", "completed", "lane_departures", "collisions", "realtime_factor")
 EVAL_METRICS = ("mae_offset_m", "mae_curvature_1pm", "avail_offset_pct", "avail_curvature_pct",
                 "mae_heading_rad")
+
+#: The list-valued keys of ``[drive]`` whose product is its runs.
+_DRIVE_AXES = ("tracks", "seeds", "models", "controllers", "agents", "camera_hz", "perception_latency_s", "scenes")
 
 #: Ceiling on the number of runs one spec may expand to (a typo such as seeds 0..10^6 is refused at once).
 MAX_RUNS = 100_000
@@ -43,6 +46,8 @@ class DriveGrid:
     """Scene option: camera and perception rate [Hz]."""
     perception_latency_s: tuple[float, ...] = (0.05,)
     """Scene option: image-to-controller latency [s]."""
+    scenes: tuple[str, ...] = ("plain",)
+    """Scene profiles (``drive --scene``: plain, realistic or a profile TOML)."""
     laps: float = 1.0
     """Laps per run (ignored when distance_m is set)."""
     distance_m: float | None = None
@@ -58,8 +63,7 @@ class DriveGrid:
     """Metrics summarised per cell (mean ± standard deviation over the cell's runs)."""
 
     def __post_init__(self) -> None:
-        _nonempty(self, ("tracks", "seeds", "models", "controllers", "agents", "camera_hz",
-                         "perception_latency_s", "metrics"))
+        _nonempty(self, _DRIVE_AXES + ("metrics",))
         if any(a < 0 for a in self.agents):
             raise ValueError(f"agents: expected 0 or more, got {list(self.agents)}")
         for name in ("camera_hz",):
@@ -110,14 +114,18 @@ class SweepSpec:
         runs: list[dict[str, Any]] = []
         g = self.drive
         if g is not None:
-            for track, model, controller, agents, hz, lat, seed in itertools.product(
-                    g.tracks, g.models, g.controllers, g.agents, g.camera_hz, g.perception_latency_s, g.seeds):
-                runs.append(_with_id({
+            for track, model, controller, agents, hz, lat, scene, seed in itertools.product(
+                    g.tracks, g.models, g.controllers, g.agents, g.camera_hz, g.perception_latency_s, g.scenes,
+                    g.seeds):
+                run = {
                     "kind": "drive", "track": self._path_or_name(track), "model": self._path_or_name(model),
                     "controller": self._path_or_name(controller), "agents": int(agents),
                     "camera_hz": float(hz), "perception_latency_s": float(lat), "seed": int(seed),
                     "laps": float(g.laps), "distance_m": g.distance_m, "renderer": g.renderer,
-                    "runtime": g.runtime, "perception_config": self._path_or_name(g.perception_config)}))
+                    "runtime": g.runtime, "perception_config": self._path_or_name(g.perception_config)}
+                if scene != "plain":  # plain runs keep the ids (and finished results) they had before scenes
+                    run["scene"] = self._path_or_name(scene)
+                runs.append(_with_id(run))
         e = self.eval
         if e is not None:
             for data, model in itertools.product(e.data, e.models):
@@ -152,7 +160,8 @@ def cell_key(run: dict[str, Any]) -> tuple:
 def _with_id(run: dict[str, Any]) -> dict[str, Any]:
     digest = hashlib.sha256(json.dumps(run, sort_keys=True).encode()).hexdigest()[:10]
     if run["kind"] == "drive":
-        parts = ["drive", run["model"], run["track"], run["controller"], f"a{run['agents']}", f"s{run['seed']}"]
+        parts = ["drive", run["model"], run["track"], run["controller"], f"a{run['agents']}",
+                 *([run["scene"]] if "scene" in run else []), f"s{run['seed']}"]
     else:
         parts = ["eval", run["model"], run["data"]]
     label = "-".join(re.sub(r"[^A-Za-z0-9_.]+", "_", Path(p).stem if "/" in p else p) for p in parts)
@@ -222,9 +231,7 @@ def _count(spec: SweepSpec) -> int:
     n = 0
     if spec.drive is not None:
         g = spec.drive
-        n += math.prod(len(getattr(g, f.name)) for f in fields(g)
-                       if f.name in ("tracks", "seeds", "models", "controllers", "agents", "camera_hz",
-                                     "perception_latency_s"))
+        n += math.prod(len(getattr(g, name)) for name in _DRIVE_AXES)
     if spec.eval is not None:
         n += len(spec.eval.data) * len(spec.eval.models)
     return n

@@ -120,8 +120,46 @@ def test_a_failed_run_is_kept_in_the_table_and_exits_1(tmp_path: Path, capsys) -
 def test_shipped_specs_load(repo_root: Path) -> None:
     counts = {p.stem: len(load_spec(p).runs()) for p in sorted((repo_root / "sweeps").glob("*.toml"))}
     assert counts["table3"] == 3 + 6 and counts["robustness"] == 40 and counts["smoke"] == 8
+    assert counts["robustness_realistic"] == 40
+    assert {r["scene"] for r in load_spec(repo_root / "sweeps" / "robustness_realistic.toml").runs()} == {"realistic"}
     seeds = {r["seed"] for r in load_spec(repo_root / "sweeps" / "robustness.toml").runs()}
     assert seeds == set(range(20))
+
+
+def test_scenes_are_a_grid_axis_and_plain_runs_keep_their_ids(tmp_path: Path) -> None:
+    (tmp_path / "dusk.toml").write_text('base = "realistic"\n[light]\nexposure = [0.8, 0.9]\n')
+    before = load_spec(_spec(tmp_path)).runs()
+    runs = load_spec(_spec(tmp_path, GRID + 'scenes = ["plain", "realistic", "dusk.toml"]\n')).runs()
+    assert len(runs) == 3 * len(before)
+    plain = [r for r in runs if "scene" not in r]
+    assert plain == before  # same parameters, same ids: finished plain runs are reused
+    assert {r["scene"] for r in runs if "scene" in r} == {"realistic", str(tmp_path / "dusk.toml")}
+    assert all("-realistic-" in r["id"] or "-dusk-" in r["id"] for r in runs if "scene" in r)
+
+
+def test_bad_scene_exits_2_before_any_run(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    spec = _spec(tmp_path, GRID + 'scenes = ["foggy"]\n')
+    assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "error: drive.scenes:" in err and "foggy" in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_realistic_scene_run_drives_on_that_scene(tmp_path: Path, monkeypatch) -> None:
+    seen = {}
+    import bulletdrive.drive.runner as drive_runner
+
+    real = drive_runner.run_drive
+    monkeypatch.setattr(drive_runner, "run_drive", lambda **kw: (seen.update(kw), real(**kw))[1])
+    spec = _spec(tmp_path, GRID.replace('["train-1", "train-2"]', '["train-1"]').replace("[0, 1]", "[0]")
+                 .replace('["pure_pursuit", "stanley"]', '["stanley"]') + 'scenes = ["realistic"]\n')
+    (run,) = load_spec(spec).runs()
+    rec = sweep_runner.execute_run(run)
+    assert rec["status"] == "ok", rec["error"]
+    assert seen["scene"] == "realistic" and rec["metrics"]["completed"] is True
+    assert rec["metrics"]["distance_m"] >= 12.0
 
 
 @pytest.mark.slow
