@@ -42,6 +42,7 @@ def test_toml_overrides_a_base(tmp_path) -> None:
     ("[road]\ntone = [1.2, 0.8]\n", "low <= high"),
     ("[effects]\nhood_p = 1.5\n", "probability"),
     ("variants = 0\n", "variants"),
+    ("[paint]\nmin_contrast = 0.5\n", "min_contrast: expected 0 or 1-3"),
     ('base = "fancy"\n', "base"),
     ("[light\n", "not valid TOML"),
 ])
