@@ -249,10 +249,11 @@ class _Build:
         pp, rng = prof.paint, self.rng
         yellow = bool(rng.random() < pp.yellow_left_p)
         wear = float(rng.uniform(*pp.wear))
-        under = tuple(self.meta["road"]["lane_rgb"]) if "road" in self.meta else (90.0, 90.0, 92.0)
-        white = tx.paint_texture(rng, yellow=False, wear=wear, under=under)
+        # worn paint shows the variant's own road where it drew one (else the texture's default asphalt)
+        under = {"under": tuple(self.meta["road"]["lane_rgb"])} if "road" in self.meta else {}
+        white = tx.paint_texture(rng, yellow=False, wear=wear, **under)
         _png(self.out / "paint_white.png", white)
-        _png(self.out / "paint_yellow.png", tx.paint_texture(rng, yellow=True, wear=wear, under=under))
+        _png(self.out / "paint_yellow.png", tx.paint_texture(rng, yellow=True, wear=wear, **under))
         self.meta["paint"] = {"yellow_left": yellow, "wear": wear, "luma": round(tx.luma(white), 3)}
 
     def botts_dots(self, prof: SceneProfile) -> None:
