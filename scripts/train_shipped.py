@@ -1,24 +1,29 @@
 #!/usr/bin/env python
-"""Produce the shipped segmentation weights (assets/models/{dsunet,unet}.safetensors).
+"""Produce the shipped segmentation weights: assets/models/{dsunet,unet}.safetensors and dsunet.int8.onnx.
 
-Steps (each a `bulletdrive` command, printed before it runs, so the log is the recipe):
-1. collect training frames on train-1..train-6 (with agents): the realistic randomised scene
-   (`--scene realistic`: road textures, roadside distractors, light, camera effects, and per-unit camera
-   intrinsics/mounts) at 16:9 (640x360, real highway cameras) and 4:3 (640x480) -> WORK/train_real_{169,43},
-   and at 16:9 on the highway-like tracks train-7, train-8 with 10 agents -> WORK/train_highway_169,
-   plus the plain scene (domain randomisation only) once with each renderer (EGL, what `auto` picks, and
-   TinyRenderer) so the weights serve both -> WORK/train_{egl,tiny}
-2. collect held-out test frames on track7 with agents (other seeds): EGL -> WORK/track7 (the headline
-   figure) and TinyRenderer -> WORK/track7_tiny
-3. for each model: train on all training sets with the `transfer` augmentation profile (photometric,
-   affine warps, colour style, blur, JPEG; optionally starting from --init-dir weights) (time budget, checkpoints every few minutes; rerunning
-   resumes), evaluate the best checkpoint on track7 at 640x480, convert to float16, evaluate again, and
-   write the float16 checkpoint (with the track7 figures in its metadata) to assets/models/<model>.safetensors.
-A summary goes to WORK/summary.json. Rerunning the same command continues where it stopped (collection
-is resumable, training resumes from its .state.pt, finished models are skipped unless --retrain).
+Every step is a `bulletdrive` command (or a script of scripts/), printed before it runs, so the log is the
+recipe. Rerunning the same command continues where it stopped: collection is resumable, a training stage
+resumes from its .state.pt, finished stages are skipped (unless --retrain).
 
-Example (2 shared CPU cores):
-    nohup nice -n 5 python scripts/train_shipped.py --work /tmp/shipped > /tmp/train_shipped.log 2>&1 &
+1. Collect (WORK/<set>; seeds and sizes in SETS below): the plain scene with each renderer (EGL and
+   TinyRenderer, 1800 frames each, 640x480) and, on scenery version 3, the realistic scene three ways:
+   through highway cameras (scenes/highway_cameras.toml, 640x360, train-7, train-8, train-3, 10 agents),
+   through its own camera ranges (640x360) and through cameras like the drive camera
+   (scenes/drive_cameras.toml, 640x480); plus 400 more plain frames. Held out (track7, other seeds):
+   plain with EGL (300) and TinyRenderer (100), and the realistic scene through the default drive camera
+   exactly (scenes/drive_camera_fixed.toml, 200: set T7R10 of docs/results.md).
+2. Train DSUNet in three stages (STAGES below: recipe r9 of docs/results.md): `plain` from scratch at
+   128x256 on the plain frames (25 min), `r7` from it at 192x384 with the crop at 0.30 H on the highway,
+   realistic and plain sets (75 min, lr 2e-4, the `transfer` augmentation), `r9` from that with the
+   drive-camera set added (60 min, lr 1e-4). UNet: the `plain` stage (40 min). Budgets count training-step
+   time; on the 2-core AMX VM a 192x384 DSUNet step of batch 4 takes ~2 s.
+3. Score the last stage's best checkpoint on the held-out sets, convert it to float16, score again, and
+   write the float16 file (the figures in its metadata) to assets/models/<model>.safetensors; for DSUNet
+   also the int8 model of the `fast` runtime (scripts/quantize_int8.py, calibrated on the training sets).
+A summary goes to WORK/summary.json.
+
+Example (2 CPU cores; about 3 h for DSUNet, 1 h for UNet):
+    nohup python scripts/train_shipped.py --work /tmp/shipped > /tmp/train_shipped.log 2>&1 &
 """
 from __future__ import annotations
 
@@ -32,16 +37,50 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-TRAIN_TRACKS = "train-1,train-2,train-3,train-4,train-5,train-6"
-HIGHWAY_TRACKS = "train-7,train-8"  # many lanes, radii >= 400 m: what real highway cameras see
+T16 = "train-1,train-2,train-3,train-4,train-5,train-6"
+SCENES = REPO / "scenes"
+
+# name -> `bulletdrive collect` arguments (besides --out, --workers, --quiet)
+SETS: dict[str, list[str]] = {
+    "train_egl": ["--tracks", T16, "--frames", "1800", "--seed", "2", "--agents", "6", "--renderer", "egl"],
+    "train_tiny": ["--tracks", T16, "--frames", "1800", "--seed", "1", "--agents", "6", "--renderer", "tiny"],
+    "highway": ["--tracks", "train-7,train-8,train-3", "--frames", "1200", "--resolution", "640x360", "--seed",
+                "71", "--frames-per-unit", "10", "--agents", "10", "--scene", str(SCENES / "highway_cameras.toml")],
+    "realistic": ["--tracks", T16, "--frames", "500", "--resolution", "640x360", "--scene", "realistic",
+                  "--seed", "73", "--frames-per-unit", "25"],
+    "plain": ["--tracks", T16, "--frames", "400", "--seed", "74"],
+    "drive_cameras": ["--tracks", T16 + ",train-7,train-8", "--frames", "900", "--seed", "81",
+                      "--frames-per-unit", "25", "--scene", str(SCENES / "drive_cameras.toml")],
+    "track7": ["--tracks", "track7", "--frames", "300", "--seed", "7", "--agents", "6", "--renderer", "egl",
+               "--split", "test"],
+    "track7_tiny": ["--tracks", "track7", "--frames", "100", "--seed", "8", "--agents", "6", "--renderer", "tiny",
+                    "--split", "test"],
+    "track7_realistic": ["--tracks", "track7", "--frames", "200", "--seed", "9", "--agents", "6",
+                         "--frames-per-unit", "25", "--split", "test",
+                         "--scene", str(SCENES / "drive_camera_fixed.toml")],
+}
+TESTS = ("track7", "track7_tiny", "track7_realistic")
+
+# model -> stages in order; each starts from the previous stage's checkpoint (the first from scratch)
+_PLAIN = {"data": ["train_egl", "train_tiny"], "input": "128x256", "lr": 1e-3, "val_every": 80,
+          "augment": "basic", "extra": []}
+_R7 = {"data": ["highway", "realistic", "plain"], "input": "192x384", "lr": 2e-4, "minutes": 75,
+       "val_every": 150, "augment": "transfer", "extra": ["--crop-top", "0.30", "--val-frames", "60"]}
+STAGES: dict[str, list[tuple[str, dict]]] = {
+    "dsunet": [("plain", {**_PLAIN, "minutes": 25}), ("r7", _R7),
+               ("r9", {**_R7, "data": [*_R7["data"], "drive_cameras"], "lr": 1e-4, "minutes": 60})],
+    "unet": [("plain", {**_PLAIN, "minutes": 40})],
+}
 
 
 def sh(cmd: list[str]) -> None:
-    """Run one `bulletdrive ...` command with this checkout's package (python -m bulletdrive in REPO)."""
+    """Run one `bulletdrive ...` command (or a scripts/*.py) with this checkout's package."""
     print("$ " + " ".join(cmd), flush=True)
     t0 = time.time()
     if cmd[0] == "bulletdrive":
         cmd = [sys.executable, "-m", "bulletdrive", *cmd[1:]]
+    elif cmd[0].endswith(".py"):
+        cmd = [sys.executable, *cmd]
     subprocess.run(cmd, check=True, cwd=REPO)
     print(f"  ({time.time() - t0:.0f} s)", flush=True)
 
@@ -54,57 +93,50 @@ def eval_seg(model: str, data: Path, out: Path, max_frames: int | None) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
+def train_stages(name: str, work: Path, args: argparse.Namespace) -> tuple[Path, dict]:
+    """Run ``name``'s stages; the last stage's checkpoint and its stage settings."""
+    init: Path | None = None
+    for stage, s in STAGES[name]:
+        ckpt, state, done = (work / f"{name}_{stage}{ext}" for ext in (".safetensors", ".state.pt", ".done"))
+        if not done.is_file() or args.retrain:
+            cmd = ["bulletdrive", "train", "--model", name, "--data", *(str(work / d) for d in s["data"]),
+                   "--out", str(ckpt), "--epochs", "100", "--batch", "4", "--lr", str(s["lr"]),
+                   "--input", s["input"], "--time-budget", str(s["minutes"] * args.budget_scale),
+                   "--val-every", str(s["val_every"]), "--augment", s["augment"], *s["extra"], "--quiet"]
+            if state.is_file() and not args.retrain:
+                cmd.append("--resume")
+            elif init is not None:
+                cmd += ["--init", str(init)]
+            sh(cmd)
+            done.write_text("trained\n")
+        init = ckpt
+    return init, s
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", type=Path, default=Path("/tmp/bulletdrive_shipped"))
     ap.add_argument("--models", default="dsunet,unet")
-    ap.add_argument("--train-frames", type=int, default=1800, help="plain-scene frames per renderer")
-    ap.add_argument("--real-frames", type=int, default=1800, help="realistic-scene frames at 16:9")
-    ap.add_argument("--real43-frames", type=int, default=600, help="realistic-scene frames at 4:3")
-    ap.add_argument("--highway-frames", type=int, default=1000,
-                    help="realistic-scene frames at 16:9 on the highway-like tracks train-7, train-8 (10 agents)")
-    ap.add_argument("--scene", default="realistic", help="scene profile of the realistic sets")
-    ap.add_argument("--augment", default="transfer", choices=("basic", "transfer"))
-    ap.add_argument("--init-dir", type=Path, help="start each model from <init-dir>/<model>.safetensors")
-    ap.add_argument("--test-frames", type=int, default=300)
-    ap.add_argument("--test-tiny-frames", type=int, default=100)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--budget-dsunet", type=float, default=25.0, help="dsunet training minutes")
-    ap.add_argument("--budget-unet", type=float, default=40.0, help="unet training minutes")
-    ap.add_argument("--batch", type=int, default=4)
-    ap.add_argument("--input", default="128x256")
-    ap.add_argument("--lr", type=float, default=1e-4)
-    ap.add_argument("--epochs", type=int, default=100, help="upper bound; the time budget ends the run")
-    ap.add_argument("--val-every", type=int, default=150)
-    ap.add_argument("--eval-frames", type=int, help="score only the first N track7 frames")
-    ap.add_argument("--fp32-eval-frames", type=int,
-                    help="score the float32 checkpoint (for the float16 check) on only the first N frames")
+    ap.add_argument("--budget-scale", type=float, default=1.0,
+                    help="multiply every stage's time budget (e.g. 0.01 with --frames-scale 0.02: a quick check)")
+    ap.add_argument("--frames-scale", type=float, default=1.0,
+                    help="multiply every set's frame count (with --budget-scale: a quick check of the pipeline)")
+    ap.add_argument("--eval-frames", type=int, help="score only the first N frames of each held-out set")
     ap.add_argument("--assets", type=Path, default=REPO / "assets" / "models")
-    ap.add_argument("--retrain", action="store_true", help="train again even if the final checkpoint exists")
+    ap.add_argument("--retrain", action="store_true", help="train again even if a stage has finished")
     args = ap.parse_args()
 
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
-    train_dirs = [work / "train_egl", work / "train_tiny"]
-    test_dir, test_tiny = work / "track7", work / "track7_tiny"
+    models = [m for m in args.models.split(",") if m]
+    needed = {d for m in models for _, s in STAGES[m] for d in s["data"]} | set(TESTS)
     t_start = time.time()
-    for d, renderer, seed in ((train_dirs[0], "egl", "2"), (train_dirs[1], "tiny", "1")):
-        sh(["bulletdrive", "collect", "--tracks", TRAIN_TRACKS, "--frames", str(args.train_frames), "--out",
-            str(d), "--workers", str(args.workers), "--seed", seed, "--agents", "6", "--renderer", renderer,
-            "--quiet"])
-    for name, tracks, res, seed, agents, n in (
-            ("train_real_169", TRAIN_TRACKS, "640x360", "21", "6", args.real_frames),
-            ("train_real_43", TRAIN_TRACKS, "640x480", "22", "6", args.real43_frames),
-            ("train_highway_169", HIGHWAY_TRACKS, "640x360", "41", "10", args.highway_frames)):
-        if n > 0:
-            train_dirs.append(work / name)
-            sh(["bulletdrive", "collect", "--tracks", tracks, "--frames", str(n), "--out", str(work / name),
-                "--workers", str(args.workers), "--seed", seed, "--agents", agents, "--renderer", "egl",
-                "--resolution", res, "--scene", args.scene, "--frames-per-unit", "25", "--quiet"])
-    for d, renderer, seed, n in ((test_dir, "egl", "7", args.test_frames),
-                                 (test_tiny, "tiny", "8", args.test_tiny_frames)):
-        sh(["bulletdrive", "collect", "--tracks", "track7", "--frames", str(n), "--out", str(d), "--workers",
-            str(args.workers), "--seed", seed, "--agents", "6", "--renderer", renderer, "--split", "test",
+    for name in [n for n in SETS if n in needed]:
+        a = list(SETS[name])
+        i = a.index("--frames") + 1
+        a[i] = str(max(2, round(int(a[i]) * args.frames_scale)))
+        sh(["bulletdrive", "collect", *a, "--out", str(work / name), "--workers", str(args.workers),
             "--quiet"])
     summary_path = work / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
@@ -113,55 +145,41 @@ def main() -> int:
     from bulletdrive.io import write_json
     from bulletdrive.models.checkpoint import load_checkpoint, save_checkpoint
 
-    for name in [m for m in args.models.split(",") if m]:
-        budget = args.budget_dsunet if name == "dsunet" else args.budget_unet
-        ckpt = work / f"{name}.safetensors"
-        state = work / f"{name}.state.pt"
-        done = (work / f"{name}.done").is_file() and not args.retrain
+    keys = ("frames", "accuracy", "precision", "recall", "f1")
+    for name in models:
         t0 = time.time()
-        if not done:
-            cmd = ["bulletdrive", "train", "--model", name, "--data", *map(str, train_dirs), "--out", str(ckpt),
-                   "--epochs", str(args.epochs), "--batch", str(args.batch), "--lr", str(args.lr),
-                   "--input", args.input, "--time-budget", str(budget), "--val-every", str(args.val_every),
-                   "--augment", args.augment, "--quiet"]
-            if args.init_dir is not None and not (state.is_file() and not args.retrain):
-                cmd += ["--init", str(args.init_dir / f"{name}.safetensors")]
-            if state.is_file() and not args.retrain:
-                cmd.append("--resume")
-            sh(cmd)
-            (work / f"{name}.done").write_text("trained\n")
+        ckpt, last = train_stages(name, work, args)
         train_wall = time.time() - t0
-        m32 = eval_seg(str(ckpt), test_dir, work / f"eval_{name}_fp32", args.fp32_eval_frames or args.eval_frames)
         model, meta = load_checkpoint(ckpt)
-        half_tmp = work / f"{name}.fp16.safetensors"
-        save_checkpoint(half_tmp, model, meta, half=True)
-        m16 = eval_seg(str(half_tmp), test_dir, work / f"eval_{name}_fp16", args.eval_frames)
-        m16t = eval_seg(str(half_tmp), test_tiny, work / f"eval_{name}_fp16_tiny", args.eval_frames)
-        keys = ("frames", "accuracy", "precision", "recall", "f1")
+        m32 = eval_seg(str(ckpt), work / "track7", work / f"eval_{name}_fp32", args.eval_frames)
+        half = work / f"{name}.fp16.safetensors"
+        save_checkpoint(half, model, meta, half=True)
         meta["metrics"] = dict(meta.get("metrics") or {})
-        meta["metrics"]["track7"] = {**{k: m16[k] for k in keys}, "resolution": m16["resolution"],
-                                     "data": str(test_dir), "renderer": "egl", "f1_fp32": m32["f1"],
-                                     "f1_fp32_frames": m32["frames"]}
-        meta["metrics"]["track7_tiny"] = {**{k: m16t[k] for k in keys}, "data": str(test_tiny),
-                                          "renderer": "tiny"}
+        for test in TESTS:
+            m = eval_seg(str(half), work / test, work / f"eval_{name}_fp16_{test}", args.eval_frames)
+            meta["metrics"][test] = {**{k: m[k] for k in keys}, "resolution": m["resolution"],
+                                     "data": str(work / test)}
+        meta["metrics"]["track7"]["f1_fp32"] = m32["f1"]
         meta.setdefault("training", {})["recipe"] = "scripts/train_shipped.py"
-        meta["training"]["scene"] = args.scene
-        meta["training"]["augment_profile"] = args.augment
+        meta["training"]["stages"] = [{"stage": st, **{k: v for k, v in s.items() if k != "extra"},
+                                       "extra": " ".join(s["extra"])} for st, s in STAGES[name]]
         out = args.assets / f"{name}.safetensors"
         save_checkpoint(out, model, meta, half=True)
-        m16_same = m16
-        if m32["frames"] != m16["frames"]:  # the float16 check on the frames the float32 run scored
-            m16_same = eval_seg(str(half_tmp), test_dir, work / f"eval_{name}_fp16_first", m32["frames"])
-        summary[name] = {"fp32": {k: m32[k] for k in keys}, "fp16": {k: m16[k] for k in keys},
-                         "fp16_on_fp32_frames": {k: m16_same[k] for k in keys},
-                         "fp16_tiny": {k: m16t[k] for k in keys},
-                         "f1_delta_fp16": m16_same["f1"] - m32["f1"], "size_bytes": out.stat().st_size,
-                         "train_steps": meta["training"].get("steps"),
+        summary[name] = {"fp32_track7": {k: m32[k] for k in keys},
+                         **{f"fp16_{t}": {k: meta["metrics"][t][k] for k in keys} for t in TESTS},
+                         "f1_delta_fp16": meta["metrics"]["track7"]["f1"] - m32["f1"],
+                         "size_bytes": out.stat().st_size, "train_steps": meta["training"].get("steps"),
                          "train_seconds": meta["training"].get("train_seconds"),
-                         "wall_s_this_run": round(train_wall), "budget_min": budget, "out": str(out)}
+                         "wall_s_this_run": round(train_wall), "out": str(out)}
+        if name == "dsunet":  # the `fast` runtime's int8 model of exactly these weights
+            int8 = args.assets / "dsunet.int8.onnx"
+            sh([str(REPO / "scripts" / "quantize_int8.py"), "--model", str(out), "--frames", "64", "--out",
+                str(int8), "--calib", ",".join(str(work / d) for d in last["data"])])
+            summary[name]["int8"] = str(int8)
         write_json(summary_path, summary)
-        print(f"{name}: track7 F1 fp32 {m32['f1']:.4f} fp16 {m16['f1']:.4f} (precision {m16['precision']:.4f},"
-              f" recall {m16['recall']:.4f}); {out.stat().st_size / 1e6:.1f} MB -> {out}", flush=True)
+        print(f"{name}: track7 F1 fp32 {m32['f1']:.4f} fp16 {meta['metrics']['track7']['f1']:.4f}, realistic "
+              f"track7 {meta['metrics']['track7_realistic']['f1']:.4f}; {out.stat().st_size / 1e6:.1f} MB -> {out}",
+              flush=True)
     summary["total_wall_s"] = round(time.time() - t_start)
     write_json(summary_path, summary)
     print(json.dumps(summary, indent=2))

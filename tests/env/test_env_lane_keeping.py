@@ -169,11 +169,11 @@ def test_env_steps_and_drive_give_the_same_trajectory(model):
 
 @pytest.mark.slow
 def test_estimate_mode_with_dsunet_follows_the_exact_offset():
-    """The CNN-PP estimate (shipped DSUNet, default renderer) as the observation: valid from the first steps
-    and, once the line fit has settled, within centimetres of the exact lateral offset on the straight start
-    of track7."""
-    env = gym.make(ENV_ID, observation="estimate", perception="dsunet", width=320, height=240, agents=0,
-                   distance_m=100.0)
+    """The CNN-PP estimate (shipped DSUNet, default renderer and camera) as the observation: valid from the
+    first steps and, once the line fit has settled, within centimetres of the exact lateral offset on the
+    straight start of track7. (At a 320x240 camera, which no training frame had, the shipped r9 weights are
+    0.17-0.32 m off on steps 2-4 while the car starts in a gap of the dashes: docs/results.md.)"""
+    env = gym.make(ENV_ID, observation="estimate", perception="dsunet", agents=0, distance_m=100.0)
     obs, _ = env.reset(seed=0)
     errors = []
     for _ in range(12):

@@ -1,5 +1,5 @@
-"""eval-seg on real labelled frames: today's pixel figure reproduces (clip 0313's labelled frame, shipped
-DSUNet: F1 0.141), the lane metrics and paint-width pixel metrics are reported, the contact sheet is written,
+"""eval-seg on real labelled frames: the documented pixel figure reproduces (clip 0313's labelled frame, the
+shipped DSUNet r9 in float16: F1 0.190 with the 5 px rule; the plain-sim weights before it: 0.141), the lane metrics and paint-width pixel metrics are reported, the contact sheet is written,
 and CULane folders are scored with the CULane metric."""
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def test_tusimple_clip_lane_metrics_and_sheet(real_data, tmp_path) -> None:
     sheet = tmp_path / "sheet.png"
     res = run_eval_seg("dsunet", real_data / "tusimple_clip_0313", camera="tusimple", contact_sheet=sheet,
                        progress=False)
-    assert res["frames"] == 1 and abs(res["f1"] - 0.141) < 0.0015  # today's rule: 5 px at 720 rows
+    assert res["frames"] == 1 and abs(res["f1"] - 0.1896) < 0.0015  # the 5 px rule at 720 rows
     lanes = res["lanes"]
     t = lanes["tusimple"]
     assert t["frames"] == 1 and 0.0 <= t["accuracy"] <= 1.0 and t["fp"] in (0.0, 0.5, 1.0)

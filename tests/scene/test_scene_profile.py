@@ -119,3 +119,24 @@ def test_realistic_camera_ranges_hold_the_real_camera_presets():
         assert c.fov_y_deg[0] <= fov <= c.fov_y_deg[1], (name, fov)
         assert c.pitch_deg[0] <= math.degrees(cam.mount.pitch_rad) <= c.pitch_deg[1], name
         assert c.height_m[0] <= cam.mount.z_m <= c.height_m[1], name
+
+
+def test_the_projects_scene_profiles_load(repo_root):
+    """scenes/*.toml (the shipped recipe's training and check scenes) are valid realistic profiles whose camera
+    ranges lie inside the realistic preset's, and the fixed check camera is the default drive camera."""
+    import math
+
+    files = sorted((repo_root / "scenes").glob("*.toml"))
+    assert len(files) >= 4
+    wide = PRESETS["realistic"].camera
+    for f in files:
+        prof = load_scene(str(f))
+        assert prof.name == f.stem and prof.builds_scenery, f.name
+        for key in ("fov_y_deg", "height_m", "pitch_deg", "roll_deg"):
+            lo, hi = getattr(prof.camera, key)
+            assert getattr(wide, key)[0] <= lo <= hi <= getattr(wide, key)[1], (f.name, key)
+    fixed = load_scene(str(repo_root / "scenes" / "drive_camera_fixed.toml")).camera
+    cam = Camera()
+    assert all(math.isclose(v, cam.fov_y_deg) for v in fixed.fov_y_deg) and fixed.roll_deg == (0, 0)
+    assert fixed.height_m == (cam.mount.z_m, cam.mount.z_m)
+    assert math.isclose(fixed.pitch_deg[0], math.degrees(cam.mount.pitch_rad))
