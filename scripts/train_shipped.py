@@ -44,8 +44,9 @@ SCENES = REPO / "scenes"
 SETS: dict[str, list[str]] = {
     "train_egl": ["--tracks", T16, "--frames", "1800", "--seed", "2", "--agents", "6", "--renderer", "egl"],
     "train_tiny": ["--tracks", T16, "--frames", "1800", "--seed", "1", "--agents", "6", "--renderer", "tiny"],
-    "highway": ["--tracks", "train-7,train-8,train-3", "--frames", "1200", "--resolution", "640x360", "--seed",
-                "71", "--frames-per-unit", "10", "--agents", "10", "--scene", str(SCENES / "highway_cameras.toml")],
+    "highway": ["--tracks", "train-7,train-8,train-3", "--frames", "1200", "--resolution", "640x360",
+                "--seed", "71", "--frames-per-unit", "10", "--agents", "10",
+                "--scene", str(SCENES / "highway_cameras.toml")],
     "realistic": ["--tracks", T16, "--frames", "500", "--resolution", "640x360", "--scene", "realistic",
                   "--seed", "73", "--frames-per-unit", "25"],
     "plain": ["--tracks", T16, "--frames", "400", "--seed", "74"],
@@ -53,8 +54,8 @@ SETS: dict[str, list[str]] = {
                       "--frames-per-unit", "25", "--scene", str(SCENES / "drive_cameras.toml")],
     "track7": ["--tracks", "track7", "--frames", "300", "--seed", "7", "--agents", "6", "--renderer", "egl",
                "--split", "test"],
-    "track7_tiny": ["--tracks", "track7", "--frames", "100", "--seed", "8", "--agents", "6", "--renderer", "tiny",
-                    "--split", "test"],
+    "track7_tiny": ["--tracks", "track7", "--frames", "100", "--seed", "8", "--agents", "6",
+                    "--renderer", "tiny", "--split", "test"],
     "track7_realistic": ["--tracks", "track7", "--frames", "200", "--seed", "9", "--agents", "6",
                          "--frames-per-unit", "25", "--split", "test",
                          "--scene", str(SCENES / "drive_camera_fixed.toml")],
@@ -119,9 +120,9 @@ def main() -> int:
     ap.add_argument("--models", default="dsunet,unet")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--budget-scale", type=float, default=1.0,
-                    help="multiply every stage's time budget (e.g. 0.01 with --frames-scale 0.02: a quick check)")
+                    help="multiply every stage's time budget (0.004 with --frames-scale 0.01: a quick check)")
     ap.add_argument("--frames-scale", type=float, default=1.0,
-                    help="multiply every set's frame count (with --budget-scale: a quick check of the pipeline)")
+                    help="multiply every set's frame count (with --budget-scale: a quick check)")
     ap.add_argument("--eval-frames", type=int, help="score only the first N frames of each held-out set")
     ap.add_argument("--assets", type=Path, default=REPO / "assets" / "models")
     ap.add_argument("--retrain", action="store_true", help="train again even if a stage has finished")
@@ -177,9 +178,9 @@ def main() -> int:
                 str(int8), "--calib", ",".join(str(work / d) for d in last["data"])])
             summary[name]["int8"] = str(int8)
         write_json(summary_path, summary)
-        print(f"{name}: track7 F1 fp32 {m32['f1']:.4f} fp16 {meta['metrics']['track7']['f1']:.4f}, realistic "
-              f"track7 {meta['metrics']['track7_realistic']['f1']:.4f}; {out.stat().st_size / 1e6:.1f} MB -> {out}",
-              flush=True)
+        f1 = {t: meta["metrics"][t]["f1"] for t in TESTS}
+        print(f"{name}: track7 F1 fp32 {m32['f1']:.4f} fp16 {f1['track7']:.4f}, realistic track7 "
+              f"{f1['track7_realistic']:.4f}; {out.stat().st_size / 1e6:.1f} MB -> {out}", flush=True)
     summary["total_wall_s"] = round(time.time() - t_start)
     write_json(summary_path, summary)
     print(json.dumps(summary, indent=2))

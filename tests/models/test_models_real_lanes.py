@@ -1,6 +1,7 @@
 """eval-seg on real labelled frames: the documented pixel figure reproduces (clip 0313's labelled frame, the
-shipped DSUNet r9 in float16: F1 0.190 with the 5 px rule; the plain-sim weights before it: 0.141), the lane metrics and paint-width pixel metrics are reported, the contact sheet is written,
-and CULane folders are scored with the CULane metric."""
+shipped DSUNet r9 in float16: F1 0.190 with the 5 px rule; the plain-sim weights before it: 0.141), the lane
+metrics and paint-width pixel metrics are reported, the contact sheet is written, and CULane folders are
+scored with the CULane metric."""
 from __future__ import annotations
 
 import math

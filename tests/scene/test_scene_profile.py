@@ -122,8 +122,8 @@ def test_realistic_camera_ranges_hold_the_real_camera_presets():
 
 
 def test_the_projects_scene_profiles_load(repo_root):
-    """scenes/*.toml (the shipped recipe's training and check scenes) are valid realistic profiles whose camera
-    ranges lie inside the realistic preset's, and the fixed check camera is the default drive camera."""
+    """scenes/*.toml (the shipped recipe's training and check scenes) are valid realistic profiles whose
+    camera ranges lie inside the realistic preset's; the fixed check camera is the default drive camera."""
     import math
 
     files = sorted((repo_root / "scenes").glob("*.toml"))
@@ -134,7 +134,8 @@ def test_the_projects_scene_profiles_load(repo_root):
         assert prof.name == f.stem and prof.builds_scenery, f.name
         for key in ("fov_y_deg", "height_m", "pitch_deg", "roll_deg"):
             lo, hi = getattr(prof.camera, key)
-            assert getattr(wide, key)[0] <= lo <= hi <= getattr(wide, key)[1], (f.name, key)
+            w_lo, w_hi = getattr(wide, key)
+            assert w_lo <= lo <= hi <= w_hi, (f.name, key)
     fixed = load_scene(str(repo_root / "scenes" / "drive_camera_fixed.toml")).camera
     cam = Camera()
     assert all(math.isclose(v, cam.fov_y_deg) for v in fixed.fov_y_deg) and fixed.roll_deg == (0, 0)
